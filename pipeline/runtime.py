@@ -1,0 +1,93 @@
+"""Runtime defaults: where Ray runs and where MLflow tracks, in one place.
+
+- Ray: an embedded local cluster sized to this machine (or to ``run.num_cpus``), unless
+  ``RAY_ADDRESS`` is set, in which case the stage joins that cluster instead.
+- MLflow: a sqlite database at the repository root (absolute path, so it does not depend on the
+  working directory), unless ``MLFLOW_TRACKING_URI`` is set.
+
+Nothing here writes outside the repository and the system temp dir: Ray keeps its session files
+under the temp dir, and the embedded cluster gets a fresh per-process auth token through the
+environment instead of Ray's default ``~/.ray/auth_token`` file.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+from pathlib import Path
+
+from pipeline.config import REPO_ROOT
+
+MLFLOW_DB = REPO_ROOT / "mlflow.db"
+MLFLOW_ARTIFACTS = REPO_ROOT / "mlartifacts"
+
+
+def ray_address() -> str | None:
+    """The cluster to join, or None for an embedded local one."""
+    return os.environ.get("RAY_ADDRESS") or None
+
+
+def init_ray(num_cpus: int | None = None) -> None:
+    """Start (or join) Ray once per process. ``num_cpus`` only sizes an embedded cluster."""
+    import ray
+
+    if ray.is_initialized():
+        return
+    address = ray_address()
+    if address is None:
+        _give_embedded_cluster_a_token()
+        ray.init(
+            address="local",
+            num_cpus=num_cpus,
+            include_dashboard=False,
+            logging_level=logging.WARNING,
+            log_to_driver=True,
+        )
+    else:
+        ray.init(address=address, logging_level=logging.WARNING)
+
+
+def shutdown_ray() -> None:
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+
+
+def _give_embedded_cluster_a_token() -> None:
+    # Ray >= 2.5x turns token auth on for local clusters and, lacking a token, writes one to
+    # ~/.ray/auth_token. A token in the environment keeps auth on (never disable it: anyone who
+    # reaches the ports could run code) and is inherited by the workers Ray spawns.
+    has_token = (
+        os.environ.get("RAY_AUTH_TOKEN")
+        or os.environ.get("RAY_AUTH_TOKEN_PATH")
+        or (Path.home() / ".ray" / "auth_token").exists()
+    )
+    if not has_token:
+        os.environ["RAY_AUTH_TOKEN"] = secrets.token_hex(32)
+
+
+def mlflow_tracking_uri() -> str:
+    """``MLFLOW_TRACKING_URI`` if set, else the project's sqlite store at the repo root."""
+    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{MLFLOW_DB}"
+
+
+def init_mlflow(experiment: str) -> str:
+    """Point MLflow at the project's store and select (creating if needed) ``experiment``.
+
+    Artifacts of a new experiment on the local store go under ``mlartifacts/`` at the repo root.
+    Returns the experiment id.
+    """
+    import mlflow
+
+    uri = mlflow_tracking_uri()
+    mlflow.set_tracking_uri(uri)
+    existing = mlflow.get_experiment_by_name(experiment)
+    if existing is not None:
+        experiment_id = existing.experiment_id
+    else:
+        location = None if os.environ.get("MLFLOW_TRACKING_URI") else MLFLOW_ARTIFACTS.as_uri()
+        experiment_id = mlflow.create_experiment(experiment, artifact_location=location)
+    mlflow.set_experiment(experiment_id=experiment_id)
+    return experiment_id

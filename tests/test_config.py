@@ -1,0 +1,124 @@
+"""pipeline.config: the shipped parameter files validate; bad input is refused with its key named."""
+
+from __future__ import annotations
+
+import copy
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from pipeline.config import REPO_ROOT, SCALES, ParamsError, load_params, set_scale
+
+BASE = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
+
+
+def _mapping_paths(node, prefix=()):
+    """Every path in the params tree that leads to a mapping (where a key could be misspelt)."""
+    if isinstance(node, dict):
+        yield prefix
+        for key, value in node.items():
+            yield from _mapping_paths(value, (*prefix, key))
+
+
+def _leaf_paths(node, prefix=()):
+    if isinstance(node, dict):
+        for key, value in node.items():
+            yield from _leaf_paths(value, (*prefix, key))
+    else:
+        yield prefix, node
+
+
+def _write_params(tmp_path: Path, data: dict, overlays: dict[str, dict] | None = None) -> Path:
+    (tmp_path / "params").mkdir(exist_ok=True)
+    for scale in SCALES:
+        shutil.copy(REPO_ROOT / "params" / f"{scale}.yaml", tmp_path / "params" / f"{scale}.yaml")
+    for scale, overlay in (overlays or {}).items():
+        (tmp_path / "params" / f"{scale}.yaml").write_text(yaml.safe_dump(overlay))
+    path = tmp_path / "params.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def _set(data: dict, path: tuple, value) -> dict:
+    data = copy.deepcopy(data)
+    node = data
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_every_shipped_scale_validates(scale):
+    params = load_params(REPO_ROOT / "params.yaml", scale=scale)
+    assert params.scale == scale
+
+
+def test_overlay_changes_only_what_it_names(tmp_path):
+    path = _write_params(tmp_path, BASE, {"smoke": {"run": {"seed": 7}}})
+    params = load_params(path, scale="smoke")
+    assert params.run.seed == 7
+    assert params.run.num_cpus == load_params(path, scale="default").run.num_cpus
+
+
+@pytest.mark.parametrize("where", list(_mapping_paths(BASE)), ids=lambda p: ".".join(p) or "top")
+def test_unknown_key_anywhere_is_named(tmp_path, where):
+    bogus = "definitely_not_a_parameter"
+    node = copy.deepcopy(BASE)
+    target = node
+    for key in where:
+        target = target[key]
+    target[bogus] = 1
+    with pytest.raises(ParamsError, match=bogus):
+        load_params(_write_params(tmp_path, node))
+
+
+@pytest.mark.parametrize(
+    "leaf", [p for p, v in _leaf_paths(BASE) if isinstance(v, (int, float)) and not isinstance(v, bool)],
+    ids=lambda p: ".".join(p),
+)
+def test_numbers_reject_strings(tmp_path, leaf):
+    with pytest.raises(ParamsError, match=r"\.".join(leaf)):
+        load_params(_write_params(tmp_path, _set(BASE, leaf, "three")))
+
+
+def test_negative_seed_names_key_value_and_bound(tmp_path):
+    with pytest.raises(ParamsError) as err:
+        load_params(_write_params(tmp_path, _set(BASE, ("run", "seed"), -1)))
+    message = str(err.value)
+    assert "run.seed" in message and "-1" in message and "greater than or equal to 0" in message
+
+
+def test_overlay_may_not_invent_keys(tmp_path):
+    path = _write_params(tmp_path, BASE, {"smoke": {"run": {"sede": 1}}})
+    with pytest.raises(ParamsError, match=r"smoke\.yaml: unknown key 'run\.sede'"):
+        load_params(path, scale="smoke")
+
+
+def test_unknown_scale_lists_the_allowed_ones(tmp_path):
+    with pytest.raises(ParamsError, match="default, smoke, paper"):
+        load_params(_write_params(tmp_path, dict(BASE, scale="huge")))
+
+
+def test_set_scale_keeps_comments_and_round_trips(tmp_path):
+    path = _write_params(tmp_path, BASE)
+    path.write_text("# a comment that must survive\n" + path.read_text())
+    set_scale("smoke", path)
+    assert path.read_text().startswith("# a comment that must survive\n")
+    assert load_params(path).scale == "smoke"
+    set_scale("default", path)
+    assert load_params(path).scale == "default"
+
+
+def test_cli_exits_2_and_names_the_key(tmp_path):
+    path = _write_params(tmp_path, _set(BASE, ("run", "seed"), -5))
+    result = subprocess.run(
+        [sys.executable, "-m", "pipeline.config", "check", "--params", str(path)],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert result.returncode == 2
+    assert "run.seed = -5" in result.stderr
