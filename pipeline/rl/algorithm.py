@@ -1,0 +1,101 @@
+"""One ReSkill trial as an RLlib PPO configuration: two agents, two modules, per-level settings.
+
+``build_ppo_config`` is the single place where params become RLlib settings; the sweep
+(``pipeline.rl.sweep``) runs it per method and seed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+from pipeline.rl.callbacks import make_callbacks
+from pipeline.rl.gate import residual_weight
+from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
+from pipeline.rl.methods import get_method
+from pipeline.rl.modules import GaussianPolicyModule
+
+
+def _module_spec(level) -> RLModuleSpec:
+    return RLModuleSpec(
+        module_class=GaussianPolicyModule,
+        model_config={
+            "hidden": list(level.hidden),
+            "log_std_init": level.log_std_init,
+            "mean_init_scale": level.mean_init_scale,
+        },
+    )
+
+
+def _loss_settings(level) -> dict[str, Any]:
+    return {
+        "lr": level.lr,
+        "clip_param": level.clip_param,
+        "gamma": level.gamma,
+        "lambda_": level.gae_lambda,
+        "entropy_coeff": level.entropy_coeff,
+        "vf_loss_coeff": level.vf_loss_coeff,
+        "vf_clip_param": level.vf_clip_param,
+        "kl_coeff": level.kl_coeff,
+        "kl_target": level.kl_target,
+    }
+
+
+def env_config(params, task: str, method: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+    rl = params.rl
+    return {
+        "task": rl.tasks[task].env,
+        "envs_params": params.envs.model_dump(),
+        "method": method,
+        "skills": skills_blob,
+        "high_action_limit": rl.high_action_limit,
+        "seed": seed,
+        "residual_weight": residual_weight(0, rl.gate.centre, rl.gate.growth),
+    }
+
+
+def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dict) -> PPOConfig:
+    """The PPO configuration of one trial (task x method x seed)."""
+    rl = params.rl
+    uses_residual = get_method(method).uses_residual
+    agents = [HIGH, RESIDUAL] if uses_residual else [HIGH]
+    levels = {HIGH: rl.high, RESIDUAL: rl.residual}
+    config = (
+        PPOConfig()
+        # Raw Gaussian actions reach the env, which clips them: RLlib's action normalisation
+        # would squash g into [-1, 1] and rescale it, distorting the prior's N(0, I) base space.
+        .environment(
+            ReSkillEnv,
+            env_config=env_config(params, task, method, seed, skills_blob),
+            normalize_actions=False,
+            clip_actions=False,
+        )
+        .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto")
+        .multi_agent(policies=set(agents), policy_mapping_fn=_agent_is_module)
+        .rl_module(
+            rl_module_spec=MultiRLModuleSpec(
+                rl_module_specs={agent: _module_spec(levels[agent]) for agent in agents}
+            )
+        )
+        .training(
+            train_batch_size_per_learner=rl.train_batch_size,
+            minibatch_size=rl.minibatch_size,
+            num_epochs=rl.num_epochs,
+            **_loss_settings(rl.high),
+        )
+        .callbacks(make_callbacks(rl.gate.centre, rl.gate.growth, success_window=100))
+        .debugging(seed=seed)
+        .reporting(metrics_num_episodes_for_smoothing=100)
+    )
+    # Per-level PPO settings: RLlib applies these on top of the shared ones for that module.
+    config.algorithm_config_overrides_per_module = {
+        agent: _loss_settings(levels[agent]) for agent in agents
+    }
+    return config
+
+
+def _agent_is_module(agent_id, episode, **kwargs):
+    return agent_id

@@ -1,0 +1,144 @@
+"""The ReSkill hierarchy as an RLlib ``MultiAgentEnv`` around any downstream task.
+
+Two agents share one episode of the task (the frozen skill model lives inside the env):
+
+- ``high`` observes the task state s every H steps and acts with g. With the skill prior,
+  z = prior.inverse(g, s); without it (``reskill_no_prior``) z = g.
+- ``residual`` observes (s_t, z, a'_t) at each of the next H steps, where a'_t = decoder(s_t, z)
+  is the skill's proposal, and acts with da; the task executes clip(a'_t + w * da, -1, 1).
+
+RLlib's multi-agent episodes only carry observations for the agent that acts next and add up
+the rewards of an agent that is waiting, so the high level's reward is the sum of the H task
+rewards for free; the residual is rewarded per step. At the end of an episode every agent that
+acted gets its last observation (RLlib requires it).
+
+Without a residual (``reskill_no_residual``) there is only ``high``, and one of its steps runs the
+whole decoded skill (H task steps).
+
+Every returned agent's info carries ``task_steps`` (task env steps executed by this call) and
+``is_success`` (the task's own flag after this call), so callbacks can count real env steps
+(RLlib's own count also includes the high level's decision steps) and the success rate.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from ray.rllib.env.multi_agent_env import MultiAgentEnv
+
+from pipeline.config import EnvsParams
+from pipeline.rl.methods import get_method
+from pipeline.rl.skill_policy import FrozenSkills
+
+HIGH = "high"
+RESIDUAL = "residual"
+
+
+class ReSkillEnv(MultiAgentEnv):
+    """``env_config`` keys: ``task`` (env id), ``envs_params`` (dict or None), ``method``,
+    ``skills`` (``FrozenSkills.to_config()``), ``high_action_limit``, ``seed``,
+    ``residual_weight`` (the gate's value until the driver sends another), ``render_mode``."""
+
+    def __init__(self, env_config: dict[str, Any]):
+        super().__init__()
+        import pipeline.envs  # registers the task ids in this (worker) process
+
+        self.method = get_method(env_config["method"])
+        envs_params = env_config.get("envs_params")
+        if envs_params is not None:  # travels as a plain dict; validated again here
+            envs_params = EnvsParams.model_validate(envs_params)
+        render = {"render_mode": env_config["render_mode"]} if env_config.get("render_mode") else {}
+        self.task = pipeline.envs.make_env(env_config["task"], envs_params, **render)
+        self.skills = FrozenSkills.from_config(env_config["skills"])
+        self.high_action_limit = float(env_config["high_action_limit"])
+        self._seed = env_config.get("seed")
+        self.w = float(env_config.get("residual_weight", 0.0))
+
+        obs_dim = int(self.task.observation_space.shape[0])
+        act_dim = int(self.task.action_space.shape[0])
+        latent = self.skills.latent_dim
+        limit = self.high_action_limit
+        self.agents = self.possible_agents = [HIGH] + ([RESIDUAL] if self.method.uses_residual else [])
+        self.observation_spaces = {
+            HIGH: gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
+            RESIDUAL: gym.spaces.Box(-np.inf, np.inf, (obs_dim + latent + act_dim,), np.float32),
+        }
+        self.action_spaces = {
+            HIGH: gym.spaces.Box(-limit, limit, (latent,), np.float32),
+            RESIDUAL: gym.spaces.Box(-1.0, 1.0, (act_dim,), np.float32),
+        }
+        self.observation_spaces = {a: self.observation_spaces[a] for a in self.agents}
+        self.action_spaces = {a: self.action_spaces[a] for a in self.agents}
+
+    # -- the gate, set from the driver (pipeline.rl.callbacks) --------------------------------
+
+    def set_residual_weight(self, w: float) -> None:
+        self.w = float(w)
+
+    # -- episode ------------------------------------------------------------------------------
+
+    def reset(self, *, seed=None, options=None):
+        if seed is None and self._seed is not None:
+            seed, self._seed = self._seed, None  # seed the first episode, then continue the stream
+        self.state, _ = self.task.reset(seed=seed)
+        self.state = self.state.astype(np.float32)
+        self.z = None
+        self.proposal = None
+        self.skill_step = 0
+        return {HIGH: self.state}, {HIGH: {"task_steps": 0, "is_success": False}}
+
+    def step(self, action_dict):
+        if HIGH in action_dict:
+            self._choose_skill(np.asarray(action_dict[HIGH], dtype=np.float32))
+            if self.method.uses_residual:
+                return self._ask_residual(task_steps=0, success=False)
+            return self._run_whole_skill()
+        return self._apply_residual(np.asarray(action_dict[RESIDUAL], dtype=np.float32))
+
+    def _choose_skill(self, g: np.ndarray) -> None:
+        g = np.clip(g, -self.high_action_limit, self.high_action_limit)
+        self.z = self.skills.prior_inverse(g, self.state) if self.method.uses_prior else g
+        self.skill_step = 0
+
+    def _task_step(self, action: np.ndarray) -> tuple[float, bool, bool]:
+        self.state, reward, terminated, truncated, info = self.task.step(np.clip(action, -1.0, 1.0))
+        self.state = self.state.astype(np.float32)
+        self.skill_step += 1
+        return float(reward), bool(terminated or truncated), bool(info["is_success"])
+
+    def _residual_obs(self) -> np.ndarray:
+        self.proposal = self.skills.decode(self.state, self.z)
+        return np.concatenate([self.state, self.z, self.proposal]).astype(np.float32)
+
+    def _ask_residual(self, task_steps: int, success: bool, rewards=None):
+        info = {"task_steps": task_steps, "is_success": success}
+        return ({RESIDUAL: self._residual_obs()}, rewards or {}, {"__all__": False},
+                {"__all__": False}, {RESIDUAL: info})
+
+    def _apply_residual(self, delta: np.ndarray):
+        reward, done, success = self._task_step(self.proposal + self.w * delta)
+        rewards = {HIGH: reward, RESIDUAL: reward}
+        info = {"task_steps": 1, "is_success": success}
+        if done:
+            obs = {HIGH: self.state, RESIDUAL: self._residual_obs()}
+            return obs, rewards, {"__all__": False}, {"__all__": True}, {a: info for a in obs}
+        if self.skill_step >= self.skills.horizon:
+            return {HIGH: self.state}, rewards, {"__all__": False}, {"__all__": False}, {HIGH: info}
+        return self._ask_residual(task_steps=1, success=success, rewards=rewards)
+
+    def _run_whole_skill(self):
+        total, done, success, steps = 0.0, False, False, 0
+        while not done and self.skill_step < self.skills.horizon:
+            reward, done, success = self._task_step(self.skills.decode(self.state, self.z))
+            total += reward
+            steps += 1
+        info = {HIGH: {"task_steps": steps, "is_success": success}}
+        return {HIGH: self.state}, {HIGH: total}, {"__all__": False}, {"__all__": done}, info
+
+    def render(self):
+        return self.task.render()
+
+    def close(self):
+        self.task.close()

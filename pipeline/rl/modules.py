@@ -1,0 +1,61 @@
+"""The PPO policies of both levels, as RLlib RLModules on the new API stack.
+
+One class serves the high level (observes s, acts with g or z) and the residual (observes
+(s_t, z, a'_t), acts with da): a Gaussian policy with a state-independent log-std and a value
+function in a separate network, as in the paper (SpinningUp's PPO) and unlike RLlib's default
+module, which shares one trunk (``vf_share_layers``).
+
+``model_config`` keys (all set from params by ``pipeline.rl.train``):
+
+- ``hidden``: hidden layer sizes, e.g. ``[64, 64]`` (tanh activations)
+- ``log_std_init``: initial log standard deviation of every action dimension
+- ``mean_init_scale``: the last policy layer's weights are scaled by this at init; a small value
+  starts the mean near zero, which the residual needs so that it does not distort the decoded
+  skills before it has learned anything.
+"""
+
+from __future__ import annotations
+
+import torch
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.distribution.torch.torch_distribution import TorchDiagGaussian
+from ray.rllib.core.rl_module.apis import ValueFunctionAPI
+from ray.rllib.core.rl_module.torch import TorchRLModule
+from torch import nn
+
+
+def mlp(in_dim: int, hidden: list[int], out_dim: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(in_dim, width), nn.Tanh()]
+        in_dim = width
+    layers.append(nn.Linear(in_dim, out_dim))
+    return nn.Sequential(*layers)
+
+
+class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
+    """Diagonal Gaussian policy with state-independent log-std, plus a separate value MLP."""
+
+    def setup(self):
+        obs_dim = int(self.observation_space.shape[0])
+        act_dim = int(self.action_space.shape[0])
+        hidden = list(self.model_config["hidden"])
+        self.pi = mlp(obs_dim, hidden, act_dim)
+        with torch.no_grad():
+            last = self.pi[-1]
+            last.weight.mul_(self.model_config["mean_init_scale"])
+            last.bias.zero_()
+        self.log_std = nn.Parameter(torch.full((act_dim,), float(self.model_config["log_std_init"])))
+        # Built on env runners too (inference-only): weight syncs send the whole state dict.
+        self.vf = mlp(obs_dim, hidden, 1)
+        self.action_dist_cls = TorchDiagGaussian
+
+    def _dist_inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        mean = self.pi(obs)
+        return torch.cat([mean, self.log_std.expand_as(mean)], dim=-1)
+
+    def _forward(self, batch, **kwargs):
+        return {Columns.ACTION_DIST_INPUTS: self._dist_inputs(batch[Columns.OBS])}
+
+    def compute_values(self, batch, embeddings=None):
+        return self.vf(batch[Columns.OBS]).squeeze(-1)

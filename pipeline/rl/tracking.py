@@ -1,0 +1,98 @@
+"""MLflow logging of a sweep, from the driver: an experiment per task, a run per trial.
+
+A Tune callback rather than logging inside the trials: the driver is the only writer to the
+store (sqlite does not like concurrent writers), it sees every trial wherever it runs, and
+metrics are logged with ``step`` = task env steps, so runs of different batch sizes or methods
+line up in the MLflow UI. A resumed sweep finds each trial's run by its ``trial_id`` tag and
+continues it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ray import tune
+
+from pipeline.runtime import init_mlflow
+
+
+def _flatten(prefix: str, value, out: dict) -> None:
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _flatten(f"{prefix}.{key}" if prefix else str(key), item, out)
+    else:
+        out[prefix] = value
+
+
+class MLflowTrialLogger(tune.Callback):
+    def __init__(self, experiment: str, tags: dict[str, str]):
+        self.experiment = experiment
+        self.tags = tags
+        self.run_ids: dict[str, str] = {}
+
+    def setup(self, **info):
+        import mlflow
+
+        self.experiment_id = init_mlflow(self.experiment)
+        self.client = mlflow.MlflowClient()
+
+    def _run_for(self, trial) -> str:
+        if trial.trial_id in self.run_ids:
+            return self.run_ids[trial.trial_id]
+        found = self.client.search_runs(
+            [self.experiment_id], filter_string=f"tags.trial_id = '{trial.trial_id}'",
+            max_results=1,
+        )
+        if found:
+            run_id = found[0].info.run_id
+        else:
+            config = trial.config
+            tags = dict(self.tags, trial_id=trial.trial_id, method=config["method"],
+                        seed=str(config["seed"]), task=config["task"])
+            name = f"{config['task']}-{config['method']}-seed{config['seed']}"
+            run_id = self.client.create_run(self.experiment_id, run_name=name, tags=tags).info.run_id
+            flat: dict = {}
+            _flatten("", config["params"], flat)
+            keep = {k: v for k, v in flat.items() if k.split(".")[0] in ("run", "rl", "skills", "envs")}
+            params = [mlflow_param(k, v) for k, v in sorted(keep.items())]
+            for start in range(0, len(params), 100):  # MLflow's batch limit
+                self.client.log_batch(run_id, params=params[start:start + 100])
+        self.run_ids[trial.trial_id] = run_id
+        return run_id
+
+    def on_trial_start(self, iteration, trials, trial, **info):
+        self._run_for(trial)
+
+    def on_trial_result(self, iteration, trials, trial, result, **info):
+        from mlflow.entities import Metric
+
+        step = int(result.get("env_steps", 0))
+        timestamp = int(result.get("timestamp", 0) * 1000)
+        metrics = [
+            Metric(key.replace("/", "."), float(value), timestamp, step)
+            for key, value in result.items()
+            if _is_metric(key, value)
+        ]
+        self.client.log_batch(self._run_for(trial), metrics=metrics)
+
+    def on_trial_complete(self, iteration, trials, trial, **info):
+        self.client.set_terminated(self._run_for(trial), status="FINISHED")
+
+    def on_trial_error(self, iteration, trials, trial, **info):
+        self.client.set_terminated(self._run_for(trial), status="FAILED")
+
+
+_REPORTED = ("env_steps", "rllib_env_steps", "train_success_rate", "eval_success_rate",
+             "residual_weight", "env_steps_per_s", "time_this_iter_s")
+
+
+def _is_metric(key: str, value) -> bool:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or math.isnan(value):
+        return False
+    return key in _REPORTED or "/" in key
+
+
+def mlflow_param(key: str, value):
+    from mlflow.entities import Param
+
+    return Param(key, str(value)[:6000])

@@ -1,0 +1,112 @@
+"""The hierarchy env: who acts when, what the residual sees, and what the gate lets through."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.config import load_params
+from pipeline.rl.gate import residual_weight
+from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
+from pipeline.rl.methods import METHODS, get_method
+from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.skills.model import SkillModel, model_config
+
+TASK = "ReSkill/SlipperyPush-v0"
+
+
+@pytest.fixture(scope="module")
+def skills_blob():
+    # A real (untrained, seeded) skill model: the env's mechanics do not depend on training.
+    torch.manual_seed(0)
+    params = load_params()
+    return FrozenSkills(SkillModel(model_config(params.skills, 28, 4))).to_config()
+
+
+def make_env(skills_blob, method="reskill", seed=0):
+    return ReSkillEnv({"task": TASK, "envs_params": None, "method": method,
+                       "skills": skills_blob, "high_action_limit": 3.0, "seed": seed})
+
+
+def run_episode(env, residual_action, high_action=None):
+    obs, _ = env.reset()
+    trace, task_steps, decisions = [], 0, 0
+    done = False
+    while not done:
+        actions = {}
+        if HIGH in obs:
+            decisions += 1
+            actions[HIGH] = np.full(env.skills.latent_dim, 0.5 if high_action is None else high_action,
+                                    dtype=np.float32)
+        else:
+            actions[RESIDUAL] = residual_action
+        obs, rewards, _, truncated, infos = env.step(actions)
+        task_steps += max(info["task_steps"] for info in infos.values())
+        trace.append(env.state.copy())
+        done = truncated["__all__"]
+    return np.array(trace), task_steps, decisions, obs
+
+
+def test_reskill_alternates_one_decision_per_horizon(skills_blob):
+    env = make_env(skills_blob)
+    horizon, length = env.skills.horizon, env.task.spec.max_episode_steps
+    _, task_steps, decisions, last_obs = run_episode(env, np.zeros(4, np.float32))
+    assert task_steps == length
+    assert decisions == -(-length // horizon)
+    assert set(last_obs) == {HIGH, RESIDUAL}  # every agent that acted gets a last observation
+    obs_dim = env.task.observation_space.shape[0]
+    assert env.observation_spaces[RESIDUAL].shape == (obs_dim + env.skills.latent_dim + 4,)
+    assert last_obs[RESIDUAL].shape == env.observation_spaces[RESIDUAL].shape
+
+
+def test_closed_gate_ignores_the_residual_and_open_gate_does_not(skills_blob):
+    env = make_env(skills_blob)
+    env.set_residual_weight(0.0)
+    calm, *_ = run_episode(env, np.zeros(4, np.float32))
+    pushed, *_ = run_episode(make_env(skills_blob), np.ones(4, np.float32))  # w = 0 by default
+    np.testing.assert_array_equal(calm, pushed)
+    opened = make_env(skills_blob)
+    opened.set_residual_weight(1.0)
+    moved, *_ = run_episode(opened, np.ones(4, np.float32))
+    assert np.abs(moved - calm).max() > 1e-3
+
+
+def test_no_residual_runs_a_whole_skill_per_decision(skills_blob):
+    env = make_env(skills_blob, method="reskill_no_residual")
+    assert env.agents == [HIGH]
+    _, task_steps, decisions, _ = run_episode(env, None)
+    assert task_steps == env.task.spec.max_episode_steps
+    assert decisions == -(-task_steps // env.skills.horizon)
+
+
+def test_no_prior_uses_the_action_as_the_skill(skills_blob):
+    env = make_env(skills_blob, method="reskill_no_prior")
+    env.reset()
+    env.step({HIGH: np.array([0.1, -0.2, 5.0, 0.0], np.float32)})
+    np.testing.assert_allclose(env.z, [0.1, -0.2, 3.0, 0.0])  # clipped to high_action_limit
+    prior_env = make_env(skills_blob)
+    prior_env.reset()
+    g = np.array([0.1, -0.2, 0.3, 0.0], np.float32)
+    prior_env.step({HIGH: g})
+    expected = prior_env.skills.prior_inverse(g, prior_env.task.reset(seed=0)[0].astype(np.float32))
+    np.testing.assert_allclose(prior_env.z, expected, atol=1e-6)
+
+
+def test_same_seed_same_episode(skills_blob):
+    a, *_ = run_episode(make_env(skills_blob, seed=3), np.zeros(4, np.float32))
+    b, *_ = run_episode(make_env(skills_blob, seed=3), np.zeros(4, np.float32))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_gate_is_logistic_around_its_centre():
+    assert residual_weight(10_000, 10_000, 3e-4) == pytest.approx(0.5)
+    values = [residual_weight(x, 10_000, 3e-4) for x in range(0, 40_001, 5_000)]
+    assert values == sorted(values) and values[0] < 0.05 and values[-1] > 0.99
+    assert residual_weight(0, 1e9, 1.0) == 0.0  # no overflow far before the centre
+
+
+def test_method_registry_rejects_unknown_names():
+    assert set(METHODS) == {"reskill", "reskill_no_prior", "reskill_no_residual"}
+    with pytest.raises(ValueError, match="reskill_no_prior"):
+        get_method("reskil")
