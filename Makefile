@@ -16,6 +16,8 @@ export DVC_NO_ANALYTICS := 1
 export MLFLOW_DISABLE_TELEMETRY := true
 export RAY_USAGE_STATS_ENABLED := 0
 export MUJOCO_GL ?= egl
+# The stages in dvc.yaml run `python -m stages.<name>`: the venv's python.
+export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 
 .PHONY: help setup run test ui lock bench clean-venv
 

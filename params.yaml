@@ -8,10 +8,64 @@ run:
   seed: 0
   num_cpus: null        # embedded Ray cluster size; null = every CPU of this machine
 
+envs:                   # the six MuJoCo Fetch tasks (pipeline/envs); defaults: REFERENCE.md
+  block_collect:        # push + pick-and-place data: one 5 cm cube, random block and goal
+    max_episode_steps: 50
+    n_substeps: 20      # x 0.002 s = 25 Hz
+    distance_threshold: 0.03      # success: block xy within 3 cm of the goal
+    block_half_size: 0.025
+    block_mass: 2.0
+    obj_range: 0.15     # block xy within this of the gripper start (Fetch)
+    target_range: 0.15  # goal xy within this of the gripper start, on the table
+    min_block_gripper_distance: 0.1
+    min_goal_block_distance: 0.05 # no episodes solved at reset (the reference allows them)
+  slippery_push:        # fixed goal, every geom's friction lowered, fingers locked
+    max_episode_steps: 50         # reference config: 50; paper: 100
+    goal_offset: [0.0, 0.0]       # fixed goal = gripper start xy + this
+    sliding_friction: 0.25        # MuJoCo default 1.0
+    torsional_friction: 0.005
+    rolling_friction: 0.0001
+  table_cleanup:        # put the block into a rigid tray (binary reward; the reference shapes it)
+    tray_offset: [0.0, 0.12]      # tray centre = gripper start xy + this
+    tray_base_half_size: 0.12     # base 0.24 x 0.24 x 0.016 m
+    tray_base_half_height: 0.008
+    wall_distance: 0.14           # side boards' centres from the tray centre
+    wall_half_length: 0.035
+    wall_tilt: 0.84               # outward lean of the boards (rad): rim ~6 cm above the table
+    height_tolerance: 0.01
+  pyramid_stack:        # red 5 cm cube (mass 2) onto a blue 7 cm cube (mass 10)
+    n_substeps: 50      # reference: 50 substeps (10 Hz) for this task; 20 elsewhere
+    distance_threshold: 0.04
+    blue_half_size: 0.035
+    blue_mass: 10.0
+    height_tolerance: 0.01
+    min_blocks_distance: 0.12
+  hook_collect:         # hook data (Silver et al. 2018 scene): pull an out-of-reach block
+    max_episode_steps: 100
+    distance_threshold: 0.05
+    goal_xy: [1.65, 0.75]
+    goal_noise: 0.05
+    object_x_range: [1.75, 1.9]
+    object_y_range: [0.7, 0.8]
+    min_object_goal_distance: 0.1
+    block_mass: 2.0
+  complex_hook:         # unseen procedural objects + rigid bumps (generated, seeded)
+    max_episode_steps: 100
+    distance_threshold: 0.05
+    object_set: held_out          # train | held_out (disjoint sets from scene_seed)
+    n_objects: 24                 # scenes (object + its bumps) per set
+    scene_seed: 0
+    object_size_range: [0.02, 0.04]   # half-extent of each primitive (m)
+    object_mass_range: [0.5, 10.0]    # kg
+    object_friction_range: [0.4, 1.2]
+    bumps_range: [8, 9]               # bumps per scene (reference: 8-9)
+    bump_half_height_range: [0.002, 0.005]   # reference: half-heights up to 5 mm
+    bump_half_size_range: [0.01, 0.03]
+
 noise:                  # Perlin noise on the controllers' actions (pipeline/noise.py)
   octaves: 2
   period: 20.0          # env steps per period of the slowest octave
-  amplitude: 0.3        # peak |noise| in action units
+  amplitude: 0.2        # peak |noise| in action units (chosen by benchmarks/noise_diversity.py)
   persistence: 0.5
   random_phase: true
   channels: [true, true, true, false]   # x, y, z noisy; gripper not
@@ -31,5 +85,43 @@ collect:                # collection stage (pipeline/collect.py, dvc stage colle
   keep_failed: true     # keep unsuccessful trajectories (flagged success = false)
   stop_on_success: true # end a trajectory at the first successful step
   episodes_per_shard: 1000
-  episodes_per_task: 10 # scheduling granularity; does not change the data
+  episodes_per_task: 5  # scheduling granularity; does not change the data
   num_actors: null      # null = one actor per CPU of the Ray cluster
+
+skills:                 # skill model: VAE embedding + conditional real NVP prior (pipeline/skills)
+  horizon: 10           # skill horizon H (paper and reference: 10)
+  latent_dim: 4
+  encoder_lstm_hidden: 128
+  encoder_mlp: [64, 32]         # MLP on the final LSTM state, then a 2 x latent head
+  decoder_mlp: [32, 64, 128]    # closed-loop decoder on (s_t, z): the encoder's MLP mirrored
+  activation: leaky_relu        # paper: ReLU; reference code: LeakyReLU
+  batch_norm: true
+  beta: 1.0e-4          # KL weight; paper: beta in [0, 1] (no value); reference code: 1e-8
+  flow_layers: 4        # affine coupling layers, alternating halves
+  flow_hidden: 512      # scale / shift nets: 2 hidden layers x 512
+  flow_hidden_layers: 2
+  flow_scale_clamp: 3.0 # soft clamp of the log-scales
+  lr: 1.0e-3            # Adam; paper and reference: 1e-4 (measured worse at this budget, README)
+  prior_lr: 1.0e-3      # paper: 1e-4; reference code: 1e-3 with exponential decay
+  prior_lr_decay: 1.0   # per-epoch factor (1 = none)
+  batch_size: 128       # paper and reference
+  epochs: 40            # paper / reference: 200 (params/paper.yaml)
+  windows_per_trajectory: 4     # random windows per training trajectory per epoch (reference: 1)
+  val_fraction: 0.1     # share of trajectories held out (the split is by trajectory)
+  val_windows: 5000
+  normalize_observations: true  # reference code: none
+  torch_threads: 1      # null = all cores: 1.5x faster on an idle 2-core machine, ~7x slower
+                        # on a busy one (benchmarks/skills_throughput.py)
+  exploration:          # Table 1 of the paper: share of env steps that move a task object
+    steps: 10000        # per strategy (paper: the first 20k steps of training)
+    threshold: 0.001    # m of object displacement in one step that counts as "moved"
+    envs:
+      block: [ReSkill/SlipperyPush-v0, ReSkill/TableCleanup-v0, ReSkill/PyramidStack-v0]
+      hook: [ReSkill/ComplexHook-v0]
+    objects:            # observation slices (pipeline/envs/layout.py) of the task objects
+      block: [object_pos]
+      hook: [object_pos, hook_pos]
+  figure:               # skill-space figure (paper Figure 4)
+    method: tsne        # tsne | pca
+    points: 500         # per group
+    states: 3           # single states whose prior samples get their own colour

@@ -9,3 +9,13 @@ collect:
     hook:
       episodes: 100
   episodes_per_shard: 50
+skills:
+  epochs: 10
+  windows_per_trajectory: 4
+  flow_hidden: 128
+  val_windows: 1000
+  exploration:
+    steps: 300
+  figure:
+    method: pca
+    points: 200

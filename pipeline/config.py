@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_PARAMS = REPO_ROOT / "params.yaml"
@@ -114,6 +114,8 @@ class TableCleanupParams(BlockCollectParams):
     """Half the board's length along its slope (m)."""
     wall_tilt: PositiveFloat = 0.84
     """Outward lean of each side board from the vertical (rad)."""
+    height_tolerance: PositiveFloat = 0.01
+    """Success needs the block's centre at most this below resting height on the base (m)."""
     # the reference shapes the reward with the gripper height after success; paper (and we): 0/1
 
 
@@ -155,7 +157,7 @@ class ComplexHookParams(HookCollectParams):
     """Seeds both object sets and their bumps."""
     object_size_range: Range = (0.02, 0.04)
     """Half-extent of each primitive (m)."""
-    object_mass_range: Range = (0.5, 5.0)
+    object_mass_range: Range = (0.5, 10.0)
     object_friction_range: Range = (0.4, 1.2)
     bumps_range: tuple[PositiveInt, PositiveInt] = Field((8, 9), strict=False)
     """Number of bumps per scene, inclusive."""
@@ -188,7 +190,7 @@ class NoiseParams(Section):
     """Octaves summed; octave k runs 2**k times faster with weight persistence**k."""
     period: PositiveFloat = 20.0
     """Env steps per noise period of the first (slowest) octave."""
-    amplitude: NonNegativeFloat = 0.3
+    amplitude: NonNegativeFloat = 0.2
     """Peak absolute noise in action units (the octave sum is normalised to [-1, 1] first)."""
     persistence: PositiveFloat = 0.5
     """Weight ratio between consecutive octaves."""
@@ -229,10 +231,183 @@ class CollectParams(Section):
     """End a trajectory at the first step the env reports success (the rest is idling)."""
     episodes_per_shard: PositiveInt = 1000
     """Episode indices per Parquet shard (fixed contiguous ranges; the unit of resumption)."""
-    episodes_per_task: PositiveInt = 10
+    episodes_per_task: PositiveInt = 5
     """Episodes per unit of work sent to an actor (scheduling only, not the data)."""
     num_actors: PositiveInt | None = None
     """Collection actors; null = one per CPU of the Ray cluster. Does not change the data."""
+
+
+# ---------------------------------------------------------------------------------------------
+# skills: VAE skill embedding + conditional real NVP skill prior (pipeline/skills)
+# ---------------------------------------------------------------------------------------------
+
+# Architecture defaults follow the paper's appendix (REFERENCE.md section 5); where the reference
+# code differs, the field's docstring says so. The training budget (epochs, windows) is the
+# laptop scale here; params/paper.yaml sets the paper's 200 epochs.
+
+
+class SkillsExplorationParams(Section):
+    """The exploration measure behind the paper's Table 1 (pipeline/skills/exploration.py)."""
+
+    steps: PositiveInt = 10000
+    """Env steps per strategy (prior / skill space / Gaussian), split evenly over the data set's
+    envs (the paper counts the first 20k steps of RL training). At 4000 steps two runs of the
+    same model differed by ~2 points: episodes make the steps far from independent."""
+    threshold: PositiveFloat = 0.001
+    """An env step 'moves a task object' when a task object's position changes by more than
+    this (m) during the step."""
+    envs: dict[str, list[str]] = {
+        "block": ["ReSkill/SlipperyPush-v0", "ReSkill/TableCleanup-v0", "ReSkill/PyramidStack-v0"],
+        "hook": ["ReSkill/ComplexHook-v0"],
+    }
+    """Downstream envs whose reset states start the exploration, per data set."""
+    objects: dict[str, list[str]] = {"block": ["object_pos"], "hook": ["object_pos", "hook_pos"]}
+    """Task objects per data set: names of position slices in ``pipeline.envs.layout``."""
+
+
+class SkillsFigureParams(Section):
+    """The skill-space figure (the paper's Figure 4; pipeline/skills/figures.py)."""
+
+    method: Literal["tsne", "pca"] = "tsne"
+    points: PositiveInt = 500
+    """Points per group (embedded data skills, N(0, I) samples, prior samples)."""
+    states: PositiveInt = 3
+    """Single states whose prior samples are drawn as their own groups."""
+
+
+class SkillsParams(Section):
+    horizon: PositiveInt = 10
+    """Skill horizon H (steps per window); the paper and the reference: 10."""
+    latent_dim: PositiveInt = 4
+    encoder_lstm_hidden: PositiveInt = 128
+    """One-layer LSTM over the H concatenated (state, action) pairs."""
+    encoder_mlp: list[PositiveInt] = Field(default=[64, 32], min_length=1)
+    """Hidden sizes of the MLP on the final LSTM state (then a 2 x latent head): 128-64-32-8."""
+    decoder_mlp: list[PositiveInt] = Field(default=[32, 64, 128], min_length=1)
+    """Hidden sizes of the closed-loop decoder on (s_t, z) (the encoder's MLP mirrored)."""
+    activation: Literal["relu", "leaky_relu"] = "leaky_relu"
+    """The paper says ReLU; the reference code uses LeakyReLU."""
+    batch_norm: bool = True
+    """Batch norm after every hidden linear layer of the encoder MLP and the decoder."""
+    beta: NonNegativeFloat = 1e-4
+    """KL weight. Paper: beta in [0, 1] (no value given); reference code: 1e-8."""
+    flow_layers: PositiveInt = 4
+    """Affine coupling layers of the conditional real NVP (alternating halves)."""
+    flow_hidden: PositiveInt = 512
+    flow_hidden_layers: PositiveInt = 2
+    """Scale and shift nets: this many hidden layers of ``flow_hidden`` units each."""
+    flow_scale_clamp: PositiveFloat = 3.0
+    """Log-scales are soft-clamped to (-c, c) with c * tanh(. / c) for stability."""
+    lr: PositiveFloat = 1e-3
+    """Adam learning rate of the VAE. Paper and reference: 1e-4 (params/paper.yaml, with 200
+    epochs); 1e-3 reached a lower validation loss within the laptop budget (README)."""
+    prior_lr: PositiveFloat = 1e-3
+    """Adam learning rate of the prior. Paper: 1e-4; reference code: 1e-3 with exponential decay."""
+    prior_lr_decay: Annotated[float, Field(gt=0, le=1)] = 1.0
+    """Multiplicative prior learning-rate decay per epoch (1 = none, the paper)."""
+    batch_size: PositiveInt = 128
+    epochs: PositiveInt = 40
+    """Paper/reference: 200 (params/paper.yaml)."""
+    windows_per_trajectory: PositiveInt = 4
+    """Random H-step windows drawn per training trajectory per epoch (the reference: one)."""
+    val_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.1
+    """Share of trajectories (not windows) held out for validation."""
+    val_windows: PositiveInt = 5000
+    """At most this many validation windows, drawn once (seeded) from the held-out trajectories."""
+    normalize_observations: bool = True
+    """Standardise states with training-set mean/std stored in the model (reference: none)."""
+    torch_threads: PositiveInt | None = 1
+    """torch intra-op threads; null = torch's default (all cores). 2 threads train 1.5x faster
+    than 1 on an idle 2-core machine but ~7x slower when other processes load it
+    (benchmarks/skills_throughput.py), so the default is 1."""
+    exploration: SkillsExplorationParams = SkillsExplorationParams()
+    figure: SkillsFigureParams = SkillsFigureParams()
+
+
+# ---------------------------------------------------------------------------------------------
+# rl: the hierarchical ReSkill agent on RLlib (pipeline/rl)
+# ---------------------------------------------------------------------------------------------
+
+# PPO of both levels. Paper (appendix; SpinningUp's PPO): clip 0.2, gamma 0.99, lambda 0.97,
+# policy lr 3e-4, value lr 1e-3, 64x64 tanh MLPs, state-independent log-std. Reference code:
+# clip 0.3, policy lr 1e-4. RLlib's PPO is minibatch SGD with an adaptive KL penalty, not
+# SpinningUp's full-batch update with KL early stopping (STACK.md), hence the extra knobs.
+
+
+class PPOLevelParams(Section):
+    """One level's policy network and PPO loss settings."""
+
+    lr: PositiveFloat = 3e-4
+    """Paper 3e-4; reference code 1e-4. One Adam over policy and value (RLlib's PPO learner)."""
+    clip_param: PositiveFloat = 0.2
+    """Paper 0.2; reference code 0.3."""
+    gamma: UnitFloat = 0.99
+    gae_lambda: UnitFloat = 0.97
+    entropy_coeff: NonNegativeFloat = 0.0
+    vf_loss_coeff: PositiveFloat = 1.0
+    vf_clip_param: PositiveFloat = 10.0
+    kl_coeff: NonNegativeFloat = 0.2
+    kl_target: PositiveFloat = 0.01
+    hidden: list[PositiveInt] = Field(default=[64, 64], min_length=1)
+    log_std_init: float = 0.0
+    mean_init_scale: PositiveFloat = 1.0
+    """Scale of the policy's last layer at init (small = mean starts near zero)."""
+
+
+class GateParams(Section):
+    """The residual gate w = 1 / (1 + exp(-growth (steps - centre))) over global task steps."""
+
+    centre: NonNegativeFloat = 10_000
+    """Paper 10k steps; reference code 18k (PyramidStack 45k)."""
+    growth: PositiveFloat = 3e-4
+    """Paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)."""
+
+
+class RLTaskParams(Section):
+    env: str
+    """Gymnasium id of the downstream task."""
+    skills: str
+    """Data set whose skill model the agent uses (models/skills/<skills>/)."""
+
+
+class RLEvaluationParams(Section):
+    episodes: PositiveInt = 20
+    """Seeded episodes of the deterministic policy per evaluation."""
+    seed: NonNegativeInt = 1_000_000
+    """Evaluation episodes use seeds seed .. seed + episodes - 1 (apart from training seeds)."""
+    video: bool = True
+    """Render the first episode of each trial's final evaluation to a GIF."""
+
+
+class RLParams(Section):
+    tasks: dict[str, RLTaskParams] = {
+        "slippery_push": RLTaskParams(env="ReSkill/SlipperyPush-v0", skills="block"),
+        "table_cleanup": RLTaskParams(env="ReSkill/TableCleanup-v0", skills="block"),
+        "pyramid_stack": RLTaskParams(env="ReSkill/PyramidStack-v0", skills="block"),
+        "complex_hook": RLTaskParams(env="ReSkill/ComplexHook-v0", skills="hook"),
+    }
+    """The downstream tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task."""
+    methods: list[str] = Field(
+        default=["reskill", "reskill_no_prior", "reskill_no_residual"], min_length=1
+    )
+    """Names from ``pipeline.rl.methods.METHODS``."""
+    seeds: list[NonNegativeInt] = Field(default=[0, 1], min_length=1)
+    env_steps: PositiveInt = 30_000
+    """Task env steps per trial (the reference: ~24M)."""
+    train_batch_size: PositiveInt = 2_000
+    """RLlib env steps (task steps + high-level decisions) sampled per PPO iteration."""
+    minibatch_size: PositiveInt = 250
+    num_epochs: PositiveInt = 10
+    num_env_runners: NonNegativeInt = 0
+    """0 = sample in the trial's own process (fastest on 2 cores, STACK.md)."""
+    high_action_limit: PositiveFloat = 3.0
+    """High-level actions are clipped to [-limit, limit] (in the flow's N(0, I) base space)."""
+    checkpoint_every: PositiveInt = 5
+    """Training iterations between checkpoints (each one is evaluated)."""
+    evaluation: RLEvaluationParams = RLEvaluationParams()
+    gate: GateParams = GateParams()
+    high: PPOLevelParams = PPOLevelParams()
+    residual: PPOLevelParams = PPOLevelParams(log_std_init=-1.0, mean_init_scale=0.01)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -246,6 +421,44 @@ class Params(Section):
     envs: EnvsParams = EnvsParams()
     noise: NoiseParams = NoiseParams()
     collect: CollectParams = CollectParams()
+    skills: SkillsParams = SkillsParams()
+    rl: RLParams = RLParams()
+
+    @model_validator(mode="after")
+    def _names_refer_to_things_that_exist(self) -> "Params":
+        """Mappings keyed by names (controllers, data sets, methods) only take known names."""
+        from pipeline.controllers import CONTROLLERS
+        from pipeline.rl.methods import METHODS
+
+        datasets = set(self.collect.datasets)
+        problems: list[tuple[str, Any, str]] = []
+        for name, dataset in self.collect.datasets.items():
+            for controller in dataset.controllers:
+                if controller not in CONTROLLERS:
+                    problems.append((f"collect.datasets.{name}.controllers.{controller}",
+                                     dataset.controllers[controller],
+                                     f"unknown controller; allowed: {', '.join(CONTROLLERS)}"))
+        for field in ("envs", "objects"):
+            for name, value in getattr(self.skills.exploration, field).items():
+                if name not in datasets:
+                    problems.append((f"skills.exploration.{field}.{name}", value,
+                                     f"unknown data set; allowed: {', '.join(sorted(datasets))}"))
+        for task, spec in self.rl.tasks.items():
+            if spec.skills not in datasets:
+                problems.append((f"rl.tasks.{task}.skills", spec.skills,
+                                 f"unknown data set; allowed: {', '.join(sorted(datasets))}"))
+        if self.skills.horizon > self.collect.horizon:
+            problems.append(("skills.horizon", self.skills.horizon,
+                             f"must not exceed collect.horizon ({self.collect.horizon}): only "
+                             "trajectories longer than collect.horizon are kept, and every one "
+                             "must hold a whole skill window"))
+        for method in self.rl.methods:
+            if method not in METHODS:
+                problems.append(("rl.methods", method,
+                                 f"unknown method; allowed: {', '.join(METHODS)}"))
+        if problems:
+            raise ValueError("; ".join(f"{k} = {v!r}: {why}" for k, v, why in problems))
+        return self
 
 
 class ParamsError(ValueError):
@@ -313,6 +526,9 @@ def _describe(err: ValidationError, path: Path, scale: str) -> str:
     lines = []
     for e in err.errors():
         key = ".".join(str(part) for part in e["loc"]) or "(top level)"
+        if e["type"] == "value_error" and not e["loc"]:
+            lines.extend(f"  {part}" for part in str(e["ctx"]["error"]).split("; "))
+            continue
         if e["type"] == "extra_forbidden":
             lines.append(f"  {key} = {e['input']!r}: unknown key ({_allowed_keys(e['loc'])})")
         else:

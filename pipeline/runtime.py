@@ -21,6 +21,9 @@ from pipeline.config import REPO_ROOT
 
 MLFLOW_DB = REPO_ROOT / "mlflow.db"
 MLFLOW_ARTIFACTS = REPO_ROOT / "mlartifacts"
+# The user's choice, read once: mlflow.set_tracking_uri() itself exports MLFLOW_TRACKING_URI, so
+# reading the variable later cannot tell a user's server from our own default.
+_USER_TRACKING_URI = os.environ.get("MLFLOW_TRACKING_URI") or None
 
 
 def ray_address() -> str | None:
@@ -37,6 +40,9 @@ def init_ray(num_cpus: int | None = None) -> None:
     address = ray_address()
     if address is None:
         _give_embedded_cluster_a_token()
+        # Ray starts the workers of an embedded cluster at nice 15, which on a shared machine
+        # hands their CPU to anything else running; here the workers are the work.
+        os.environ.setdefault("RAY_worker_niceness", "0")
         ray.init(
             address="local",
             num_cpus=num_cpus,
@@ -70,7 +76,7 @@ def _give_embedded_cluster_a_token() -> None:
 
 def mlflow_tracking_uri() -> str:
     """``MLFLOW_TRACKING_URI`` if set, else the project's sqlite store at the repo root."""
-    return os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{MLFLOW_DB}"
+    return _USER_TRACKING_URI or f"sqlite:///{MLFLOW_DB}"
 
 
 def init_mlflow(experiment: str) -> str:
@@ -81,13 +87,12 @@ def init_mlflow(experiment: str) -> str:
     """
     import mlflow
 
-    uri = mlflow_tracking_uri()
-    mlflow.set_tracking_uri(uri)
+    mlflow.set_tracking_uri(mlflow_tracking_uri())
     existing = mlflow.get_experiment_by_name(experiment)
     if existing is not None:
         experiment_id = existing.experiment_id
     else:
-        location = None if os.environ.get("MLFLOW_TRACKING_URI") else MLFLOW_ARTIFACTS.as_uri()
+        location = None if _USER_TRACKING_URI else MLFLOW_ARTIFACTS.as_uri()
         experiment_id = mlflow.create_experiment(experiment, artifact_location=location)
     mlflow.set_experiment(experiment_id=experiment_id)
     return experiment_id

@@ -122,3 +122,25 @@ def test_cli_exits_2_and_names_the_key(tmp_path):
     )
     assert result.returncode == 2
     assert "run.seed = -5" in result.stderr
+
+
+@pytest.mark.parametrize(
+    "change, key",
+    [
+        (("run", "definitely_not_a_parameter"), "run.definitely_not_a_parameter"),
+        (("collect", "datasets", "block", "episodes"), "collect.datasets.block.episodes"),
+    ],
+    ids=["unknown-key", "negative-count"],
+)
+def test_first_stage_refuses_bad_params_before_any_work(tmp_path, change, key):
+    """The first stage of `dvc repro` exits non-zero at once, naming the key; nothing is written."""
+    path = _write_params(tmp_path, _set(BASE, change, -3))
+    out = tmp_path / "out"
+    result = subprocess.run(
+        [sys.executable, "-m", "stages.collect", "--dataset", "block", "--params", str(path),
+         "--out", str(out), "--metrics", str(tmp_path / "metrics.json"), "--no-progress"],
+        capture_output=True, text=True, timeout=120, cwd=REPO_ROOT,
+    )
+    assert result.returncode != 0
+    assert key in result.stderr
+    assert not out.exists()

@@ -1,0 +1,62 @@
+stages:
+  # collect@<dataset>: scripted controllers + Perlin noise on Ray actors -> Parquet shards.
+  # The output is persisted: an interrupted run resumes (the stage itself clears shards that
+  # new parameters invalidate, see pipeline/collect.py).
+  collect:
+    foreach: ${collect.datasets}
+    do:
+      cmd: python -m stages.collect --dataset ${key}
+      deps:
+        - stages/collect.py
+        - pipeline/collect.py
+        - pipeline/noise.py
+        - pipeline/data
+        - pipeline/envs
+        - pipeline/controllers
+      params:
+        - scale
+        - run.seed
+        - noise
+        - collect.datasets.${key}
+        - collect.horizon
+        - collect.keep_failed
+        - collect.stop_on_success
+        - collect.episodes_per_shard
+        - envs
+        - params/${scale}.yaml:
+      outs:
+        - data/trajectories/${key}:
+            persist: true
+      metrics:
+        - metrics/collect-${key}.json:
+            cache: false
+
+  # skills@<dataset>: VAE skill embedding + conditional real NVP skill prior, trained jointly on
+  # H-step windows of the data set; one MLflow run per execution (experiment skills-<dataset>).
+  # envs is a dependency because the exploration metrics run the downstream envs.
+  skills:
+    foreach: ${collect.datasets}
+    do:
+      cmd: python -m stages.skills --dataset ${key} --no-progress
+      deps:
+        - stages/skills.py
+        - pipeline/skills
+        - pipeline/envs
+        - data/trajectories/${key}
+      params:
+        - scale
+        - run.seed
+        - skills
+        - envs
+        - params/${scale}.yaml:
+      outs:
+        - models/skills/${key}/skill_model.pt
+        - models/skills/${key}/skill_space.png
+      metrics:
+        - models/skills/${key}/metrics.json:
+            cache: false
+      plots:
+        - models/skills/${key}/history.csv:
+            cache: false
+            x: epoch
+            y: val_recon_mse

@@ -1,0 +1,237 @@
+"""``SkillModel``: the VAE skill embedding + the conditional real NVP prior + state normalisation,
+saved to and loaded from one self-describing file.
+
+What the downstream RL agent calls (raw observations in, normalisation happens inside)::
+
+    from pipeline.skills import SkillModel
+    model = SkillModel.load("models/skills/block/skill_model.pt")   # eval mode, frozen
+    z = model.prior.inverse(g, obs)        # high-level action g (B, 4) + state (B, obs) -> skill z
+    a = model.decode(obs_t, z)             # closed-loop decoder: state at step t + z -> action
+    z = model.prior.sample(obs)            # a skill from p(z | s)
+    g, log_det = model.prior.forward(z, obs)
+    mu, logvar = model.encode(obs_window, act_window)   # (B, H, obs), (B, H, act)
+
+Model file format (``torch.save`` of a plain dict; read with ``torch.load(path,
+weights_only=True)``, no pickled classes)::
+
+    {
+      "format": "reskill.skill_model",     # identifies the file
+      "format_version": 1,
+      "config": {                          # everything needed to rebuild the networks
+        "obs_dim": int, "act_dim": int, "latent_dim": int, "horizon": int,
+        "encoder_lstm_hidden": int, "encoder_mlp": [int], "decoder_mlp": [int],
+        "activation": "relu" | "leaky_relu", "batch_norm": bool,
+        "flow_layers": int, "flow_hidden": int, "flow_hidden_layers": int,
+        "flow_scale_clamp": float, "normalize_observations": bool,
+      },
+      "normalization": {"mean": [float] * obs_dim, "std": [float] * obs_dim},
+                                            # states are fed as (obs - mean) / std
+                                            # (mean 0 / std 1 when normalisation is off)
+      "state_dict": {name: tensor},        # SkillModel.state_dict() (VAE, flow, the stats)
+      "dataset": {                         # what it was trained on
+        "name": str, "manifest_sha256": str,     # sha256 of the data set's manifest.json file
+        "fingerprint": str, "trajectories": int, "rows": int, ...
+      },
+      "training": {...},                   # params of the run, final metrics, seed, git commit
+    }
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from pipeline.skills.flow import ConditionalRealNVP, standard_normal_log_prob
+from pipeline.skills.vae import SkillVAE
+
+FORMAT = "reskill.skill_model"
+FORMAT_VERSION = 1
+MODEL_FILE = "skill_model.pt"
+
+CONFIG_KEYS = (
+    "obs_dim", "act_dim", "latent_dim", "horizon", "encoder_lstm_hidden", "encoder_mlp",
+    "decoder_mlp", "activation", "batch_norm", "flow_layers", "flow_hidden",
+    "flow_hidden_layers", "flow_scale_clamp", "normalize_observations",
+)
+
+
+def model_config(skills_params, obs_dim: int, act_dim: int) -> dict[str, Any]:
+    """The file's ``config`` block from ``pipeline.config.SkillsParams`` and the data's sizes."""
+    p = skills_params
+    return {
+        "obs_dim": int(obs_dim), "act_dim": int(act_dim), "latent_dim": p.latent_dim,
+        "horizon": p.horizon, "encoder_lstm_hidden": p.encoder_lstm_hidden,
+        "encoder_mlp": list(p.encoder_mlp), "decoder_mlp": list(p.decoder_mlp),
+        "activation": p.activation, "batch_norm": p.batch_norm, "flow_layers": p.flow_layers,
+        "flow_hidden": p.flow_hidden, "flow_hidden_layers": p.flow_hidden_layers,
+        "flow_scale_clamp": float(p.flow_scale_clamp),
+        "normalize_observations": p.normalize_observations,
+    }
+
+
+class ObsNormalizer(nn.Module):
+    def __init__(self, obs_dim: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(obs_dim))
+        self.register_buffer("std", torch.ones(obs_dim))
+
+    def set(self, mean, std) -> None:
+        self.mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.std.copy_(torch.as_tensor(std, dtype=torch.float32))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs - self.mean) / self.std
+
+
+class RawStatePrior:
+    """The skill prior on raw observations: ``model.prior``. Same API as ``ConditionalRealNVP``."""
+
+    def __init__(self, model: "SkillModel"):
+        self._m = model
+
+    def forward(self, z: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(z, raw state) -> (g, log |det dg/dz|)."""
+        return self._m.flow(z, self._m.normalizer(s))
+
+    __call__ = forward
+
+    def inverse(self, g: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """(g, raw state) -> z = f^-1(g, s)."""
+        return self._m.flow.inverse(g, self._m.normalizer(s))
+
+    def sample(self, s: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        return self._m.flow.sample(self._m.normalizer(s), generator=generator)
+
+    def log_prob(self, z: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        return self._m.flow.log_prob(z, self._m.normalizer(s))
+
+
+class SkillModel(nn.Module):
+    def __init__(self, config: dict[str, Any]):
+        super().__init__()
+        missing = [k for k in CONFIG_KEYS if k not in config]
+        if missing:
+            raise ValueError(f"skill model config lacks {', '.join(missing)}")
+        self.config = {k: config[k] for k in CONFIG_KEYS}
+        c = self.config
+        self.horizon, self.latent_dim = c["horizon"], c["latent_dim"]
+        self.obs_dim, self.act_dim = c["obs_dim"], c["act_dim"]
+        self.normalizer = ObsNormalizer(c["obs_dim"])
+        self.vae = SkillVAE(
+            c["obs_dim"], c["act_dim"], c["latent_dim"], c["encoder_lstm_hidden"],
+            tuple(c["encoder_mlp"]), tuple(c["decoder_mlp"]), c["activation"], c["batch_norm"],
+        )
+        self.flow = ConditionalRealNVP(
+            c["latent_dim"], c["obs_dim"], c["flow_layers"], c["flow_hidden"],
+            c["flow_hidden_layers"], c["flow_scale_clamp"],
+        )
+        self.prior = RawStatePrior(self)
+        self.dataset: dict[str, Any] = {}
+        self.training_info: dict[str, Any] = {}
+
+    # --- the API on raw observations -------------------------------------------------------
+
+    def encode(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Windows (B, H, obs), (B, H, act) -> posterior mean and log-variance (B, latent)."""
+        return self.vae.encode(self.normalizer(obs), act)
+
+    def decode(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Closed-loop decoder: state(s) (..., obs) and skill(s) (..., latent) -> action(s)."""
+        return self.vae.decode(self.normalizer(obs), z)
+
+    def reconstruct(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+        """Encode windows to their posterior mean and decode them again (B, H, act)."""
+        mu, _ = self.encode(obs, act)
+        return self.vae.decode_window(self.normalizer(obs), mu)
+
+    def losses(self, obs: torch.Tensor, act: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
+        """The joint training objective on a batch of raw windows.
+
+        ``loss = recon_mse + beta * kl + prior_nll``; the prior sees the sampled z detached, so
+        its loss moves only the flow (the paper's stopped gradient into z).
+        """
+        s = self.normalizer(obs)
+        mu, logvar = self.vae.encode(s, act)
+        z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
+        recon = self.vae.decode_window(s, z)
+        recon_mse = (recon - act).pow(2).mean()
+        kl = (0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)).mean()
+        prior_nll = -self.flow.log_prob(z.detach(), s[:, 0]).mean()
+        loss = recon_mse + beta * kl + prior_nll
+        return {"loss": loss, "recon_mse": recon_mse, "kl": kl, "prior_nll": prior_nll}
+
+    @torch.no_grad()
+    def evaluate(self, obs: torch.Tensor, act: torch.Tensor, batch_size: int = 1024) -> dict:
+        """Validation metrics (eval mode; z = posterior mean), averaged over windows:
+        ``recon_mse``, ``prior_nll`` (-log p(mu | s_0) under the flow) and ``normal_nll``
+        (-log N(mu; 0, I), the same skills under the VAE's fixed prior), ``kl``."""
+        was_training = self.training
+        self.eval()
+        sums = {"recon_mse": 0.0, "prior_nll": 0.0, "normal_nll": 0.0, "kl": 0.0}
+        n = obs.shape[0]
+        for i in range(0, n, batch_size):
+            o, a = obs[i:i + batch_size], act[i:i + batch_size]
+            s = self.normalizer(o)
+            mu, logvar = self.vae.encode(s, a)
+            recon = self.vae.decode_window(s, mu)
+            sums["recon_mse"] += (recon - a).pow(2).mean(dim=(1, 2)).sum().item()
+            sums["prior_nll"] += -self.flow.log_prob(mu, s[:, 0]).sum().item()
+            sums["normal_nll"] += -standard_normal_log_prob(mu).sum().item()
+            sums["kl"] += (0.5 * (mu.pow(2) + logvar.exp() - 1 - logvar).sum(-1)).sum().item()
+        self.train(was_training)
+        return {k: v / n for k, v in sums.items()}
+
+    # --- the file ----------------------------------------------------------------------------
+
+    def to_file_dict(self) -> dict[str, Any]:
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "config": dict(self.config),
+            "normalization": {
+                "mean": [float(x) for x in self.normalizer.mean],
+                "std": [float(x) for x in self.normalizer.std],
+            },
+            "state_dict": {k: v.detach().cpu().clone() for k, v in self.state_dict().items()},
+            "dataset": dict(self.dataset),
+            "training": dict(self.training_info),
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """Write the self-describing model file (atomically: temp name, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        torch.save(self.to_file_dict(), tmp)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def from_file_dict(cls, blob: dict[str, Any]) -> "SkillModel":
+        if blob.get("format") != FORMAT:
+            raise ValueError(f"not a skill model file (format = {blob.get('format')!r})")
+        if blob.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"skill model format version {blob.get('format_version')} "
+                             f"is not supported (this code reads {FORMAT_VERSION})")
+        model = cls(blob["config"])
+        model.load_state_dict(blob["state_dict"])
+        model.dataset = dict(blob.get("dataset", {}))
+        model.training_info = dict(blob.get("training", {}))
+        return model
+
+    @classmethod
+    def load(cls, path: str | Path, map_location: str | torch.device = "cpu",
+             frozen: bool = True) -> "SkillModel":
+        """Load a model file (``torch.load(weights_only=True)``); eval mode, frozen by default."""
+        path = Path(path)
+        if path.is_dir():
+            path = path / MODEL_FILE
+        blob = torch.load(path, map_location=map_location, weights_only=True)
+        model = cls.from_file_dict(blob)
+        model.eval()
+        if frozen:
+            model.requires_grad_(False)
+        return model

@@ -1,0 +1,157 @@
+"""Joint training of the VAE skill embedding and the skill prior (CleanRL-style: top to bottom).
+
+    loss = MSE(decoded actions, actions) + beta * KL(q(z | s, a) || N(0, I))     # the VAE
+         + NLL of the sampled z under the flow, conditioned on s_0, z detached   # the prior
+
+Two Adam optimisers (VAE: ``lr``; prior: ``prior_lr`` with optional per-epoch exponential decay)
+step on one backward pass: the prior's loss reaches only the flow (z is detached) and the VAE's
+loss only the VAE. Everything random is seeded from ``seeds`` (``stage_seeds``): torch's
+initialisation and reparameterisation noise, the split, the fixed validation windows and the
+order of training windows.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from pipeline.skills import windows as W
+from pipeline.skills.model import SkillModel, model_config
+
+STAGE_KEY = zlib.crc32(b"skills")
+
+
+def stage_seeds(root_seed: int, dataset: str) -> dict[str, int]:
+    """Independent seeds of the skills stage of ``dataset``, derived from ``run.seed``."""
+    seq = np.random.SeedSequence(entropy=root_seed,
+                                 spawn_key=(STAGE_KEY, zlib.crc32(dataset.encode())))
+    names = ("torch", "split", "validation", "order", "exploration", "figure")
+    return {n: int(c.generate_state(1, np.uint32)[0]) for n, c in zip(names, seq.spawn(len(names)))}
+
+
+@dataclass
+class TrainResult:
+    model: SkillModel
+    history: list[dict[str, float]]
+    summary: dict[str, float]
+    train: W.Trajectories
+    val: W.Trajectories
+    val_starts: np.ndarray = field(repr=False)
+
+
+def train_skill_model(
+    trajs: W.Trajectories,
+    p,  # pipeline.config.SkillsParams
+    seeds: dict[str, int],
+    on_epoch: Callable[[dict[str, float]], None] | None = None,
+    progress: bool = False,
+) -> TrainResult:
+    torch.manual_seed(seeds["torch"])
+    H = p.horizon
+
+    # --- data: split by trajectory, normalisation, fixed validation windows ---
+    train_t, val_t = W.split_by_trajectory(trajs, H, p.val_fraction,
+                                           np.random.default_rng(seeds["split"]))
+    val_starts = W.validation_starts(val_t, H, p.val_windows,
+                                     np.random.default_rng(seeds["validation"]))
+    val_obs, val_act = (torch.from_numpy(x) for x in W.gather(val_t, val_starts, H))
+    order_rng = np.random.default_rng(seeds["order"])
+
+    # --- model and optimisers ---
+    model = SkillModel(model_config(p, trajs.obs_dim, trajs.act_dim))
+    if p.normalize_observations:
+        model.normalizer.set(*W.normalization_stats(train_t))
+    vae_opt = torch.optim.Adam(model.vae.parameters(), lr=p.lr)
+    prior_opt = torch.optim.Adam(model.flow.parameters(), lr=p.prior_lr)
+    prior_sched = torch.optim.lr_scheduler.ExponentialLR(prior_opt, gamma=p.prior_lr_decay)
+
+    # the baseline a reconstruction has to beat: the training set's mean action at every step
+    mean_action = torch.from_numpy(trajs.act[W.rows(train_t)].mean(0))
+    mean_action_mse = (val_act - mean_action).pow(2).mean().item()
+
+    history: list[dict[str, float]] = []
+    windows_seen, train_seconds = 0, 0.0
+    epochs = range(1, p.epochs + 1)
+    if progress:
+        from tqdm import tqdm
+
+        epochs = tqdm(epochs, desc="skills", unit="epoch")
+    for epoch in epochs:
+        model.train()
+        starts = W.sample_starts(train_t, H, p.windows_per_trajectory, order_rng)
+        sums = {"loss": 0.0, "recon_mse": 0.0, "kl": 0.0, "prior_nll": 0.0}
+        n_epoch = 0
+        t0 = time.perf_counter()
+        for i in range(0, len(starts), p.batch_size):
+            batch = starts[i:i + p.batch_size]
+            if len(batch) < 2:  # batch norm needs two samples
+                continue
+            obs, act = (torch.from_numpy(x) for x in W.gather(train_t, batch, H))
+            losses = model.losses(obs, act, p.beta)
+            vae_opt.zero_grad(set_to_none=True)
+            prior_opt.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            vae_opt.step()
+            prior_opt.step()
+            for k in sums:
+                sums[k] += losses[k].item() * len(batch)
+            n_epoch += len(batch)
+        seconds = time.perf_counter() - t0
+        train_seconds += seconds
+        windows_seen += n_epoch
+        prior_lr = prior_opt.param_groups[0]["lr"]
+        prior_sched.step()
+
+        val = model.evaluate(val_obs, val_act)
+        row = {"epoch": epoch}
+        row.update({f"train_{k}": v / max(n_epoch, 1) for k, v in sums.items()})
+        row.update({f"val_{k}": v for k, v in val.items()})
+        row.update({"windows_per_s": n_epoch / max(seconds, 1e-9), "prior_lr": prior_lr})
+        history.append(row)
+        if on_epoch is not None:
+            on_epoch(row)
+        if progress:
+            epochs.set_postfix(recon=f"{row['val_recon_mse']:.4f}",
+                               nll=f"{row['val_prior_nll']:.2f}")
+
+    model.eval()
+    last = history[-1]
+    summary = {
+        "val_recon_mse": last["val_recon_mse"],
+        "val_mean_action_mse": mean_action_mse,
+        "val_prior_nll": last["val_prior_nll"],
+        "val_normal_nll": last["val_normal_nll"],
+        "val_kl": last["val_kl"],
+        "train_windows": windows_seen,
+        "train_seconds": train_seconds,
+        "train_windows_per_s": windows_seen / max(train_seconds, 1e-9),
+        "train_trajectories": len(train_t),
+        "val_trajectories": len(val_t),
+        "val_windows": len(val_starts),
+    }
+    return TrainResult(model, history, summary, train_t, val_t, val_starts)
+
+
+def describe_dataset(directory, name: str) -> dict[str, Any]:
+    """The ``dataset`` block of the model file: name, manifest checksum and totals."""
+    from pathlib import Path
+
+    from pipeline.data.shards import MANIFEST, read_manifest, sha256_file
+
+    manifest = read_manifest(directory)
+    info = {
+        "name": name,
+        "path": str(directory),
+        "manifest_sha256": sha256_file(Path(directory) / MANIFEST),
+        "fingerprint": str(manifest.get("fingerprint", "")),
+    }
+    totals = manifest.get("totals") or {}
+    for k, v in totals.items():
+        if isinstance(v, (int, float, str, bool)):
+            info[f"totals_{k}"] = v
+    return info

@@ -1,0 +1,237 @@
+"""pipeline.skills: windows, the flow's invertibility and log-determinant, joint training beats
+the baselines, the model file round-trips, the exploration measure, the stage end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.config import Params, SkillsParams
+from pipeline.skills import SkillModel, synthetic
+from pipeline.skills import windows as W
+from pipeline.skills.exploration import InteractionCounter, object_moved
+from pipeline.skills.flow import ConditionalRealNVP
+from pipeline.skills.train import stage_seeds, train_skill_model
+
+torch.set_num_threads(1)
+
+TINY = dict(epochs=6, windows_per_trajectory=8, lr=1e-3, prior_lr=1e-3, flow_hidden=64,
+            batch_size=64, val_windows=1000)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return synthetic.write_dataset(tmp_path_factory.mktemp("data") / "syn", episodes=240, seed=3)
+
+
+@pytest.fixture(scope="module")
+def trained(dataset):
+    trajs = W.load_trajectories(dataset)
+    return train_skill_model(trajs, SkillsParams(**TINY), stage_seeds(0, "syn"))
+
+
+# --- windows ---------------------------------------------------------------------------------
+
+
+def test_windows_split_by_trajectory_and_stay_inside_one(dataset):
+    trajs = W.load_trajectories(dataset)
+    assert len(trajs) == 240 and trajs.obs_dim == synthetic.OBS_DIM
+    train, val = W.split_by_trajectory(trajs, 10, 0.2, np.random.default_rng(0))
+    assert set(train.episodes).isdisjoint(val.episodes)
+    assert len(train) + len(val) == 240 and len(val) == 48
+    starts = W.sample_starts(train, 10, 3, np.random.default_rng(1))
+    assert len(starts) == 3 * len(train)
+    # every window lies inside one training trajectory
+    owner = np.searchsorted(trajs.starts, starts, side="right") - 1
+    assert np.all(starts + 10 <= trajs.starts[owner] + trajs.lengths[owner])
+    assert set(trajs.episodes[owner]) <= set(train.episodes)
+    obs, act = W.gather(train, starts, 10)
+    assert obs.shape == (len(starts), 10, synthetic.OBS_DIM) and act.shape[-1] == 4
+    assert np.array_equal(obs[:, 1], trajs.obs[starts + 1])
+    # seeded
+    again = W.sample_starts(train, 10, 3, np.random.default_rng(1))
+    assert np.array_equal(starts, again)
+    all_val = W.all_starts(val, 10)
+    assert len(all_val) == int((val.lengths - 9).sum())
+    expected = np.concatenate([np.arange(s, s + n) for s, n in zip(val.starts, val.lengths)])
+    assert np.array_equal(W.rows(val), expected)
+
+
+# --- flow ------------------------------------------------------------------------------------
+
+
+def _random_flow(cond_dim=6, dim=4):
+    torch.manual_seed(0)
+    flow = ConditionalRealNVP(dim, cond_dim, n_layers=4, hidden=32, hidden_layers=2).double()
+    with torch.no_grad():  # the last layers start at zero (identity): make it a real map
+        for p in flow.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    return flow
+
+
+def test_flow_is_invertible():
+    flow = _random_flow()
+    z, s = torch.randn(256, 4, dtype=torch.float64), torch.randn(256, 6, dtype=torch.float64)
+    g, _ = flow(z, s)
+    assert not torch.allclose(g, z)
+    assert torch.allclose(flow.inverse(g, s), z, atol=1e-5, rtol=0)
+    g2 = torch.randn(256, 4, dtype=torch.float64)
+    assert torch.allclose(flow(flow.inverse(g2, s), s)[0], g2, atol=1e-5, rtol=0)
+
+
+def test_flow_log_det_matches_autograd_jacobian():
+    flow = _random_flow()
+    for _ in range(5):
+        z, s = torch.randn(4, dtype=torch.float64), torch.randn(6, dtype=torch.float64)
+        jac = torch.autograd.functional.jacobian(lambda x: flow(x[None], s[None])[0][0], z)
+        _, log_det = flow(z[None], s[None])
+        assert torch.allclose(log_det[0], torch.linalg.slogdet(jac).logabsdet, atol=1e-8)
+
+
+def test_flow_sample_shapes():
+    flow = _random_flow().float()
+    s = torch.randn(7, 6)
+    assert flow.sample(s).shape == (7, 4)
+    assert flow.log_prob(torch.randn(7, 4), s).shape == (7,)
+
+
+# --- training --------------------------------------------------------------------------------
+
+
+def test_prior_nll_beats_standard_normal_on_embedded_skills(trained):
+    s = trained.summary
+    assert s["val_prior_nll"] < s["val_normal_nll"], s
+
+
+def test_reconstruction_beats_mean_action(trained):
+    s = trained.summary
+    assert s["val_recon_mse"] < 0.5 * s["val_mean_action_mse"], s
+
+
+def test_training_is_seeded(dataset):
+    trajs = W.load_trajectories(dataset)
+    p = SkillsParams(**{**TINY, "epochs": 1, "windows_per_trajectory": 1})
+    a = train_skill_model(trajs, p, stage_seeds(0, "syn")).history
+    b = train_skill_model(trajs, p, stage_seeds(0, "syn")).history
+    assert a[0]["val_recon_mse"] == b[0]["val_recon_mse"]
+    assert a[0]["train_loss"] == b[0]["train_loss"]
+
+
+def test_model_file_round_trips(trained, tmp_path):
+    model = trained.model
+    model.dataset = {"name": "syn", "manifest_sha256": "ab" * 32}
+    path = model.save(tmp_path / "skill_model.pt")
+    blob = torch.load(path, weights_only=True)  # plain data only
+    assert blob["format"] == "reskill.skill_model" and blob["config"]["horizon"] == 10
+    assert blob["dataset"]["manifest_sha256"] == "ab" * 32
+    assert len(blob["normalization"]["mean"]) == synthetic.OBS_DIM
+    loaded = SkillModel.load(tmp_path)  # a folder finds skill_model.pt
+    assert not loaded.training and not any(p.requires_grad for p in loaded.parameters())
+    obs, act = W.gather(trained.val, trained.val_starts[:32], 10)
+    obs, act = torch.from_numpy(obs), torch.from_numpy(act)
+    g = torch.randn(32, 4)
+    with torch.no_grad():
+        for fn in (lambda m: m.encode(obs, act)[0], lambda m: m.decode(obs[:, 0], g),
+                   lambda m: m.prior.inverse(g, obs[:, 0]),
+                   lambda m: m.prior.forward(g, obs[:, 0])[1]):
+            assert torch.equal(fn(model), fn(loaded))
+    # the prior's inverse is what an RL high level calls: raw observations, a bijection
+    z = loaded.prior.inverse(g, obs[:, 0])
+    assert torch.allclose(loaded.prior.forward(z, obs[:, 0])[0], g, atol=1e-4)
+    assert loaded.decode(obs[0, 0], z[0]).shape == (4,)  # unbatched single step
+
+
+# --- exploration -----------------------------------------------------------------------------
+
+
+def test_object_moved_threshold():
+    sl = [slice(3, 6)]
+    a = np.zeros((3, 28))
+    b = a.copy()
+    b[1, 3] = 0.0005  # 0.5 mm: below the 1 mm threshold
+    b[2, 4] = 0.002
+    assert object_moved(a, b, sl, 1e-3).tolist() == [False, False, True]
+    counter = InteractionCounter(sl, 1e-3)
+    for i in range(3):
+        counter.update(a[i], b[i], "env")
+    assert counter.share == pytest.approx(1 / 3)
+
+
+@pytest.fixture(scope="module")
+def block_envs():
+    envs = pytest.importorskip("pipeline.envs")
+    try:
+        envs.make_env("ReSkill/SlipperyPush-v0").close()
+    except Exception as err:  # the env part is not there yet
+        pytest.skip(f"block envs unavailable: {err}")
+    return envs
+
+
+def test_exploration_measure_runs_on_block_envs(trained, block_envs):
+    from pipeline.skills.exploration import measure_interaction
+
+    ids = ["ReSkill/SlipperyPush-v0", "ReSkill/TableCleanup-v0"]
+    for strategy in ("prior", "skill_space", "gaussian"):
+        r = measure_interaction(trained.model, ids, strategy, 60, seed=1)
+        assert r["steps"] == 60 and 0 <= r["share"] <= 1 and set(r["per_env"]) == set(ids)
+
+
+# --- the stage -------------------------------------------------------------------------------
+
+
+def test_stage_help():
+    out = subprocess.run([sys.executable, "-m", "stages.skills", "--help"], capture_output=True,
+                         text=True, check=True).stdout
+    assert "--dataset" in out
+
+
+def test_stage_end_to_end_with_mlflow(dataset, tmp_path, monkeypatch, block_envs):
+    import mlflow
+
+    from pipeline.skills.stage import run_skills_stage
+
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", f"sqlite:///{tmp_path}/mlflow.db")
+    monkeypatch.chdir(tmp_path)  # a tracking URI of our own keeps artifacts in ./mlruns
+    skills = {**TINY, "epochs": 2,
+              "exploration": {"steps": 40, "envs": {"block": ["ReSkill/SlipperyPush-v0"]}},
+              "figure": {"method": "pca", "points": 100, "states": 2}}
+    params = Params.model_validate({"skills": skills})
+    out = tmp_path / "models"
+    metrics = run_skills_stage(params, "block", dataset, out, tmp_path / "m.json",
+                               tmp_path / "h.csv", track=True, progress=False)
+    for key in ("val_recon_mse", "val_prior_nll", "interaction_prior", "interaction_skill_space"):
+        assert key in json.loads((tmp_path / "m.json").read_text())
+    assert (out / "skill_model.pt").exists() and (out / "skill_space.png").stat().st_size > 1000
+    assert len((tmp_path / "h.csv").read_text().splitlines()) == 3  # header + 2 epochs
+    run = mlflow.get_run(metrics["mlflow_run_id"])
+    assert run.data.params["skills.beta"] == str(params.skills.beta)
+    assert run.data.tags["dataset_checksum"] == SkillModel.load(out).dataset["manifest_sha256"]
+    assert "git_commit" in run.data.tags
+    history = mlflow.tracking.MlflowClient().get_metric_history(run.info.run_id, "val_recon_mse")
+    assert [m.step for m in history] == [1, 2]
+    artifacts = {a.path for a in mlflow.tracking.MlflowClient().list_artifacts(run.info.run_id)}
+    assert {"skill_model.pt", "skill_space.png"} <= artifacts
+
+
+def test_constant_features_are_centred_not_scaled(dataset):
+    trajs = W.load_trajectories(dataset)
+    obs = trajs.obs.copy()
+    obs[:, 27] = 0.42  # e.g. the goal height: constant at collection time
+    trajs = W.Trajectories(obs, trajs.act, trajs.starts, trajs.lengths, trajs.episodes)
+    mean, std = W.normalization_stats(trajs)
+    assert mean[27] == pytest.approx(0.42) and std[27] == 1.0
+    assert np.all(std[:3] > W.STD_FLOOR) and np.all(std[:3] < 1.0)
+
+
+def test_stage_refuses_a_missing_data_set(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "stages.skills", "--dataset", "block", "--data",
+         str(tmp_path / "nothing"), "--out", str(tmp_path / "out"), "--no-mlflow"],
+        capture_output=True, text=True)
+    assert result.returncode == 2 and "manifest.json" in result.stderr
+    assert not (tmp_path / "out").exists()
