@@ -37,7 +37,7 @@ stages:
   skills:
     foreach: ${collect.datasets}
     do:
-      cmd: python -m stages.skills --dataset ${key} --no-progress
+      cmd: python -m stages.skills --dataset ${key}
       deps:
         - stages/skills.py
         - pipeline/skills
