@@ -1,0 +1,17 @@
+"""ReSkill pipeline: the library behind the DVC stages (see README.md and DESIGN.md)."""
+
+import os as _os
+import tempfile as _tempfile
+
+# Third-party caches go to the system temp dir instead of the user's home, and no library phones
+# home (a closed network: only package registries are reachable). Set before any of them is
+# imported; a value the user set wins.
+_CACHE = _os.path.join(_tempfile.gettempdir(), "reskill-cache")
+for _key, _value in {
+    "MPLCONFIGDIR": _os.path.join(_CACHE, "matplotlib"),
+    "MESA_SHADER_CACHE_DIR": _os.path.join(_CACHE, "mesa"),
+    "MLFLOW_DISABLE_TELEMETRY": "true",
+    "RAY_USAGE_STATS_ENABLED": "0",
+    "DVC_NO_ANALYTICS": "1",
+}.items():
+    _os.environ.setdefault(_key, _value)
