@@ -394,9 +394,11 @@ class RLParams(Section):
     seeds: list[NonNegativeInt] = Field(default=[0, 1], min_length=1)
     env_steps: PositiveInt = 30_000
     """Task env steps per trial (the reference: ~24M)."""
-    train_batch_size: PositiveInt = 2_000
-    """RLlib env steps (task steps + high-level decisions) sampled per PPO iteration."""
+    task_steps_per_iteration: PositiveInt = 2_000
+    """Task env steps sampled per PPO iteration, whatever the method (RLlib counts a high-level
+    decision as an env step too; ``pipeline.rl.algorithm`` converts)."""
     minibatch_size: PositiveInt = 250
+    """Per module; capped at the module's samples per iteration."""
     num_epochs: PositiveInt = 10
     num_env_runners: NonNegativeInt = 0
     """0 = sample in the trial's own process (fastest on 2 cores, STACK.md)."""

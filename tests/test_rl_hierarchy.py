@@ -110,3 +110,39 @@ def test_method_registry_rejects_unknown_names():
     assert set(METHODS) == {"reskill", "reskill_no_prior", "reskill_no_residual"}
     with pytest.raises(ValueError, match="reskill_no_prior"):
         get_method("reskil")
+
+
+def test_batch_holds_the_same_task_steps_for_every_method():
+    from pipeline.rl.algorithm import rllib_batch_size
+
+    assert rllib_batch_size(2000, 10, uses_residual=True) == 2200  # + one decision per skill
+    assert rllib_batch_size(2000, 10, uses_residual=False) == 200  # one step = one whole skill
+    assert rllib_batch_size(55, 10, uses_residual=True) == 61
+
+
+@pytest.mark.parametrize("method", ["reskill", "reskill_no_residual"])
+def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, method):
+    """Real RLlib PPO on the real task: both levels learn, the gate reaches the env."""
+    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.rl.callbacks import TASK_STEPS
+    from pipeline.runtime import init_ray, shutdown_ray
+
+    init_ray(1)
+    params = load_params()
+    rl = params.rl.model_copy(update={"task_steps_per_iteration": 300, "minibatch_size": 100,
+                                      "num_epochs": 1})
+    params = params.model_copy(update={"rl": rl})
+    algo = build_ppo_config(params, "slippery_push", method, 0, skills_blob).build_algo()
+    try:
+        result = algo.train()
+        task_steps = result["env_runners"][TASK_STEPS]
+        assert 300 <= task_steps < 300 + algo.config.env_config["skills"]["config"]["horizon"]
+        expected_w = residual_weight(task_steps, rl.gate.centre, rl.gate.growth)
+        assert result["residual_weight"] == pytest.approx(expected_w)
+        trained = set(result["learners"]) - {"__all_modules__"}
+        assert trained == ({HIGH, RESIDUAL} if method == "reskill" else {HIGH})
+        env = algo.env_runner.env.unwrapped.envs[0].unwrapped
+        assert env.w == pytest.approx(expected_w)
+    finally:
+        algo.stop()
+        shutdown_ray()

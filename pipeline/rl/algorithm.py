@@ -6,9 +6,11 @@
 
 from __future__ import annotations
 
+import math
+import tempfile
 from typing import Any
 
-from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.algorithms.ppo import PPO, PPOConfig
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
@@ -17,6 +19,20 @@ from pipeline.rl.gate import residual_weight
 from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
 from pipeline.rl.methods import get_method
 from pipeline.rl.modules import GaussianPolicyModule
+
+
+class ReSkillPPO(PPO):
+    """RLlib's PPO, with its log dir in the system temp dir when no Tune storage is given.
+
+    An Algorithm built outside Tune's own trainable wrapper (as in our Tune function trials and
+    in tests) otherwise creates a dir under a hard-coded ``~/ray_results``
+    (``ray.train.constants.DEFAULT_STORAGE_PATH``); we write nothing outside the repo and temp.
+    """
+
+    def _setup_logdir(self):
+        if self._storage:
+            return super()._setup_logdir()
+        self._logdir = tempfile.mkdtemp(prefix="reskill-rllib-")
 
 
 def _module_spec(level) -> RLModuleSpec:
@@ -57,14 +73,26 @@ def env_config(params, task: str, method: str, seed: int, skills_blob: dict) -> 
     }
 
 
+def rllib_batch_size(task_steps: int, horizon: int, uses_residual: bool) -> int:
+    """RLlib env steps that hold ``task_steps`` task steps.
+
+    With a residual, every task step is a multi-agent step and each skill adds one high-level
+    decision step; without one, a multi-agent step is a whole skill of ``horizon`` task steps.
+    """
+    decisions = math.ceil(task_steps / horizon)
+    return task_steps + decisions if uses_residual else decisions
+
+
 def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dict) -> PPOConfig:
     """The PPO configuration of one trial (task x method x seed)."""
     rl = params.rl
     uses_residual = get_method(method).uses_residual
+    horizon = int(skills_blob["config"]["horizon"])
+    batch = rllib_batch_size(rl.task_steps_per_iteration, horizon, uses_residual)
     agents = [HIGH, RESIDUAL] if uses_residual else [HIGH]
     levels = {HIGH: rl.high, RESIDUAL: rl.residual}
     config = (
-        PPOConfig()
+        PPOConfig(algo_class=ReSkillPPO)
         # Raw Gaussian actions reach the env, which clips them: RLlib's action normalisation
         # would squash g into [-1, 1] and rescale it, distorting the prior's N(0, I) base space.
         .environment(
@@ -81,8 +109,8 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
             )
         )
         .training(
-            train_batch_size_per_learner=rl.train_batch_size,
-            minibatch_size=rl.minibatch_size,
+            train_batch_size_per_learner=batch,
+            minibatch_size=min(rl.minibatch_size, batch),
             num_epochs=rl.num_epochs,
             **_loss_settings(rl.high),
         )

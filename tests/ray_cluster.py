@@ -1,0 +1,289 @@
+"""A real multi-node Ray cluster on this machine, for tests; stopped by the pids it started.
+
+``LocalRayCluster(num_nodes=2).start()`` runs ``ray start --head ... --block`` and then
+``ray start --address=127.0.0.1:P ... --block`` for each further node, each in its own process
+group (``start_new_session=True``), each with its own explicit, free ports and its own short temp
+dir (Unix socket paths are limited to ~107 characters), all with one generated
+``RAY_AUTH_TOKEN`` (token auth stays on). ``stop()`` SIGTERMs each node's process group, then
+SIGKILLs whatever is left, and returns the pids it started that are still alive (none, unless
+something is badly wrong). ``ray stop`` is never used: it would stop every Ray process on the
+machine, other people's too.
+
+Everything listens on 127.0.0.1 (Ray reports the machine's interface address as the node
+address anyway; the traffic stays on this machine).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import psutil
+
+RAY = Path(sys.executable).parent / "ray"
+WORKER_PORTS = 20
+"""Ports in each node's worker port range (each worker process binds one)."""
+
+
+def _can_bind(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port(taken: set[int]) -> int:
+    """A port the kernel says is free now (bind to 0), not in ``taken``; added to ``taken``."""
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in taken:
+            taken.add(port)
+            return port
+
+
+def free_range(n: int, taken: set[int]) -> tuple[int, int]:
+    """``n`` consecutive ports, all bindable now and none in ``taken``: (first, last)."""
+    for _ in range(200):
+        first = random.randrange(20000, 30000 - n)
+        ports = range(first, first + n)
+        if not taken.intersection(ports) and all(_can_bind(p) for p in ports):
+            taken.update(ports)
+            return first, first + n - 1
+    raise RuntimeError(f"no {n} consecutive free ports found in 20000-30000")
+
+
+@dataclass
+class Node:
+    name: str
+    proc: subprocess.Popen
+    temp_dir: Path
+    log: Path
+    ports: dict[str, int]
+    seen: dict[int, psutil.Process] = field(default_factory=dict)
+    """Every process of this node seen so far (pid -> handle, so pid reuse is detected)."""
+
+    def track(self) -> None:
+        """Remember the node's current processes: its process group and the Popen's descendants."""
+        pgid = self.proc.pid
+        candidates: list[psutil.Process] = []
+        try:
+            root = psutil.Process(self.proc.pid)
+            candidates = [root, *root.children(recursive=True)]
+        except psutil.NoSuchProcess:
+            pass
+        for p in psutil.process_iter():
+            try:
+                if os.getpgid(p.pid) == pgid:
+                    candidates.append(p)
+            except (ProcessLookupError, psutil.Error, OSError):
+                continue
+        for p in candidates:
+            try:
+                p.create_time()  # fixes the identity used by is_running()
+            except psutil.Error:
+                continue
+            self.seen.setdefault(p.pid, p)
+
+    def alive(self) -> list[psutil.Process]:
+        out = []
+        for p in self.seen.values():
+            try:
+                if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                    out.append(p)
+            except psutil.Error:
+                continue
+        return out
+
+
+class LocalRayCluster:
+    """``num_nodes`` Ray nodes of ``cpus_per_node`` CPUs each, on 127.0.0.1."""
+
+    def __init__(self, num_nodes: int = 2, cpus_per_node: int = 1):
+        self.num_nodes = num_nodes
+        self.cpus_per_node = cpus_per_node
+        self.token = secrets.token_hex(32)
+        self.root = Path(tempfile.mkdtemp(prefix="rt", dir="/tmp"))
+        self.nodes: list[Node] = []
+        self.taken: set[int] = set()
+        self.gcs_port: int | None = None
+
+    @property
+    def address(self) -> str:
+        return f"127.0.0.1:{self.gcs_port}"
+
+    def env(self, join: bool = True) -> dict[str, str]:
+        """An environment for a driver that uses this cluster (``join``: via ``RAY_ADDRESS``).
+
+        A driver joining a cluster turns token auth on by itself once it has a token; only the
+        token is given, as a user would."""
+        env = {k: v for k, v in os.environ.items()
+               if k not in ("RAY_ADDRESS", "RAY_AUTH_TOKEN_PATH", "RAY_AUTH_MODE")}
+        env["RAY_AUTH_TOKEN"] = self.token
+        env["RAY_USAGE_STATS_ENABLED"] = "0"
+        if join:
+            env["RAY_ADDRESS"] = self.address
+        return env
+
+    def node_env(self) -> dict[str, str]:
+        # ``ray start --head`` turns token auth on when it has a token, but ``ray start
+        # --address`` (a joining node) does not: without RAY_AUTH_MODE=token it sends no token
+        # and the head refuses it ("RAY_AUTH_MODE is currently 'disabled'").
+        return {**self.env(join=False), "RAY_AUTH_MODE": "token"}
+
+    # -- start ----------------------------------------------------------------------------------
+
+    def _ports(self) -> dict[str, int]:
+        lo, hi = free_range(WORKER_PORTS, self.taken)
+        ports = {name: free_port(self.taken) for name in (
+            "node-manager-port", "object-manager-port", "dashboard-agent-listen-port",
+            "dashboard-agent-grpc-port", "metrics-export-port", "runtime-env-agent-port")}
+        return {**ports, "min-worker-port": lo, "max-worker-port": hi}
+
+    def _start_node(self, head: bool) -> Node:
+        name = "head" if head else f"worker{len(self.nodes)}"
+        temp_dir = self.root / (name[0] + str(len(self.nodes)))
+        temp_dir.mkdir()
+        ports = self._ports()
+        cmd = [str(RAY), "start", "--block", "--node-ip-address=127.0.0.1",
+               f"--num-cpus={self.cpus_per_node}", f"--temp-dir={temp_dir}",
+               "--disable-usage-stats"]
+        if head:
+            self.gcs_port = free_port(self.taken)
+            cmd += ["--head", f"--port={self.gcs_port}", "--include-dashboard=false"]
+        else:
+            cmd += [f"--address={self.address}"]
+        cmd += [f"--{k}={v}" for k, v in ports.items()]
+        log = self.root / f"{name}.log"
+        with open(log, "wb") as out:
+            proc = subprocess.Popen(cmd, env=self.node_env(), stdout=out,
+                                    stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    start_new_session=True)
+        node = Node(name, proc, temp_dir, log, ports)
+        self.nodes.append(node)
+        return node
+
+    def start(self, timeout: float = 60.0) -> "LocalRayCluster":
+        """Start the nodes; return once a driver sees ``num_nodes`` alive nodes."""
+        self._start_node(head=True)
+        self._wait_for_head(timeout)
+        for _ in range(self.num_nodes - 1):
+            self._start_node(head=False)
+        self.wait_for_nodes(self.num_nodes, timeout)
+        return self
+
+    def _wait_for_head(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        head = self.nodes[0]
+        while time.monotonic() < deadline:
+            head.track()
+            if head.proc.poll() is not None:
+                raise RuntimeError(f"ray start --head exited ({head.proc.returncode}):\n"
+                                   f"{self.logs()}")
+            if _can_connect(self.gcs_port):
+                return
+            time.sleep(0.2)
+        raise TimeoutError(f"the head's GCS port {self.gcs_port} did not open in {timeout} s:\n"
+                           f"{self.logs()}")
+
+    def alive_nodes(self) -> list[dict]:
+        """The cluster's alive nodes as a fresh driver sees them: [{node_id, ip, cpus}]."""
+        code = ("import json, ray; ray.init(logging_level='ERROR'); "
+                "print('NODES', json.dumps([{'node_id': n['NodeID'], 'ip': n['NodeManagerAddress'],"
+                " 'cpus': n['Resources'].get('CPU', 0)} for n in ray.nodes() if n['Alive']]))")
+        proc = subprocess.run([sys.executable, "-c", code], env=self.env(), capture_output=True,
+                              text=True, timeout=60)
+        for line in proc.stdout.splitlines():
+            if line.startswith("NODES "):
+                return json.loads(line[len("NODES "):])
+        raise RuntimeError(f"driver failed (exit {proc.returncode}): {proc.stderr[-2000:]}")
+
+    def wait_for_nodes(self, n: int, timeout: float) -> list[dict]:
+        deadline = time.monotonic() + timeout
+        nodes: list[dict] = []
+        error = None
+        while time.monotonic() < deadline:
+            for node in self.nodes:
+                node.track()
+                if node.proc.poll() is not None:
+                    raise RuntimeError(f"ray start ({node.name}) exited "
+                                       f"({node.proc.returncode}):\n{self.logs()}")
+            try:
+                nodes = self.alive_nodes()
+                error = None
+            except (RuntimeError, subprocess.TimeoutExpired) as err:
+                error = err
+            if len(nodes) >= n:
+                return nodes
+            time.sleep(0.5)
+        raise TimeoutError(f"the driver saw {len(nodes)} alive Ray nodes, not {n}, after "
+                           f"{timeout} s (last error: {error}):\n{self.logs()}")
+
+    def logs(self, tail: int = 3000) -> str:
+        parts = []
+        for node in self.nodes:
+            try:
+                parts.append(f"--- {node.name}: {node.log.read_text()[-tail:]}")
+            except OSError:
+                pass
+        return "\n".join(parts)
+
+    # -- stop -----------------------------------------------------------------------------------
+
+    def stop(self, timeout: float = 20.0) -> list[psutil.Process]:
+        """Stop every node (workers first, then the head); return the processes left alive."""
+        for node in self.nodes:
+            node.track()
+        for node in reversed(self.nodes):
+            _signal_group(node.proc.pid, signal.SIGTERM)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and any(n.alive() for n in self.nodes):
+            time.sleep(0.2)
+        for node in self.nodes:  # whatever ignored SIGTERM, in the group or re-parented
+            _signal_group(node.proc.pid, signal.SIGKILL)
+            for p in node.alive():
+                try:
+                    p.kill()
+                except psutil.Error:
+                    pass
+        for node in self.nodes:
+            try:
+                node.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                pass
+        _, still = psutil.wait_procs([p for n in self.nodes for p in n.alive()], timeout=5)
+        if not still:
+            shutil.rmtree(self.root, ignore_errors=True)
+        return still
+
+    def all_pids(self) -> set[int]:
+        return {pid for n in self.nodes for pid in n.seen}
+
+
+def _signal_group(pgid: int, sig: int) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _can_connect(port: int | None) -> bool:
+    if port is None:
+        return False
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.5)
+        return s.connect_ex(("127.0.0.1", port)) == 0
