@@ -338,7 +338,9 @@ class PPOLevelParams(Section):
     """One level's policy network and PPO loss settings."""
 
     lr: PositiveFloat = 3e-4
-    """Paper 3e-4; reference code 1e-4. One Adam over policy and value (RLlib's PPO learner)."""
+    """Policy learning rate. Paper 3e-4; reference code 1e-4."""
+    vf_lr: PositiveFloat = 1e-3
+    """Value-function learning rate (its own Adam, ``pipeline.rl.learner``). Paper 1e-3."""
     clip_param: PositiveFloat = 0.2
     """Paper 0.2; reference code 0.3."""
     gamma: UnitFloat = 0.99

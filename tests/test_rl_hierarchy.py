@@ -143,6 +143,15 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
         assert trained == ({HIGH, RESIDUAL} if method == "reskill" else {HIGH})
         env = algo.env_runner.env.unwrapped.envs[0].unwrapped
         assert env.w == pytest.approx(expected_w)
+        # each level: its own Adam for the policy (lr) and for the value function (vf_lr)
+        learner = algo.learner_group._learner
+        for agent, level in ((HIGH, rl.high), (RESIDUAL, rl.residual)):
+            if agent not in trained:
+                continue
+            rates = {name: opt.param_groups[0]["lr"]
+                     for name, opt in learner.get_optimizers_for_module(agent)}
+            assert rates == {"policy": pytest.approx(level.lr),
+                             "value": pytest.approx(level.vf_lr)}
     finally:
         algo.stop()
         shutdown_ray()

@@ -17,6 +17,7 @@ from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 from pipeline.rl.callbacks import make_callbacks
 from pipeline.rl.gate import residual_weight
 from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
+from pipeline.rl.learner import VALUE_LR, TwoRatePPOLearner
 from pipeline.rl.methods import get_method
 from pipeline.rl.modules import GaussianPolicyModule
 
@@ -57,6 +58,7 @@ def _loss_settings(level) -> dict[str, Any]:
         "vf_clip_param": level.vf_clip_param,
         "kl_coeff": level.kl_coeff,
         "kl_target": level.kl_target,
+        "learner_config_dict": {VALUE_LR: level.vf_lr},
     }
 
 
@@ -109,6 +111,7 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
             )
         )
         .training(
+            learner_class=TwoRatePPOLearner,
             train_batch_size_per_learner=batch,
             minibatch_size=min(rl.minibatch_size, batch),
             num_epochs=rl.num_epochs,
