@@ -127,23 +127,18 @@ class LocalRayCluster:
         return f"127.0.0.1:{self.gcs_port}"
 
     def env(self, join: bool = True) -> dict[str, str]:
-        """An environment for a driver that uses this cluster (``join``: via ``RAY_ADDRESS``).
+        """An environment for a node or driver of this cluster (``join``: ``RAY_ADDRESS`` set).
 
-        A driver joining a cluster turns token auth on by itself once it has a token; only the
-        token is given, as a user would."""
+        ``RAY_AUTH_MODE=token`` as well as the token: only ``ray start --head`` and a driver that
+        finds a local cluster by itself turn token auth on when they have a token; a joining
+        ``ray start --address`` or a driver given an explicit address (``RAY_ADDRESS``) does not,
+        sends no token, and is refused ("RAY_AUTH_MODE is currently 'disabled'")."""
         env = {k: v for k, v in os.environ.items()
-               if k not in ("RAY_ADDRESS", "RAY_AUTH_TOKEN_PATH", "RAY_AUTH_MODE")}
-        env["RAY_AUTH_TOKEN"] = self.token
-        env["RAY_USAGE_STATS_ENABLED"] = "0"
+               if k not in ("RAY_ADDRESS", "RAY_AUTH_TOKEN_PATH")}
+        env.update(RAY_AUTH_TOKEN=self.token, RAY_AUTH_MODE="token", RAY_USAGE_STATS_ENABLED="0")
         if join:
             env["RAY_ADDRESS"] = self.address
         return env
-
-    def node_env(self) -> dict[str, str]:
-        # ``ray start --head`` turns token auth on when it has a token, but ``ray start
-        # --address`` (a joining node) does not: without RAY_AUTH_MODE=token it sends no token
-        # and the head refuses it ("RAY_AUTH_MODE is currently 'disabled'").
-        return {**self.env(join=False), "RAY_AUTH_MODE": "token"}
 
     # -- start ----------------------------------------------------------------------------------
 
@@ -170,7 +165,7 @@ class LocalRayCluster:
         cmd += [f"--{k}={v}" for k, v in ports.items()]
         log = self.root / f"{name}.log"
         with open(log, "wb") as out:
-            proc = subprocess.Popen(cmd, env=self.node_env(), stdout=out,
+            proc = subprocess.Popen(cmd, env=self.env(join=False), stdout=out,
                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                     start_new_session=True)
         node = Node(name, proc, temp_dir, log, ports)

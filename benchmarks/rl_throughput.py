@@ -1,0 +1,106 @@
+"""Task env steps/s of the ReSkill hierarchy against RLlib's flat PPO on the same task.
+
+Both sample and learn in one process (``num_env_runners = 0``, the default in params), with the
+same PPO settings (task env steps per iteration, minibatch size, epochs, 64x64 networks with a
+separate value net). Flat PPO acts on the task directly; the hierarchy adds the skill decoder at
+every step, the flow's inverse every H steps and a second module to train. The two run
+interleaved, iteration by iteration after a warm-up, so machine noise hits both alike. The skill
+model is freshly initialised: its cost does not depend on training.
+
+    .venv/bin/python benchmarks/rl_throughput.py [--task slippery_push] [--iterations 4]
+
+Prints a table and writes ``benchmarks/results/rl_throughput.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import torch
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+import pipeline.envs
+from pipeline.config import load_params
+from pipeline.rl.algorithm import ReSkillPPO, build_ppo_config
+from pipeline.rl.callbacks import TASK_STEPS
+from pipeline.rl.learner import TwoRatePPOLearner
+from pipeline.rl.modules import GaussianPolicyModule
+from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.runtime import init_ray
+from pipeline.skills.model import SkillModel, model_config
+
+RESULTS = Path(__file__).resolve().parent / "results" / "rl_throughput.json"
+
+
+def flat_ppo(params, env_id: str, seed: int):
+    rl, level = params.rl, params.rl.high
+    gym.register(id="ReSkillBench/Flat-v0", entry_point=lambda **kw: pipeline.envs.make_env(env_id))
+    return (
+        PPOConfig(algo_class=ReSkillPPO)
+        .environment("ReSkillBench/Flat-v0", normalize_actions=False, clip_actions=False)
+        .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto")
+        .rl_module(rl_module_spec=RLModuleSpec(
+            module_class=GaussianPolicyModule,
+            model_config={"hidden": list(level.hidden), "log_std_init": level.log_std_init,
+                          "mean_init_scale": level.mean_init_scale},
+        ))
+        .training(learner_class=TwoRatePPOLearner, learner_config_dict={"vf_lr": level.vf_lr},
+                  train_batch_size_per_learner=rl.task_steps_per_iteration,
+                  minibatch_size=rl.minibatch_size, num_epochs=rl.num_epochs, lr=level.lr)
+        .debugging(seed=seed)
+        .build_algo()
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--task", default="slippery_push")
+    parser.add_argument("--iterations", type=int, default=4)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+
+    params = load_params()
+    torch.manual_seed(args.seed)
+    obs_dim = pipeline.envs.make_env(params.rl.tasks[args.task].env).observation_space.shape[0]
+    blob = FrozenSkills(SkillModel(model_config(params.skills, obs_dim, 4))).to_config()
+    init_ray(params.run.num_cpus)
+    algos = {
+        "flat PPO": (flat_ppo(params, params.rl.tasks[args.task].env, args.seed),
+                     lambda r: r["env_runners"]["num_env_steps_sampled_lifetime"]),
+        "ReSkill hierarchy": (build_ppo_config(params, args.task, "reskill", args.seed, blob)
+                              .build_algo(), lambda r: r["env_runners"][TASK_STEPS]),
+    }
+    rates: dict[str, list[float]] = {name: [] for name in algos}
+    last_steps = {name: 0.0 for name in algos}
+    for iteration in range(args.iterations + 1):  # the first iteration is a warm-up
+        for name, (algo, steps_of) in algos.items():
+            start = time.perf_counter()
+            steps = float(steps_of(algo.train()))
+            seconds = time.perf_counter() - start
+            if iteration > 0:
+                rates[name].append((steps - last_steps[name]) / seconds)
+            last_steps[name] = steps
+    for algo, _ in algos.values():
+        algo.stop()
+
+    medians = {name: statistics.median(r) for name, r in rates.items()}
+    ratio = medians["ReSkill hierarchy"] / medians["flat PPO"]
+    print(f"{'run':>18} | task env steps/s (median, sample + learn) | per iteration")
+    for name, values in rates.items():
+        print(f"{name:>18} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
+    print(f"hierarchy / flat PPO: {ratio:.2f}x")
+    RESULTS.parent.mkdir(exist_ok=True)
+    RESULTS.write_text(json.dumps({
+        "task": args.task, "task_steps_per_iteration": params.rl.task_steps_per_iteration,
+        "steps_per_s": medians, "all": rates, "ratio_hierarchy_over_flat": ratio,
+    }, indent=2))
+
+
+if __name__ == "__main__":
+    main()
