@@ -60,3 +60,52 @@ stages:
             cache: false
             x: epoch
             y: val_recon_mse
+
+  # rl@<task>: Tune sweep of rl.methods x rl.seeds, RLlib multi-agent PPO of the hierarchy with
+  # the frozen skill model; one MLflow run per trial (experiment rl-<task>). The sweep folder is
+  # persisted (and not cached) so that an interrupted sweep resumes from its checkpoints.
+  rl:
+    foreach: ${rl.tasks}
+    do:
+      cmd: python -m stages.rl --task ${key}
+      deps:
+        - stages/rl.py
+        - pipeline/rl
+        - pipeline/envs
+        - models/skills/${item.skills}/skill_model.pt
+      params:
+        - scale
+        - run.seed
+        - rl
+        - envs
+        - params/${scale}.yaml:
+      outs:
+        - runs/rl/${key}:
+            persist: true
+            cache: false
+        - results/${key}.json
+        - results/videos/${key}
+      metrics:
+        - metrics/rl-${key}.json:
+            cache: false
+
+  # report: success-rate curves per task (mean and spread over seeds, one line per method, the
+  # scripted controller dashed), the exploration table, reports/summary.md.
+  report:
+    cmd: python -m stages.report
+    deps:
+      - stages/report.py
+      - pipeline/report
+      - results
+      - models/skills
+    params:
+      - scale
+      - report
+      - rl.methods
+      - rl.tasks
+      - params/${scale}.yaml:
+    outs:
+      - reports
+    metrics:
+      - metrics/report.json:
+          cache: false

@@ -125,3 +125,58 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
     method: tsne        # tsne | pca
     points: 500         # per group
     states: 3           # single states whose prior samples get their own colour
+
+rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc stage rl@<task>)
+  tasks:                # rl@<name>: downstream env + the data set whose skill model it uses
+    slippery_push: {env: ReSkill/SlipperyPush-v0, skills: block}
+    table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
+    pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}
+    complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
+  methods: [reskill, reskill_no_prior, reskill_no_residual]   # pipeline/rl/methods.py
+  seeds: [0, 1]         # paper: 5 seeds (params/paper.yaml)
+  env_steps: 30000      # task env steps per trial; reference code: ~24M
+  task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
+  minibatch_size: 250
+  num_epochs: 10
+  num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
+  high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
+  checkpoint_every: 5   # iterations; every checkpoint is evaluated
+  evaluation:
+    episodes: 20        # deterministic (mean-action) episodes per evaluation
+    seed: 1000000       # evaluation seeds seed .. seed + episodes - 1
+    video: true         # GIF of one episode of the final evaluation per method
+  gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))
+    centre: 10000       # paper 10k steps; reference code 18k (PyramidStack 45k)
+    growth: 3.0e-4      # paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)
+  high:                 # high-level PPO (paper appendix: SpinningUp PPO)
+    lr: 3.0e-4          # paper 3e-4; reference code 1e-4
+    vf_lr: 1.0e-3       # paper 1e-3
+    clip_param: 0.2     # paper 0.2; reference code 0.3
+    gamma: 0.99
+    gae_lambda: 0.97
+    entropy_coeff: 0.0
+    vf_loss_coeff: 1.0
+    vf_clip_param: 10.0
+    kl_coeff: 0.2       # RLlib's adaptive KL penalty (SpinningUp: early stop at KL 0.01)
+    kl_target: 0.01
+    hidden: [64, 64]    # tanh MLPs
+    log_std_init: 0.0   # state-independent log-std
+    mean_init_scale: 1.0
+  residual:             # residual PPO: as the high level, mean starting near zero
+    lr: 3.0e-4
+    vf_lr: 1.0e-3
+    clip_param: 0.2
+    gamma: 0.99
+    gae_lambda: 0.97
+    entropy_coeff: 0.0
+    vf_loss_coeff: 1.0
+    vf_clip_param: 10.0
+    kl_coeff: 0.2
+    kl_target: 0.01
+    hidden: [64, 64]
+    log_std_init: -1.0
+    mean_init_scale: 0.01
+
+report:                 # report stage (pipeline/report)
+  baseline_episodes: 200  # seeded episodes of the matching scripted controller per task
+  baseline_seed: 0

@@ -15,3 +15,10 @@ skills:
   windows_per_trajectory: 1     # reference: one random window per trajectory per epoch
   exploration:
     steps: 20000        # the paper counts the first 20k steps
+rl:
+  seeds: [0, 1, 2, 3, 4]    # the paper's 5 seeds
+  env_steps: 3000000        # the reference runs ~24M; meant for a cluster (RAY_ADDRESS)
+  task_steps_per_iteration: 30000   # the reference: 15 workers x 200 skills x 10 steps
+  num_env_runners: 3
+report:
+  baseline_episodes: 500

@@ -19,3 +19,14 @@ skills:
   figure:
     method: pca
     points: 200
+rl:
+  seeds: [0]
+  env_steps: 600
+  task_steps_per_iteration: 300
+  minibatch_size: 100
+  num_epochs: 2
+  checkpoint_every: 1
+  evaluation:
+    episodes: 2
+report:
+  baseline_episodes: 10

@@ -415,6 +415,17 @@ class RLParams(Section):
 
 
 # ---------------------------------------------------------------------------------------------
+# report: figures and tables from finished runs (pipeline/report)
+# ---------------------------------------------------------------------------------------------
+
+
+class ReportParams(Section):
+    baseline_episodes: PositiveInt = 200
+    """Seeded episodes of each task's matching scripted controller (the paper's baseline)."""
+    baseline_seed: NonNegativeInt = 0
+
+
+# ---------------------------------------------------------------------------------------------
 # the whole file
 # ---------------------------------------------------------------------------------------------
 
@@ -427,6 +438,7 @@ class Params(Section):
     collect: CollectParams = CollectParams()
     skills: SkillsParams = SkillsParams()
     rl: RLParams = RLParams()
+    report: ReportParams = ReportParams()
 
     @model_validator(mode="after")
     def _names_refer_to_things_that_exist(self) -> "Params":

@@ -78,8 +78,10 @@ class Node:
     """Every process of this node seen so far (pid -> handle, so pid reuse is detected)."""
 
     def track(self) -> None:
-        """Remember the node's current processes: its process group and the Popen's descendants."""
+        """Remember the node's current processes: its process group, the Popen's descendants,
+        and any process whose command line names the node's own temp dir."""
         pgid = self.proc.pid
+        marker = str(self.temp_dir)
         candidates: list[psutil.Process] = []
         try:
             root = psutil.Process(self.proc.pid)
@@ -88,7 +90,7 @@ class Node:
             pass
         for p in psutil.process_iter():
             try:
-                if os.getpgid(p.pid) == pgid:
+                if os.getpgid(p.pid) == pgid or any(marker in a for a in p.cmdline()):
                     candidates.append(p)
             except (ProcessLookupError, psutil.Error, OSError):
                 continue
@@ -239,13 +241,15 @@ class LocalRayCluster:
 
     # -- stop -----------------------------------------------------------------------------------
 
-    def stop(self, timeout: float = 20.0) -> list[psutil.Process]:
-        """Stop every node (workers first, then the head); return the processes left alive."""
+    def stop(self, grace: float = 5.0) -> list[psutil.Process]:
+        """Stop every node: SIGTERM each process group (joined nodes first), SIGKILL what is
+        left after ``grace`` seconds (the head's ``ray start`` can take 20 s to wind down its
+        GCS by itself); return the processes started here that are still alive."""
         for node in self.nodes:
             node.track()
         for node in reversed(self.nodes):
             _signal_group(node.proc.pid, signal.SIGTERM)
-        deadline = time.monotonic() + timeout
+        deadline = time.monotonic() + grace
         while time.monotonic() < deadline and any(n.alive() for n in self.nodes):
             time.sleep(0.2)
         for node in self.nodes:  # whatever ignored SIGTERM, in the group or re-parented
@@ -267,6 +271,17 @@ class LocalRayCluster:
 
     def all_pids(self) -> set[int]:
         return {pid for n in self.nodes for pid in n.seen}
+
+    def strays(self) -> list[psutil.Process]:
+        """Live processes (other than zombies) whose command line names this cluster's temp dir."""
+        marker, out = str(self.root), []
+        for p in psutil.process_iter():
+            try:
+                if p.status() != psutil.STATUS_ZOMBIE and any(marker in a for a in p.cmdline()):
+                    out.append(p)
+            except psutil.Error:
+                continue
+        return out
 
 
 def _signal_group(pgid: int, sig: int) -> None:

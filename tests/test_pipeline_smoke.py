@@ -75,15 +75,31 @@ def test_smoke_pipeline_writes_every_stage_output(smoke_repo):
         assert (model_dir / "skill_space.png").stat().st_size > 0
 
 
+def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
+    params = yaml.safe_load((smoke_repo / "params.yaml").read_text())
+    smoke = yaml.safe_load((smoke_repo / "params" / "smoke.yaml").read_text())
+    methods = set(params["rl"]["methods"])
+    seeds = set(smoke["rl"]["seeds"])
+    for task in params["rl"]["tasks"]:
+        records = json.loads((smoke_repo / "results" / f"{task}.json").read_text())
+        assert {(r["method"], r["seed"]) for r in records} == {(m, s) for m in methods for s in seeds}
+        assert all(0.0 <= r["success_rate"] <= 1.0 and r["env_steps"] > 0 for r in records)
+        assert {v.stem for v in (smoke_repo / "results" / "videos" / task).glob("*.gif")} == methods
+        assert (smoke_repo / "reports" / f"{task}.png").stat().st_size > 0
+    summary = (smoke_repo / "reports" / "summary.md").read_text()
+    assert all(task in summary for task in params["rl"]["tasks"])
+
+
 def test_dvc_metrics_show_reads_every_stage(smoke_repo):
     shown = json.loads(_run(["dvc", "metrics", "show", "--json"], smoke_repo, timeout=300).stdout)
     files = next(iter(shown.values()))["data"]
     names = {Path(name).as_posix() for name in files}
     assert "metrics/collect-block.json" in names
     assert "models/skills/hook/metrics.json" in names
+    assert "metrics/rl-slippery_push.json" in names and "metrics/report.json" in names
 
 
-def test_skill_runs_are_in_the_copys_mlflow_store(smoke_repo):
+def test_runs_are_in_the_copys_mlflow_store(smoke_repo):
     import mlflow
 
     client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{smoke_repo / 'mlflow.db'}")
@@ -92,6 +108,12 @@ def test_skill_runs_are_in_the_copys_mlflow_store(smoke_repo):
         assert experiment is not None
         runs = client.search_runs([experiment.experiment_id])
         assert runs and "val_recon_mse" in runs[0].data.metrics
+    experiment = client.get_experiment_by_name("rl-slippery_push")
+    runs = client.search_runs([experiment.experiment_id])
+    assert {run.data.tags["method"] for run in runs} == {"reskill", "reskill_no_prior",
+                                                          "reskill_no_residual"}
+    assert all("eval_success_rate" in run.data.metrics and "skill_model_sha256" in run.data.tags
+               for run in runs)
 
 
 def test_dvc_lock_records_the_smoke_parameters(smoke_repo):

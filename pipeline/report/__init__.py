@@ -1,0 +1,1 @@
+"""Figures and tables from finished runs (the ``report`` stage)."""

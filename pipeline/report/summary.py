@@ -1,0 +1,136 @@
+"""The report: success-rate curves per task and a Markdown summary of the final numbers.
+
+Reads ``results/<task>.json`` (every evaluation of every trial, written by ``rl@<task>``), runs
+each task's matching scripted controller for the baseline line (the paper's "scripted
+controller"), and writes to ``reports/``:
+
+- ``<task>.png``: success rate against task env steps, one line per method: the mean over seeds
+  with a band from the lowest to the highest seed; the scripted controller dashed.
+- ``summary.md``: per task and method the final success rate (mean +- std over seeds), the
+  baseline, the exploration table of the skill models and links to the figures and videos.
+and ``metrics/report.json``: the same numbers for ``dvc metrics``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.config import REPO_ROOT, Params
+from pipeline.rl.stage import summarize
+
+
+def curves(records: list[dict], method: str):
+    """(steps, mean, low, high) over seeds; each seed's curve is held flat after its last point."""
+    by_seed: dict[int, list[tuple[float, float]]] = {}
+    for r in records:
+        if r["method"] == method:
+            by_seed.setdefault(r["seed"], []).append((r["env_steps"], r["success_rate"]))
+    if not by_seed:
+        return None
+    grid = np.array(sorted({s for points in by_seed.values() for s, _ in points}))
+    values = []
+    for points in by_seed.values():
+        steps, rates = zip(*sorted(points))
+        values.append(np.interp(grid, steps, rates))
+    values = np.array(values)
+    return grid, values.mean(0), values.min(0), values.max(0)
+
+
+def plot_task(task: str, records: list[dict], methods: list[str], baseline: dict | None,
+              path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    for method in methods:
+        curve = curves(records, method)
+        if curve is None:
+            continue
+        steps, mean, low, high = curve
+        seeds = len({r["seed"] for r in records if r["method"] == method})
+        (line,) = ax.plot(steps, mean, marker="o", markersize=3, label=f"{method} ({seeds} seeds)")
+        ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+    if baseline is not None:
+        ax.axhline(baseline["success_rate"], color="black", linestyle="--",
+                   label=f"scripted {baseline['controller']}")
+    ax.set(title=task, xlabel="task env steps", ylabel="success rate (deterministic policy)",
+           ylim=(-0.02, 1.02))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def scripted_baseline(params: Params, env_id: str) -> dict:
+    from pipeline.controllers import BASELINE_FOR
+    from pipeline.controllers.evaluate import evaluate
+
+    controller = BASELINE_FOR[env_id]
+    result = evaluate(env_id, controller, params.report.baseline_episodes,
+                      params.report.baseline_seed, params.envs)
+    return {"controller": controller, "success_rate": result["success_rate"],
+            "episodes": result["episodes"]}
+
+
+def _fmt(entry: dict | None) -> str:
+    if entry is None:
+        return "-"
+    return f"{entry['success_rate']:.2f} ± {entry['success_rate_std']:.2f} ({entry['seeds']})"
+
+
+def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
+                 metrics_path: Path = REPO_ROOT / "metrics" / "report.json") -> dict:
+    methods = list(params.rl.methods)
+    summary: dict = {}
+    lines = ["# ReSkill results", "",
+             f"Scale `{params.scale}`; success rate of the deterministic policy at the last "
+             "evaluation, mean ± std over seeds (number of seeds); scripted controller over "
+             f"{params.report.baseline_episodes} seeded episodes.", "",
+             "| task | " + " | ".join(methods) + " | scripted controller |",
+             "| --- |" + " --- |" * (len(methods) + 1)]
+    for task, spec in params.rl.tasks.items():
+        results_file = REPO_ROOT / "results" / f"{task}.json"
+        records = json.loads(results_file.read_text()) if results_file.exists() else []
+        final = summarize(records, methods)
+        baseline = scripted_baseline(params, spec.env)
+        plot_task(task, records, methods, baseline, out_dir / f"{task}.png")
+        summary[task] = {"methods": final, "scripted": baseline}
+        cells = [_fmt(final.get(m)) for m in methods]
+        lines.append(f"| {task} | " + " | ".join(cells) +
+                     f" | {baseline['success_rate']:.2f} ({baseline['controller']}) |")
+
+    lines += ["", "## Success-rate curves", ""]
+    for task in params.rl.tasks:
+        lines.append(f"![{task}]({task}.png)")
+        videos = sorted((REPO_ROOT / "results" / "videos" / task).glob("*.gif"))
+        if videos:
+            links = ", ".join(f"[{v.stem}](../results/videos/{task}/{v.name})" for v in videos)
+            lines.append(f"Videos of one evaluated episode: {links}.")
+        lines.append("")
+
+    lines += ["## Exploration with the skill models (the paper's Table 1)", "",
+              "Share of env steps that move a task object, from reset states of the downstream "
+              "tasks (paper, block tasks: prior 45.4 %, skill space 9.39 %, Gaussian 0.56 %).", "",
+              "| skill model | prior | skill space | Gaussian |", "| --- | --- | --- | --- |"]
+    for dataset in params.collect.datasets:
+        metrics_file = REPO_ROOT / "models" / "skills" / dataset / "metrics.json"
+        if metrics_file.exists():
+            m = json.loads(metrics_file.read_text())
+            lines.append(f"| {dataset} | {m['interaction_prior']:.1%} | "
+                         f"{m['interaction_skill_space']:.1%} | {m['interaction_gaussian']:.1%} |")
+            summary.setdefault("exploration", {})[dataset] = {
+                k: m[k] for k in ("interaction_prior", "interaction_skill_space",
+                                  "interaction_gaussian")}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
+    metrics_path.parent.mkdir(parents=True, exist_ok=True)
+    metrics_path.write_text(json.dumps(summary, indent=2) + "\n")
+    return summary

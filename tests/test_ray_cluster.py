@@ -1,0 +1,142 @@
+"""The collection stage on a real two-node Ray cluster (``RAY_ADDRESS``), against an embedded one.
+
+Two ``ray start`` nodes of one CPU each on 127.0.0.1 (tests/ray_cluster.py: free ports, a short
+temp dir, a generated auth token, stopped by the pids they started, never ``ray stop``). The
+stage runs as a subprocess that joins the cluster through ``RAY_ADDRESS``; its two actors need a
+CPU each, so they can only run on different nodes, and Ray's state API (asked after the stage)
+must show the actors and their ``run`` tasks on both. The data set must equal the one the same
+command collects on its own embedded cluster: episodes are seeded by index, not by placement.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from pipeline.config import REPO_ROOT, load_params
+from pipeline.data import shards as shard_io
+
+from ray_cluster import LocalRayCluster
+
+EPISODES, PER_SHARD, PER_TASK = 40, 20, 5
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+
+
+def smoke_params(directory: Path) -> Path:
+    """The smoke scale with a tiny block data set, as a parameter file (+ an empty overlay)."""
+    p = load_params(REPO_ROOT / "params.yaml", scale="smoke").model_dump(mode="json")
+    p["scale"] = "smoke"
+    p["run"]["num_cpus"] = 2  # sizes only the embedded cluster
+    c = p["collect"]
+    c["datasets"]["block"]["episodes"] = EPISODES
+    c.update(episodes_per_shard=PER_SHARD, episodes_per_task=PER_TASK, num_actors=2)
+    (directory / "params").mkdir(parents=True, exist_ok=True)
+    (directory / "params" / "smoke.yaml").write_text("{}\n")
+    path = directory / "params.yaml"
+    path.write_text(yaml.safe_dump(p))
+    return path
+
+
+def run_collect(params_file: Path, out: Path, env: dict[str, str]) -> dict:
+    cmd = [sys.executable, "-m", "stages.collect", "--dataset", "block", "--no-progress",
+           "--params", str(params_file), "--out", str(out / "data"),
+           "--metrics", str(out / "m.json")]
+    proc = subprocess.run(cmd, cwd=REPO_ROOT, env=env, capture_output=True, text=True,
+                          timeout=180)
+    assert proc.returncode == 0, f"stage failed ({proc.returncode}):\n{proc.stderr[-4000:]}"
+    return json.loads(proc.stdout)
+
+
+@pytest.fixture
+def embedded_reference(tmp_path) -> Path:
+    """The same command without RAY_ADDRESS: its own embedded cluster (run before the cluster
+    starts, so the two do not share the 2 cores)."""
+    out = tmp_path / "embedded"
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    result = run_collect(smoke_params(tmp_path), out, env)
+    assert result["episodes"] == EPISODES
+    return out / "data"
+
+
+@pytest.fixture
+def cluster():
+    c = LocalRayCluster(num_nodes=2, cpus_per_node=1)
+    try:
+        c.start(timeout=60)
+        yield c
+    finally:
+        left = c.stop()
+        strays = c.strays()
+        started = sorted(c.all_pids())
+    assert started, "the fixture tracked no processes"
+    assert not left, f"processes of the test cluster still alive: {left}"
+    assert not strays, f"processes naming the cluster's temp dir still alive: {strays}"
+    assert not Path(c.root).exists()
+
+
+ACTOR_QUERY = """
+import json, ray
+from ray._private import state
+ray.init(logging_level="ERROR")
+print("ACTORS", json.dumps([
+    {"id": a["ActorID"], "node_id": a["Address"]["NodeID"], "state": a["State"],
+     "restarts": a.get("NumRestarts")}
+    for a in state.actors().values() if a["ActorClassName"] == "EpisodeRunner"
+]))
+"""
+
+
+def episode_runners(cluster: LocalRayCluster) -> list[dict]:
+    """The stage's EpisodeRunner actors as the GCS actor table records them (dead actors stay
+    listed). Ray's state API (ray.util.state) would be the public way, but it goes through the
+    dashboard, which these nodes do not run (--include-dashboard=false)."""
+    proc = subprocess.run([sys.executable, "-c", ACTOR_QUERY], env=cluster.env(),
+                          capture_output=True, text=True, timeout=60)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("ACTORS ")]
+    assert lines, f"actor query failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
+    return json.loads(lines[-1][len("ACTORS "):])
+
+
+def actor_logs(node) -> list[Path]:
+    """The node's worker log files that belong to an EpisodeRunner actor process (Ray writes
+    the actor's class name at the top of its worker's log)."""
+    return [f for f in node.temp_dir.glob("session_*/logs/worker-*")
+            if ":actor_name:EpisodeRunner" in f.read_text(errors="replace")]
+
+
+def test_collect_on_two_node_cluster_equals_embedded(embedded_reference, cluster, tmp_path):
+    nodes = cluster.wait_for_nodes(2, timeout=30)
+    node_ids = {n["node_id"] for n in nodes}
+    assert len(node_ids) == 2 and all(n["cpus"] == 1 for n in nodes), nodes
+
+    out = tmp_path / "cluster"
+    result = run_collect(smoke_params(tmp_path / "p"), out, cluster.env(join=True))
+
+    manifest = shard_io.verify(out / "data")
+    assert manifest["complete"] is True
+    assert manifest["totals"]["episodes"] == result["episodes"] == EPISODES
+    assert [s["episodes"] for s in manifest["shards"]] == [[0, PER_SHARD], [PER_SHARD, EPISODES]]
+    assert json.loads((out / "m.json").read_text())["episodes"] == EPISODES
+
+    # where the work ran: the GCS's record of the stage's actors, and each node's own logs
+    runners = episode_runners(cluster)
+    assert len(runners) == 2, runners
+    actor_nodes = {a["node_id"] for a in runners}
+    assert actor_nodes == node_ids, f"actors on {actor_nodes}, cluster nodes {node_ids}"
+    assert all(a["state"] == "DEAD" for a in runners), runners  # ray.kill at the stage's end
+    for node in cluster.nodes:
+        assert actor_logs(node), f"no EpisodeRunner worker log under {node.name}'s temp dir"
+
+    # same data, whatever cluster collected it
+    assert shard_io.read_table(out / "data").equals(shard_io.read_table(embedded_reference))
+    assert [s["sha256"] for s in manifest["shards"]] == [
+        s["sha256"] for s in shard_io.read_manifest(embedded_reference)["shards"]
+    ]
