@@ -51,6 +51,10 @@ def init_ray(num_cpus: int | None = None) -> None:
             log_to_driver=True,
         )
     else:
+        # A driver given an explicit address sends the cluster's token only in token mode
+        # (Ray does not turn it on by itself for an address); keep auth on when a token is given.
+        if os.environ.get("RAY_AUTH_TOKEN") or os.environ.get("RAY_AUTH_TOKEN_PATH"):
+            os.environ.setdefault("RAY_AUTH_MODE", "token")
         ray.init(address=address, logging_level=logging.WARNING)
 
 

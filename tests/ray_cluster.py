@@ -81,6 +81,9 @@ class Node:
         """Remember the node's current processes: its process group, the Popen's descendants,
         and any process whose command line names the node's own temp dir."""
         pgid = self.proc.pid
+        # the group id is only ours while its leader is unreaped (only we reap it, in poll())
+        # or while a member we already know lives on
+        group_is_ours = self.group_is_ours()
         marker = str(self.temp_dir)
         candidates: list[psutil.Process] = []
         try:
@@ -90,7 +93,8 @@ class Node:
             pass
         for p in psutil.process_iter():
             try:
-                if os.getpgid(p.pid) == pgid or any(marker in a for a in p.cmdline()):
+                if (group_is_ours and os.getpgid(p.pid) == pgid) or any(
+                        marker in a for a in p.cmdline()):
                     candidates.append(p)
             except (ProcessLookupError, psutil.Error, OSError):
                 continue
@@ -100,6 +104,31 @@ class Node:
             except psutil.Error:
                 continue
             self.seen.setdefault(p.pid, p)
+
+    def failure(self) -> str | None:
+        """Why this node is down, if it is: its ``ray start`` exited, or a gcs_server/raylet it
+        started died (``ray start`` itself would only notice at a long startup timeout)."""
+        if self.proc.poll() is not None:
+            return f"ray start exited ({self.proc.returncode})"
+        for name in ("gcs_server", "raylet"):
+            procs = [p for p in self.seen.values() if _name(p) == name]
+            if procs and not any(p in self.alive() for p in procs):
+                return f"its {name} died"
+        return None
+
+    def group_is_ours(self) -> bool:
+        """Whether the process group ``proc.pid`` is still this node's: its leader is not reaped
+        yet (only we reap it, in ``poll()``), or a process we tracked is alive in it. (A group
+        id of a dead group could be reused by somebody else's session.)"""
+        if self.proc.poll() is None:
+            return True
+        for p in self.alive():
+            try:
+                if os.getpgid(p.pid) == self.proc.pid:
+                    return True
+            except OSError:
+                continue
+        return False
 
     def alive(self) -> list[psutil.Process]:
         out = []
@@ -121,6 +150,8 @@ class LocalRayCluster:
         self.token = secrets.token_hex(32)
         self.root = Path(tempfile.mkdtemp(prefix="rt", dir="/tmp"))
         self.nodes: list[Node] = []
+        self.retired: list[Node] = []
+        """Nodes whose ``ray start`` failed and that were started again."""
         self.taken: set[int] = set()
         self.gcs_port: int | None = None
 
@@ -153,7 +184,8 @@ class LocalRayCluster:
 
     def _start_node(self, head: bool) -> Node:
         name = "head" if head else f"worker{len(self.nodes)}"
-        temp_dir = self.root / (name[0] + str(len(self.nodes)))
+        # h0a, w1a, ...; a retried node gets the next letter (no name is a prefix of another)
+        temp_dir = self.root / f"{name[0]}{len(self.nodes)}{chr(ord('a') + len(self.retired))}"
         temp_dir.mkdir()
         ports = self._ports()
         cmd = [str(RAY), "start", "--block", "--node-ip-address=127.0.0.1",
@@ -165,7 +197,7 @@ class LocalRayCluster:
         else:
             cmd += [f"--address={self.address}"]
         cmd += [f"--{k}={v}" for k, v in ports.items()]
-        log = self.root / f"{name}.log"
+        log = temp_dir.with_suffix(".log")
         with open(log, "wb") as out:
             proc = subprocess.Popen(cmd, env=self.env(join=False), stdout=out,
                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
@@ -174,23 +206,43 @@ class LocalRayCluster:
         self.nodes.append(node)
         return node
 
-    def start(self, timeout: float = 60.0) -> "LocalRayCluster":
-        """Start the nodes; return once a driver sees ``num_nodes`` alive nodes."""
-        self._start_node(head=True)
-        self._wait_for_head(timeout)
-        for _ in range(self.num_nodes - 1):
+    def start(self, timeout: float = 30.0, attempts: int = 3) -> LocalRayCluster:
+        """Start the nodes; return once a driver sees ``num_nodes`` alive nodes.
+
+        A node that fails to come up (its ``ray start``, gcs_server or raylet exits, or it is not
+        seen alive within ``timeout`` seconds; say, a port was taken between the check and
+        Ray's bind) is stopped and started again with fresh ports, up to ``attempts`` times."""
+        def head() -> None:
+            self._wait_for_head(self._start_node(head=True), timeout)
+            self.wait_for_nodes(1, timeout)
+
+        def joined() -> None:
             self._start_node(head=False)
-        self.wait_for_nodes(self.num_nodes, timeout)
+            self.wait_for_nodes(len(self.nodes), timeout)
+
+        self._with_retries(head, attempts)
+        for _ in range(1, self.num_nodes):
+            self._with_retries(joined, attempts)
         return self
 
-    def _wait_for_head(self, timeout: float) -> None:
+    def _with_retries(self, step, attempts: int) -> None:
+        for attempt in range(attempts):
+            try:
+                step()
+                return
+            except (NodeExited, TimeoutError):
+                if attempt == attempts - 1:
+                    raise
+                failed = self.nodes.pop()
+                self.retired.append(failed)
+                _stop_nodes([failed], grace=2.0)
+
+    def _wait_for_head(self, head: Node, timeout: float) -> None:
         deadline = time.monotonic() + timeout
-        head = self.nodes[0]
         while time.monotonic() < deadline:
             head.track()
-            if head.proc.poll() is not None:
-                raise RuntimeError(f"ray start --head exited ({head.proc.returncode}):\n"
-                                   f"{self.logs()}")
+            if (why := head.failure()) is not None:
+                raise NodeExited(f"the head failed: {why}:\n{self.logs()}")
             if _can_connect(self.gcs_port):
                 return
             time.sleep(0.2)
@@ -203,7 +255,7 @@ class LocalRayCluster:
                 "print('NODES', json.dumps([{'node_id': n['NodeID'], 'ip': n['NodeManagerAddress'],"
                 " 'cpus': n['Resources'].get('CPU', 0)} for n in ray.nodes() if n['Alive']]))")
         proc = subprocess.run([sys.executable, "-c", code], env=self.env(), capture_output=True,
-                              text=True, timeout=60)
+                              text=True, timeout=20, check=False)
         for line in proc.stdout.splitlines():
             if line.startswith("NODES "):
                 return json.loads(line[len("NODES "):])
@@ -216,9 +268,8 @@ class LocalRayCluster:
         while time.monotonic() < deadline:
             for node in self.nodes:
                 node.track()
-                if node.proc.poll() is not None:
-                    raise RuntimeError(f"ray start ({node.name}) exited "
-                                       f"({node.proc.returncode}):\n{self.logs()}")
+                if (why := node.failure()) is not None:
+                    raise NodeExited(f"node {node.name} failed: {why}:\n{self.logs()}")
             try:
                 nodes = self.alive_nodes()
                 error = None
@@ -245,32 +296,14 @@ class LocalRayCluster:
         """Stop every node: SIGTERM each process group (joined nodes first), SIGKILL what is
         left after ``grace`` seconds (the head's ``ray start`` can take 20 s to wind down its
         GCS by itself); return the processes started here that are still alive."""
-        for node in self.nodes:
-            node.track()
-        for node in reversed(self.nodes):
-            _signal_group(node.proc.pid, signal.SIGTERM)
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(n.alive() for n in self.nodes):
-            time.sleep(0.2)
-        for node in self.nodes:  # whatever ignored SIGTERM, in the group or re-parented
-            _signal_group(node.proc.pid, signal.SIGKILL)
-            for p in node.alive():
-                try:
-                    p.kill()
-                except psutil.Error:
-                    pass
-        for node in self.nodes:
-            try:
-                node.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                pass
-        _, still = psutil.wait_procs([p for n in self.nodes for p in n.alive()], timeout=5)
+        nodes = [*reversed(self.nodes), *self.retired]
+        still = _stop_nodes(nodes, grace)
         if not still:
             shutil.rmtree(self.root, ignore_errors=True)
         return still
 
     def all_pids(self) -> set[int]:
-        return {pid for n in self.nodes for pid in n.seen}
+        return {pid for n in [*self.nodes, *self.retired] for pid in n.seen}
 
     def strays(self) -> list[psutil.Process]:
         """Live processes (other than zombies) whose command line names this cluster's temp dir."""
@@ -284,11 +317,48 @@ class LocalRayCluster:
         return out
 
 
-def _signal_group(pgid: int, sig: int) -> None:
+class NodeExited(RuntimeError):
+    """A node's ``ray start`` exited while it was starting."""
+
+
+def _stop_nodes(nodes: list[Node], grace: float) -> list[psutil.Process]:
+    for node in nodes:
+        node.track()
+    for node in nodes:
+        _signal_group(node, signal.SIGTERM)
+    deadline = time.monotonic() + grace
+    while time.monotonic() < deadline and any(n.alive() for n in nodes):
+        time.sleep(0.2)
+    for node in nodes:  # whatever ignored SIGTERM, in the group or re-parented elsewhere
+        _signal_group(node, signal.SIGKILL)
+        for p in node.alive():
+            try:
+                p.kill()
+            except psutil.Error:
+                pass
+    for node in nodes:
+        try:
+            node.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
+    _, still = psutil.wait_procs([p for n in nodes for p in n.alive()], timeout=5)
+    return still
+
+
+def _signal_group(node: Node, sig: int) -> None:
+    """Signal the node's process group, if it is still the node's."""
+    if node.group_is_ours():
+        try:
+            os.killpg(node.proc.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+def _name(p: psutil.Process) -> str | None:
     try:
-        os.killpg(pgid, sig)
-    except (ProcessLookupError, PermissionError):
-        pass
+        return p.name()
+    except psutil.Error:
+        return None
 
 
 def _can_connect(port: int | None) -> bool:

@@ -3,9 +3,10 @@
 Two ``ray start`` nodes of one CPU each on 127.0.0.1 (tests/ray_cluster.py: free ports, a short
 temp dir, a generated auth token, stopped by the pids they started, never ``ray stop``). The
 stage runs as a subprocess that joins the cluster through ``RAY_ADDRESS``; its two actors need a
-CPU each, so they can only run on different nodes, and Ray's state API (asked after the stage)
-must show the actors and their ``run`` tasks on both. The data set must equal the one the same
-command collects on its own embedded cluster: episodes are seeded by index, not by placement.
+CPU each, so they can only run on different nodes; the GCS actor table (asked after the stage)
+must place them on both, and each node's own log dir must hold an EpisodeRunner worker log.
+The data set must equal the one the same command collects on its own embedded cluster:
+episodes are seeded by index, not by placement.
 """
 
 from __future__ import annotations
@@ -14,16 +15,14 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import yaml
+from ray_cluster import LocalRayCluster  # tests/ray_cluster.py
 
 from pipeline.config import REPO_ROOT, load_params
 from pipeline.data import shards as shard_io
-
-from ray_cluster import LocalRayCluster
 
 EPISODES, PER_SHARD, PER_TASK = 40, 20, 5
 
@@ -50,7 +49,7 @@ def run_collect(params_file: Path, out: Path, env: dict[str, str]) -> dict:
            "--params", str(params_file), "--out", str(out / "data"),
            "--metrics", str(out / "m.json")]
     proc = subprocess.run(cmd, cwd=REPO_ROOT, env=env, capture_output=True, text=True,
-                          timeout=180)
+                          timeout=180, check=False)
     assert proc.returncode == 0, f"stage failed ({proc.returncode}):\n{proc.stderr[-4000:]}"
     return json.loads(proc.stdout)
 
@@ -70,7 +69,7 @@ def embedded_reference(tmp_path) -> Path:
 def cluster():
     c = LocalRayCluster(num_nodes=2, cpus_per_node=1)
     try:
-        c.start(timeout=60)
+        c.start()
         yield c
     finally:
         left = c.stop()
@@ -99,7 +98,7 @@ def episode_runners(cluster: LocalRayCluster) -> list[dict]:
     listed). Ray's state API (ray.util.state) would be the public way, but it goes through the
     dashboard, which these nodes do not run (--include-dashboard=false)."""
     proc = subprocess.run([sys.executable, "-c", ACTOR_QUERY], env=cluster.env(),
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=60, check=False)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("ACTORS ")]
     assert lines, f"actor query failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
     return json.loads(lines[-1][len("ACTORS "):])
