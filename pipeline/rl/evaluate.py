@@ -23,9 +23,8 @@ def run_episode(env: ReSkillEnv, modules: dict, seed: int, render: bool = False)
     obs, _ = env.reset(seed=seed)
     frames, success, done = [], False, False
     while not done:
-        actions = {agent: _mean_action(modules[agent], o) for agent, o in obs.items()}
-        acting = next(iter(actions))
-        obs, _, _, truncated, infos = env.step({acting: actions[acting]})
+        (acting, observation), = obs.items()  # mid-episode exactly one agent acts next
+        obs, _, _, truncated, infos = env.step({acting: _mean_action(modules[acting], observation)})
         success = any(info.get("is_success", False) for info in infos.values())
         if render:
             frames.append(env.render())
@@ -33,8 +32,8 @@ def run_episode(env: ReSkillEnv, modules: dict, seed: int, render: bool = False)
     return success, frames
 
 
-def evaluate(env_config: dict, modules: dict, episodes: int, seed: int, video_path: Path | None = None,
-             gate: float = 1.0) -> float:
+def evaluate(env_config: dict, modules: dict, episodes: int, seed: int, gate: float,
+             video_path: Path | None = None) -> float:
     """Share of ``episodes`` seeded episodes that end in success (seeds ``seed`` .. +episodes-1).
 
     ``gate`` is the residual weight used while evaluating (the trained agent's current w).

@@ -78,7 +78,7 @@ def train_trial(trial: dict[str, Any], skills_blob: dict) -> None:
             modules = {agent: algo.get_module(agent) for agent in agents}
             video = Path(tmp) / VIDEO_NAME if finished and rl.evaluation.video else None
             success = evaluate(eval_config, modules, rl.evaluation.episodes, rl.evaluation.seed,
-                               video_path=video, gate=metrics["residual_weight"])
+                               gate=metrics["residual_weight"], video_path=video)
             metrics[EVAL_KEY] = success
             state["evaluations"].append({"env_steps": metrics["env_steps"], "success_rate": success})
             algo.save_to_path(Path(tmp) / "algorithm")
