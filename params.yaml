@@ -136,8 +136,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   seeds: [0, 1]         # paper: 5 seeds (params/paper.yaml)
   env_steps: 30000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
-  minibatch_size: 250
-  num_epochs: 10
+  num_epochs: 10         # passes over each level's own batch per iteration
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
   checkpoint_every: 5   # iterations; every checkpoint is evaluated
@@ -159,6 +158,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     vf_clip_param: 10.0
     kl_coeff: 0.2       # RLlib's adaptive KL penalty (SpinningUp: early stop at KL 0.01)
     kl_target: 0.01
+    minibatch_size: 64  # ~200 decisions per iteration at H = 10
     hidden: [64, 64]    # tanh MLPs
     log_std_init: 0.0   # state-independent log-std
     mean_init_scale: 1.0
@@ -173,6 +173,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     vf_clip_param: 10.0
     kl_coeff: 0.2
     kl_target: 0.01
+    minibatch_size: 250
     hidden: [64, 64]
     log_std_init: -1.0
     mean_init_scale: 0.01

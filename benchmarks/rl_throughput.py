@@ -39,7 +39,7 @@ RESULTS = Path(__file__).resolve().parent / "results" / "rl_throughput.json"
 
 
 def flat_ppo(params, env_id: str, seed: int):
-    rl, level = params.rl, params.rl.high
+    rl, level = params.rl, params.rl.residual  # the level that, like flat PPO, acts every step
     gym.register(id="ReSkillBench/Flat-v0", entry_point=lambda **kw: pipeline.envs.make_env(env_id))
     return (
         PPOConfig(algo_class=ReSkillPPO)
@@ -50,9 +50,9 @@ def flat_ppo(params, env_id: str, seed: int):
             model_config={"hidden": list(level.hidden), "log_std_init": level.log_std_init,
                           "mean_init_scale": level.mean_init_scale},
         ))
-        .training(learner_class=TwoRatePPOLearner, learner_config_dict={"vf_lr": level.vf_lr},
-                  train_batch_size_per_learner=rl.task_steps_per_iteration,
-                  minibatch_size=rl.minibatch_size, num_epochs=rl.num_epochs, lr=level.lr)
+        .training(train_batch_size_per_learner=rl.task_steps_per_iteration,
+                  minibatch_size=level.minibatch_size, num_epochs=rl.num_epochs, lr=level.lr)
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict={"vf_lr": level.vf_lr})
         .debugging(seed=seed)
         .build_algo()
     )
@@ -66,6 +66,8 @@ def main() -> None:
     args = parser.parse_args()
 
     params = load_params()
+    # As in a sweep trial: Tune gives it 1 CPU and Ray sets OMP_NUM_THREADS=1 in its process.
+    torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     obs_dim = pipeline.envs.make_env(params.rl.tasks[args.task].env).observation_space.shape[0]
     blob = FrozenSkills(SkillModel(model_config(params.skills, obs_dim, 4))).to_config()

@@ -23,9 +23,12 @@ rl:
   seeds: [0]
   env_steps: 600
   task_steps_per_iteration: 300
-  minibatch_size: 100
   num_epochs: 2
   checkpoint_every: 1
+  high:
+    minibatch_size: 16
+  residual:
+    minibatch_size: 100
   evaluation:
     episodes: 2
 report:

@@ -350,6 +350,9 @@ class PPOLevelParams(Section):
     vf_clip_param: PositiveFloat = 10.0
     kl_coeff: NonNegativeFloat = 0.2
     kl_target: PositiveFloat = 0.01
+    minibatch_size: PositiveInt = 250
+    """Samples of this level per SGD step; each level makes ``rl.num_epochs`` passes over its own
+    batch (``pipeline.rl.learner``). The high level has ~1/H of the residual's samples."""
     hidden: list[PositiveInt] = Field(default=[64, 64], min_length=1)
     log_std_init: float = 0.0
     mean_init_scale: PositiveFloat = 1.0
@@ -399,8 +402,6 @@ class RLParams(Section):
     task_steps_per_iteration: PositiveInt = 2_000
     """Task env steps sampled per PPO iteration, whatever the method (RLlib counts a high-level
     decision as an env step too; ``pipeline.rl.algorithm`` converts)."""
-    minibatch_size: PositiveInt = 250
-    """Per module; capped at the module's samples per iteration."""
     num_epochs: PositiveInt = 10
     num_env_runners: NonNegativeInt = 0
     """0 = sample in the trial's own process (fastest on 2 cores, STACK.md)."""

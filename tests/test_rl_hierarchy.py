@@ -129,8 +129,11 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
 
     init_ray(1)
     params = load_params()
-    rl = params.rl.model_copy(update={"task_steps_per_iteration": 300, "minibatch_size": 100,
-                                      "num_epochs": 1})
+    rl = params.rl.model_copy(update={
+        "task_steps_per_iteration": 300, "num_epochs": 1,
+        "high": params.rl.high.model_copy(update={"minibatch_size": 8}),
+        "residual": params.rl.residual.model_copy(update={"minibatch_size": 100}),
+    })
     params = params.model_copy(update={"rl": rl})
     algo = build_ppo_config(params, "slippery_push", method, 0, skills_blob).build_algo()
     try:
@@ -152,6 +155,61 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
                      for name, opt in learner.get_optimizers_for_module(agent)}
             assert rates == {"policy": pytest.approx(level.lr),
                              "value": pytest.approx(level.vf_lr)}
+            module_config = learner.config.get_config_for_module(agent)
+            assert module_config.learner_config_dict["minibatch_size"] == level.minibatch_size
     finally:
         algo.stop()
         shutdown_ray()
+
+
+def test_numpy_inference_matches_the_torch_skill_model():
+    # Perturb every weight, batch-norm statistic and the normaliser: a fresh flow is the identity
+    # and fresh batch norms are no-ops, which would hide a wrong fold or a wrong coupling order.
+    torch.manual_seed(1)
+    model = SkillModel(model_config(load_params().skills, 28, 4))
+    with torch.no_grad():
+        for parameter in model.parameters():
+            parameter.add_(0.1 * torch.randn_like(parameter))
+        for module in model.modules():
+            if isinstance(module, torch.nn.BatchNorm1d):
+                module.running_mean.normal_()
+                module.running_var.uniform_(0.5, 2.0)
+        model.normalizer.set(torch.randn(28), torch.rand(28) + 0.5)
+    skills = FrozenSkills(model)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        obs = rng.normal(size=28).astype(np.float32)
+        g = rng.normal(size=4).astype(np.float32)
+        z = skills.prior_inverse(g, obs)
+        with torch.no_grad():
+            z_torch = model.prior.inverse(torch.as_tensor(g)[None], torch.as_tensor(obs)[None])[0]
+            a_torch = model.decode(torch.as_tensor(obs)[None], torch.as_tensor(z)[None])[0]
+        np.testing.assert_allclose(z, z_torch.numpy(), rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(skills.decode(obs, z), a_torch.numpy(), rtol=1e-4, atol=1e-5)
+        assert z.dtype == np.float32 and skills.decode(obs, z).dtype == np.float32
+
+
+@pytest.mark.parametrize("high_minibatch", [8, 4, 64])
+def test_each_module_makes_num_epochs_passes_in_its_own_minibatches(high_minibatch):
+    from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+
+    from pipeline.rl.learner import PerModuleMiniBatchIterator
+
+    sizes = {RESIDUAL: 300, HIGH: 31}
+    batch = MultiAgentBatch(
+        {mid: SampleBatch({"id": np.arange(n)}) for mid, n in sizes.items()}, env_steps=331
+    )
+    minibatches = {RESIDUAL: 100, HIGH: high_minibatch}
+    iterator = PerModuleMiniBatchIterator(batch, num_epochs=3, minibatch_sizes=minibatches,
+                                          shuffle_batch_per_epoch=True)
+    seen = {mid: [] for mid in sizes}
+    steps = 0
+    for minibatch in iterator:
+        steps += 1
+        for mid, part in minibatch.policy_batches.items():
+            assert len(part) <= 2 * minibatches[mid]
+            seen[mid].extend(part["id"].tolist())
+    for mid, n in sizes.items():  # every sample exactly num_epochs times: no cycling
+        assert np.bincount(seen[mid], minlength=n).tolist() == [3] * n
+    per_epoch = max(max(1, n // minibatches[mid]) for mid, n in sizes.items())
+    assert steps == 3 * per_epoch

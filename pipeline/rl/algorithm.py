@@ -15,9 +15,10 @@ from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
 from pipeline.rl.callbacks import make_callbacks
+from pipeline.rl.env_runner import ReSkillEnvRunner
 from pipeline.rl.gate import residual_weight
 from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-from pipeline.rl.learner import VALUE_LR, TwoRatePPOLearner
+from pipeline.rl.learner import MINIBATCH_SIZE, VALUE_LR, TwoRatePPOLearner
 from pipeline.rl.methods import get_method
 from pipeline.rl.modules import GaussianPolicyModule
 
@@ -47,6 +48,10 @@ def _module_spec(level) -> RLModuleSpec:
     )
 
 
+def _learner_settings(level) -> dict[str, Any]:
+    return {VALUE_LR: level.vf_lr, MINIBATCH_SIZE: level.minibatch_size}
+
+
 def _loss_settings(level) -> dict[str, Any]:
     return {
         "lr": level.lr,
@@ -58,7 +63,6 @@ def _loss_settings(level) -> dict[str, Any]:
         "vf_clip_param": level.vf_clip_param,
         "kl_coeff": level.kl_coeff,
         "kl_target": level.kl_target,
-        "learner_config_dict": {VALUE_LR: level.vf_lr},
     }
 
 
@@ -103,7 +107,11 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
             normalize_actions=False,
             clip_actions=False,
         )
-        .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto")
+        .env_runners(
+            env_runner_cls=ReSkillEnvRunner,
+            num_env_runners=rl.num_env_runners,
+            rollout_fragment_length="auto",
+        )
         .multi_agent(policies=set(agents), policy_mapping_fn=_agent_is_module)
         .rl_module(
             rl_module_spec=MultiRLModuleSpec(
@@ -111,19 +119,21 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
             )
         )
         .training(
-            learner_class=TwoRatePPOLearner,
             train_batch_size_per_learner=batch,
-            minibatch_size=min(rl.minibatch_size, batch),
+            # Each level's own size applies (pipeline.rl.learner); RLlib checks this one.
+            minibatch_size=min(max(levels[a].minibatch_size for a in agents), batch),
             num_epochs=rl.num_epochs,
             **_loss_settings(rl.high),
         )
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=_learner_settings(rl.high))
         .callbacks(make_callbacks(rl.gate.centre, rl.gate.growth, success_window=100))
         .debugging(seed=seed)
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
-    # Per-level PPO settings: RLlib applies these on top of the shared ones for that module.
+    # Per-level PPO and learner settings: RLlib applies these over the shared ones per module.
     config.algorithm_config_overrides_per_module = {
-        agent: _loss_settings(levels[agent]) for agent in agents
+        agent: {**_loss_settings(levels[agent]), "learner_config_dict": _learner_settings(levels[agent])}
+        for agent in agents
     }
     return config
 

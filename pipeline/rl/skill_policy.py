@@ -3,6 +3,13 @@
 The env runs on RLlib env runners that may sit on other nodes than the model file, so the model
 travels inside the env config as its file dict (``SkillModel.to_file_dict()``: plain tensors and
 numbers, a few hundred kB), not as a path.
+
+Inference runs in numpy on weights exported once from the torch model, with each batch norm
+(eval mode: fixed running statistics) folded into the linear layer before it. The env calls the
+decoder at every task step and the flow's inverse at every skill, each on a single state: at
+batch size 1, torch's per-op dispatch cost dominated (0.7 ms per decoder call, 3 ms per inverse,
+a fifth of a hierarchy step; ``benchmarks/rl_throughput.py``), where the same matrix products in
+numpy take a few microseconds. ``tests/test_rl_hierarchy.py`` checks both paths agree.
 """
 
 from __future__ import annotations
@@ -12,8 +19,43 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import nn
 
 from pipeline.skills.model import SkillModel
+
+Layer = tuple[np.ndarray, np.ndarray]  # (weight (in, out), bias (out,)): x @ W + b
+
+
+def _linear(linear: nn.Linear, norm: nn.BatchNorm1d | None = None) -> Layer:
+    weight = linear.weight.detach().double().T.clone()
+    bias = linear.bias.detach().double().clone()
+    if norm is not None:  # y = (x W + b - mean) * gamma / sqrt(var + eps) + beta
+        scale = norm.weight.detach().double() / torch.sqrt(norm.running_var.double() + norm.eps)
+        weight = weight * scale
+        bias = (bias - norm.running_mean.double()) * scale + norm.bias.detach().double()
+    return weight.numpy().astype(np.float32), bias.numpy().astype(np.float32)
+
+
+def _hidden_layers(body: nn.Sequential) -> list[Layer]:
+    """The (Linear [, BatchNorm1d], activation) blocks of ``pipeline.skills.vae.mlp``, folded."""
+    modules = list(body)
+    layers = []
+    for i, module in enumerate(modules):
+        if isinstance(module, nn.Linear):
+            after = modules[i + 1] if i + 1 < len(modules) else None
+            layers.append(_linear(module, after if isinstance(after, nn.BatchNorm1d) else None))
+    return layers
+
+
+def _mlp_layers(net: nn.Sequential) -> list[Layer]:
+    return [_linear(m) for m in net if isinstance(m, nn.Linear)]
+
+
+def _relu_mlp(layers: list[Layer], x: np.ndarray) -> np.ndarray:
+    for weight, bias in layers[:-1]:
+        x = np.maximum(x @ weight + bias, 0.0)
+    weight, bias = layers[-1]
+    return x @ weight + bias
 
 
 class FrozenSkills:
@@ -21,6 +63,18 @@ class FrozenSkills:
         self.model = model.eval().requires_grad_(False)
         self.horizon = int(model.horizon)
         self.latent_dim = int(model.latent_dim)
+        self.obs_mean = model.normalizer.mean.numpy().astype(np.float32)
+        self.obs_std = model.normalizer.std.numpy().astype(np.float32)
+        vae = model.vae
+        self.decoder = _hidden_layers(vae.decoder_mlp.body) + [_linear(vae.decoder_head)]
+        self.negative_slope = next(  # ReLU: 0
+            (m.negative_slope for m in vae.decoder_mlp.body if isinstance(m, nn.LeakyReLU)), 0.0
+        )
+        self.couplings = [
+            (layer.keep.numpy().copy(), _mlp_layers(layer.scale_net),
+             _mlp_layers(layer.shift_net), float(layer.scale_clamp))
+            for layer in model.flow.layers
+        ]
 
     @classmethod
     def from_file(cls, path: str | Path) -> "FrozenSkills":
@@ -31,17 +85,26 @@ class FrozenSkills:
 
     @classmethod
     def from_config(cls, blob: dict[str, Any]) -> "FrozenSkills":
-        # One env step is a handful of tiny matmuls: more threads only add contention with the
-        # other env runners and the learner on the same cores.
-        torch.set_num_threads(1)
         return cls(SkillModel.from_file_dict(blob))
 
-    @torch.no_grad()
-    def decode(self, obs: np.ndarray, z: np.ndarray) -> np.ndarray:
-        action = self.model.decode(torch.as_tensor(obs)[None], torch.as_tensor(z)[None])
-        return action[0].numpy()
+    def _normalise(self, obs: np.ndarray) -> np.ndarray:
+        return (np.asarray(obs, dtype=np.float32) - self.obs_mean) / self.obs_std
 
-    @torch.no_grad()
+    def decode(self, obs: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """Closed-loop decoder a = decoder(s, z) for one raw state (obs,) and skill (latent,)."""
+        x = np.concatenate([self._normalise(obs), np.asarray(z, dtype=np.float32)])
+        for weight, bias in self.decoder[:-1]:
+            x = x @ weight + bias
+            x = np.where(x > 0.0, x, self.negative_slope * x)
+        weight, bias = self.decoder[-1]
+        return np.tanh(x @ weight + bias).astype(np.float32)
+
     def prior_inverse(self, g: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        z = self.model.prior.inverse(torch.as_tensor(g)[None], torch.as_tensor(obs)[None])
-        return z[0].numpy()
+        """z = f^-1(g, s) of the skill prior for one base-space action g (latent,) and raw state."""
+        s = self._normalise(obs)
+        z = np.asarray(g, dtype=np.float32).copy()
+        for keep, scale_net, shift_net, clamp in reversed(self.couplings):
+            h = np.concatenate([z[keep], s])
+            log_scale = clamp * np.tanh(_relu_mlp(scale_net, h) / clamp)
+            z[~keep] = (z[~keep] - _relu_mlp(shift_net, h)) * np.exp(-log_scale)
+        return z
