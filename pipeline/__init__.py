@@ -15,3 +15,11 @@ for _key, _value in {
     "DVC_NO_ANALYTICS": "1",
 }.items():
     _os.environ.setdefault(_key, _value)
+
+# MuJoCo renders (evaluation GIFs) offscreen. Its default, GLFW, needs a display: on a headless
+# Linux machine pick EGL, as `make` does. This also covers Ray workers on nodes of a cluster
+# joined through RAY_ADDRESS, which start with the node's environment, not the driver's.
+import sys as _sys
+
+if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
+    _os.environ.setdefault("MUJOCO_GL", "egl")

@@ -1,61 +1,30 @@
 """End to end: `dvc repro` of the whole pipeline at the smoke scale, in a copy of the repository.
 
 This is what `make run SCALE=smoke` does, run where it cannot touch the checkout's own outputs
-or MLflow store: the stages import the copy's `pipeline` (the working directory comes first on
-`sys.path`), so every path they derive from the package lands inside the copy.
+or MLflow store (tests/repo_copy.py).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 import yaml
-
-from pipeline.config import REPO_ROOT
+from repo_copy import copy_checkout, run  # tests/repo_copy.py
 
 pytestmark = pytest.mark.slow
-
-VENV_BIN = Path(sys.executable).parent
-
-
-def _copy_checkout(dest: Path) -> None:
-    listed = subprocess.run(
-        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
-        cwd=REPO_ROOT, capture_output=True, text=True, check=True,
-    ).stdout.split("\0")
-    for name in filter(None, listed):
-        source = REPO_ROOT / name
-        if name.startswith(".dvc/") or not source.is_file():
-            continue
-        target = dest / name
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(source, target)
-
-
-def _run(args: list[str], cwd: Path, timeout: float) -> subprocess.CompletedProcess:
-    env = dict(os.environ, DVC_NO_ANALYTICS="1", MLFLOW_DISABLE_TELEMETRY="true",
-               RAY_USAGE_STATS_ENABLED="0", PATH=f"{VENV_BIN}{os.pathsep}{os.environ['PATH']}")
-    env.pop("RAY_ADDRESS", None)
-    env.pop("MLFLOW_TRACKING_URI", None)
-    result = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
-    assert result.returncode == 0, f"{' '.join(args)} failed:\n{result.stdout[-4000:]}\n{result.stderr[-4000:]}"
-    return result
 
 
 @pytest.fixture(scope="module")
 def smoke_repo(tmp_path_factory) -> Path:
     repo = tmp_path_factory.mktemp("smoke-repo")
-    _copy_checkout(repo)
-    _run(["dvc", "init", "--no-scm", "-q"], repo, timeout=120)
-    _run([sys.executable, "-m", "pipeline.config", "set-scale", "smoke",
-          "--params", str(repo / "params.yaml")], repo, timeout=120)
-    _run(["dvc", "repro"], repo, timeout=1500)
+    copy_checkout(repo)
+    run(["dvc", "init", "--no-scm", "-q"], repo, timeout=120)
+    run([sys.executable, "-m", "pipeline.config", "set-scale", "smoke",
+         "--params", str(repo / "params.yaml")], repo, timeout=120)
+    run(["dvc", "repro"], repo, timeout=1500)
     return repo
 
 
@@ -91,7 +60,7 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
 
 
 def test_dvc_metrics_show_reads_every_stage(smoke_repo):
-    shown = json.loads(_run(["dvc", "metrics", "show", "--json"], smoke_repo, timeout=300).stdout)
+    shown = json.loads(run(["dvc", "metrics", "show", "--json"], smoke_repo, timeout=300).stdout)
     files = next(iter(shown.values()))["data"]
     names = {Path(name).as_posix() for name in files}
     assert "metrics/collect-block.json" in names
@@ -124,5 +93,5 @@ def test_dvc_lock_records_the_smoke_parameters(smoke_repo):
 
 
 def test_second_repro_has_nothing_to_do(smoke_repo):
-    status = _run(["dvc", "status", "--json"], smoke_repo, timeout=300)
+    status = run(["dvc", "status", "--json"], smoke_repo, timeout=300)
     assert json.loads(status.stdout or "{}") == {}

@@ -1,4 +1,4 @@
-"""The collection stage on a real two-node Ray cluster (``RAY_ADDRESS``), against an embedded one.
+"""The pipeline's Ray stages on a real two-node Ray cluster, joined through ``RAY_ADDRESS``.
 
 Two ``ray start`` nodes of one CPU each on 127.0.0.1 (tests/ray_cluster.py: free ports, a short
 temp dir, a generated auth token, stopped by the pids they started, never ``ray stop``). The
@@ -7,6 +7,10 @@ CPU each, so they can only run on different nodes; the GCS actor table (asked af
 must place them on both, and each node's own log dir must hold an EpisodeRunner worker log.
 The data set must equal the one the same command collects on its own embedded cluster:
 episodes are seeded by index, not by placement.
+
+The RL smoke sweep (``rl@slippery_push``) then runs in a copy of the checkout against the same
+kind of cluster: its Tune trials (1 CPU each) land on both nodes, and the driver logs every trial
+into the copy's MLflow store.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from pathlib import Path
 import pytest
 import yaml
 from ray_cluster import LocalRayCluster  # tests/ray_cluster.py
+from repo_copy import copy_checkout, run, stage_env  # tests/repo_copy.py
 
 from pipeline.config import REPO_ROOT, load_params
 from pipeline.data import shards as shard_io
@@ -82,22 +87,23 @@ def cluster():
 
 
 ACTOR_QUERY = """
-import json, ray
+import json, sys, ray
 from ray._private import state
 ray.init(logging_level="ERROR")
 print("ACTORS", json.dumps([
-    {"id": a["ActorID"], "node_id": a["Address"]["NodeID"], "state": a["State"],
-     "restarts": a.get("NumRestarts")}
-    for a in state.actors().values() if a["ActorClassName"] == "EpisodeRunner"
+    {"id": a["ActorID"], "class": a["ActorClassName"], "node_id": a["Address"]["NodeID"],
+     "state": a["State"], "restarts": a.get("NumRestarts")}
+    for a in state.actors().values()
+    if sys.argv[1] == "*" or a["ActorClassName"] == sys.argv[1]
 ]))
 """
 
 
-def episode_runners(cluster: LocalRayCluster) -> list[dict]:
-    """The stage's EpisodeRunner actors as the GCS actor table records them (dead actors stay
-    listed). Ray's state API (ray.util.state) would be the public way, but it goes through the
-    dashboard, which these nodes do not run (--include-dashboard=false)."""
-    proc = subprocess.run([sys.executable, "-c", ACTOR_QUERY], env=cluster.env(),
+def actors(cluster: LocalRayCluster, class_name: str) -> list[dict]:
+    """The actors of one class (``*``: all) as the GCS actor table records them (dead actors
+    stay listed). Ray's state API (ray.util.state) would be the public way, but it goes through
+    the dashboard, which these nodes do not run (--include-dashboard=false)."""
+    proc = subprocess.run([sys.executable, "-c", ACTOR_QUERY, class_name], env=cluster.env(),
                           capture_output=True, text=True, timeout=60, check=False)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("ACTORS ")]
     assert lines, f"actor query failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
@@ -126,7 +132,7 @@ def test_collect_on_two_node_cluster_equals_embedded(embedded_reference, cluster
     assert json.loads((out / "m.json").read_text())["episodes"] == EPISODES
 
     # where the work ran: the GCS's record of the stage's actors, and each node's own logs
-    runners = episode_runners(cluster)
+    runners = actors(cluster, "EpisodeRunner")
     assert len(runners) == 2, runners
     actor_nodes = {a["node_id"] for a in runners}
     assert actor_nodes == node_ids, f"actors on {actor_nodes}, cluster nodes {node_ids}"
@@ -139,3 +145,51 @@ def test_collect_on_two_node_cluster_equals_embedded(embedded_reference, cluster
     assert [s["sha256"] for s in manifest["shards"]] == [
         s["sha256"] for s in shard_io.read_manifest(embedded_reference)["shards"]
     ]
+
+
+RL_TASK = "slippery_push"
+TRIAL_ACTOR_CLASS = "ImplicitFunc"  # the actor class of a Tune function trainable
+
+
+@pytest.fixture
+def smoke_skills_repo(tmp_path) -> Path:
+    """A copy of the checkout at the smoke scale with its block skill model trained (on an
+    embedded cluster, before the two nodes start), ready for ``rl@slippery_push``."""
+    repo = copy_checkout(tmp_path / "repo")
+    python = sys.executable
+    run([python, "-m", "pipeline.config", "set-scale", "smoke"], repo, timeout=60)
+    run([python, "-m", "stages.collect", "--dataset", "block", "--no-progress"], repo, timeout=180)
+    run([python, "-m", "stages.skills", "--dataset", "block", "--no-progress"], repo, timeout=300)
+    return repo
+
+
+@pytest.mark.timeout(600)
+def test_rl_smoke_sweep_on_two_node_cluster_lands_in_mlflow(smoke_skills_repo, cluster):
+    import mlflow
+
+    repo = smoke_skills_repo
+    nodes = cluster.wait_for_nodes(2, timeout=30)
+    join = stage_env(**{k: v for k, v in cluster.env(join=True).items()
+                        if k.startswith("RAY_")})
+    run([sys.executable, "-m", "stages.rl", "--task", RL_TASK], repo, timeout=480, env=join)
+
+    params = load_params(repo / "params.yaml")
+    expected = {(m, s) for m in params.rl.methods for s in params.rl.seeds}
+    records = json.loads((repo / "results" / f"{RL_TASK}.json").read_text())
+    assert {(r["method"], r["seed"]) for r in records} == expected
+
+    # the trials ran on the cluster, on both of its 1-CPU nodes
+    trials = [a for a in actors(cluster, "*") if a["class"] == TRIAL_ACTOR_CLASS]
+    assert len(trials) == len(expected), actors(cluster, "*")
+    assert {a["node_id"] for a in trials} == {n["node_id"] for n in nodes}, trials
+
+    # and the driver logged them into the copy's store, one run per trial
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name(f"rl-{RL_TASK}")
+    assert experiment is not None
+    runs = client.search_runs([experiment.experiment_id])
+    assert {(r.data.tags["method"], int(r.data.tags["seed"])) for r in runs} == expected
+    for r in runs:
+        assert r.data.tags["task"] == RL_TASK and "skill_model_sha256" in r.data.tags
+        assert 0.0 <= r.data.metrics["eval_success_rate"] <= 1.0
+        assert r.info.status == "FINISHED"
