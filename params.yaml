@@ -134,14 +134,14 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
   methods: [reskill, reskill_no_prior, reskill_no_residual]   # pipeline/rl/methods.py
   seeds: [0, 1]         # paper: 5 seeds (params/paper.yaml)
-  env_steps: 30000      # task env steps per trial; reference code: ~24M
+  env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_epochs: 10         # passes over each level's own batch per iteration
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
   checkpoint_every: 5   # iterations; every checkpoint is evaluated
   evaluation:
-    episodes: 20        # deterministic (mean-action) episodes per evaluation
+    episodes: 40        # deterministic (mean-action) episodes per evaluation
     seed: 1000000       # evaluation seeds seed .. seed + episodes - 1
     video: true         # GIF of one episode of the final evaluation per method
   gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))
@@ -175,7 +175,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     kl_target: 0.01
     minibatch_size: 250
     hidden: [64, 64]
-    log_std_init: -1.0
+    log_std_init: -2.5  # std 0.08; -1.0 (std 0.37) wrecked the skills once w opened (README)
     mean_init_scale: 0.01
 
 report:                 # report stage (pipeline/report)

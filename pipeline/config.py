@@ -376,7 +376,7 @@ class RLTaskParams(Section):
 
 
 class RLEvaluationParams(Section):
-    episodes: PositiveInt = 20
+    episodes: PositiveInt = 40
     """Seeded episodes of the deterministic policy per evaluation."""
     seed: NonNegativeInt = 1_000_000
     """Evaluation episodes use seeds seed .. seed + episodes - 1 (apart from training seeds)."""
@@ -397,7 +397,7 @@ class RLParams(Section):
     )
     """Names from ``pipeline.rl.methods.METHODS``."""
     seeds: list[NonNegativeInt] = Field(default=[0, 1], min_length=1)
-    env_steps: PositiveInt = 30_000
+    env_steps: PositiveInt = 60_000
     """Task env steps per trial (the reference: ~24M)."""
     task_steps_per_iteration: PositiveInt = 2_000
     """Task env steps sampled per PPO iteration, whatever the method (RLlib counts a high-level
@@ -412,7 +412,7 @@ class RLParams(Section):
     evaluation: RLEvaluationParams = RLEvaluationParams()
     gate: GateParams = GateParams()
     high: PPOLevelParams = PPOLevelParams()
-    residual: PPOLevelParams = PPOLevelParams(log_std_init=-1.0, mean_init_scale=0.01)
+    residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
 
 
 # ---------------------------------------------------------------------------------------------

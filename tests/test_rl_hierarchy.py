@@ -139,7 +139,8 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
     try:
         result = algo.train()
         task_steps = result["env_runners"][TASK_STEPS]
-        assert 300 <= task_steps < 300 + algo.config.env_config["skills"]["config"]["horizon"]
+        # the batch is 300 task steps; RLlib may sample one more decision (<= H task steps)
+        assert 300 <= task_steps <= 300 + algo.config.env_config["skills"]["config"]["horizon"]
         expected_w = residual_weight(task_steps, rl.gate.centre, rl.gate.growth)
         assert result["residual_weight"] == pytest.approx(expected_w)
         trained = set(result["learners"]) - {"__all_modules__"}
@@ -213,3 +214,38 @@ def test_each_module_makes_num_epochs_passes_in_its_own_minibatches(high_minibat
         assert np.bincount(seen[mid], minlength=n).tolist() == [3] * n
     per_epoch = max(max(1, n // minibatches[mid]) for mid, n in sizes.items())
     assert steps == 3 * per_epoch
+
+
+def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
+    """ReSkillEnvRunner only moves RLlib's per-step bookkeeping to the end of a sample: the same
+    seed gives the same episodes and the same step counters as MultiAgentEnvRunner."""
+    from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+
+    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.rl.env_runner import ReSkillEnvRunner
+
+    params = load_params()
+    config = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob)
+    samples = {}
+    for runner_cls in (MultiAgentEnvRunner, ReSkillEnvRunner):
+        runner = runner_cls(config=config.copy(copy_frozen=False).env_runners(
+            env_runner_cls=runner_cls))
+        try:
+            episodes = runner.sample(num_timesteps=275, explore=True)
+            metrics = runner.get_metrics()
+            samples[runner_cls] = (episodes, metrics)
+        finally:
+            runner.stop()
+    (ours, ours_metrics), (theirs, theirs_metrics) = samples[ReSkillEnvRunner], samples[MultiAgentEnvRunner]
+    assert [e.env_steps() for e in ours] == [e.env_steps() for e in theirs]
+    assert all(e.is_numpy for e in ours)
+    for mine, reference in zip(ours, theirs):
+        for agent in (HIGH, RESIDUAL):
+            np.testing.assert_array_equal(mine.agent_episodes[agent].get_observations(),
+                                          reference.agent_episodes[agent].get_observations())
+            np.testing.assert_array_equal(mine.agent_episodes[agent].get_actions(),
+                                          reference.agent_episodes[agent].get_actions())
+    for key in ("num_env_steps_sampled", "num_env_steps_sampled_lifetime", "num_episodes",
+                "num_agent_steps_sampled", "num_module_steps_sampled"):
+        assert ours_metrics[key] == theirs_metrics[key], key
+    assert ours_metrics["num_env_steps_sampled"] == 275

@@ -1,8 +1,9 @@
 """RLlib callbacks of the hierarchy: real env-step counting, task success, and the residual gate.
 
 RLlib counts a ``MultiAgentEnv.step`` as one env step, the high level's decision steps included;
-the paper's budgets count task (physics) steps. The env reports ``task_steps`` in its infos and
-we sum them into ``env_runners/task_env_steps_lifetime``. After every training iteration the
+the paper's budgets count task (physics) steps. The envs count them, and after every
+``sample()`` each env runner adds its envs' new task steps to ``env_runners/task_env_steps_lifetime``
+(once per sample, not per step: a per-step callback cost ~3% of the hierarchy's throughput). After every training iteration the
 driver turns that lifetime count (summed over all env runners) into w and sends it to every env
 runner's envs, so the gate is global, not per worker.
 """
@@ -18,25 +19,28 @@ TASK_STEPS = "task_env_steps_lifetime"
 SUCCESS = "task_success_rate"
 
 
-def _set_weight_on_runner(env_runner, w: float) -> None:
+def _hierarchy_envs(env_runner) -> list:
+    """The runner's ``ReSkillEnv`` instances (none for a runner that has not built its env)."""
     env = getattr(env_runner, "env", None)
-    if env is None:  # e.g. a runner that has not built its env
-        return
+    if env is None:
+        return []
     env = env.unwrapped
-    for sub_env in getattr(env, "envs", None) or [env]:
-        sub_env = getattr(sub_env, "unwrapped", sub_env)
-        if hasattr(sub_env, "set_residual_weight"):
-            sub_env.set_residual_weight(w)
+    subs = [getattr(e, "unwrapped", e) for e in (getattr(env, "envs", None) or [env])]
+    return [e for e in subs if hasattr(e, "set_residual_weight")]
+
+
+def _set_weight_on_runner(env_runner, w: float) -> None:
+    for env in _hierarchy_envs(env_runner):
+        env.set_residual_weight(w)
 
 
 def make_callbacks(gate_centre: float, gate_growth: float, success_window: int) -> type:
     """A callback class bound to the gate's parameters (RLlib instantiates it without args)."""
 
     class ReSkillCallbacks(RLlibCallback):
-        def on_episode_step(self, *, episode, metrics_logger=None, **kwargs):
-            infos = episode.get_infos(-1)
-            steps = max((info.get("task_steps", 0) for info in infos.values()), default=0)
-            if steps and metrics_logger is not None:
+        def on_sample_end(self, *, env_runner=None, metrics_logger=None, **kwargs):
+            steps = sum(env.take_task_steps() for env in _hierarchy_envs(env_runner))
+            if metrics_logger is not None:
                 metrics_logger.log_value(TASK_STEPS, steps, reduce="lifetime_sum")
 
         def on_episode_end(self, *, episode, metrics_logger=None, **kwargs):

@@ -1,24 +1,79 @@
-"""RLlib's multi-agent env runner, with each finished episode converted to numpy once.
+"""RLlib's multi-agent env runner, with its per-sample bookkeeping done once per sample.
 
-``MultiAgentEnvRunner._sample`` (Ray 2.60) numpy-izes the list of episodes finished so far at
-the end of *every* env step, inside its sampling loop, so an iteration of n steps with episodes
-of length L pays O(n^2 / L) episode conversions and validations; the single-agent runner converts
-each episode once, when it ends. At our 2,000-step iterations that was ~20 conversions per step
-and a fifth of the hierarchy's sampling time (cProfile, ``benchmarks/rl_throughput.py``). Here the
-loop runs with conversion off and every returned episode is converted once afterwards: the
-learner receives the same numpy episodes.
+Two things ``MultiAgentEnvRunner._sample`` (Ray 2.60) does per env step that the single-agent
+runner does once per ``sample()``; together they cost the hierarchy a quarter of its sampling
+time (cProfile, ``benchmarks/rl_throughput.py``):
+
+- It numpy-izes the list of episodes finished so far at the end of *every* env step, so an
+  iteration of n steps with episodes of length L pays O(n^2 / L) conversions and validations
+  (~20 per step at our 2,000-step iterations). Here the loop runs with conversion off and every
+  returned episode is converted once afterwards: the learner receives the same numpy episodes.
+- It logs six step counters (env, per agent, per module, each per sample and lifetime) and a
+  Prometheus counter per env step. Here the counts are added up during the sample and logged
+  once at its end, with the same totals.
 """
 
 from __future__ import annotations
 
+from collections import Counter
+
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+from ray.rllib.utils.metrics import (
+    NUM_AGENT_STEPS_SAMPLED,
+    NUM_AGENT_STEPS_SAMPLED_LIFETIME,
+    NUM_ENV_STEPS_SAMPLED,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+    NUM_EPISODES,
+    NUM_EPISODES_LIFETIME,
+    NUM_MODULE_STEPS_SAMPLED,
+    NUM_MODULE_STEPS_SAMPLED_LIFETIME,
+)
 
 
 class ReSkillEnvRunner(MultiAgentEnvRunner):
+    _sampling = False
+
     def _sample(self, **kwargs):
         to_numpy, self.episodes_to_numpy = self.episodes_to_numpy, False
+        self._counts = {"env": 0, "episodes": 0, "agents": Counter(), "modules": Counter()}
+        self._prometheus_steps = 0
+        self._sampling = True
         try:
             episodes = super()._sample(**kwargs)
         finally:
+            self._sampling = False
             self.episodes_to_numpy = to_numpy
+            self._log_counts()
         return [episode.to_numpy() for episode in episodes] if to_numpy else episodes
+
+    def _increase_sampled_metrics(self, num_steps, next_obs, episode):
+        self._counts["env"] += num_steps
+        self._counts["episodes"] += int(episode.is_done)
+        for agent_id in next_obs:
+            self._counts["agents"][str(agent_id)] += 1
+            self._counts["modules"][episode.module_for(agent_id)] += 1
+        return num_steps
+
+    def _log_env_steps(self, metric, num_steps):
+        if self._sampling and metric is self._metrics_num_env_steps_sampled:
+            self._prometheus_steps += num_steps
+        else:
+            super()._log_env_steps(metric, num_steps)
+
+    def _log_counts(self) -> None:
+        counts, log = self._counts, self.metrics.log_value
+        if counts["env"]:
+            log(NUM_ENV_STEPS_SAMPLED, counts["env"], reduce="sum")
+            log(NUM_ENV_STEPS_SAMPLED_LIFETIME, counts["env"], reduce="lifetime_sum",
+                with_throughput=True)
+        if counts["episodes"]:
+            log(NUM_EPISODES, counts["episodes"], reduce="sum")
+            log(NUM_EPISODES_LIFETIME, counts["episodes"], reduce="lifetime_sum")
+        for agent_id, n in counts["agents"].items():
+            log((NUM_AGENT_STEPS_SAMPLED, agent_id), n, reduce="sum")
+            log((NUM_AGENT_STEPS_SAMPLED_LIFETIME, agent_id), n, reduce="lifetime_sum")
+        for module_id, n in counts["modules"].items():
+            log((NUM_MODULE_STEPS_SAMPLED, module_id), n, reduce="sum")
+            log((NUM_MODULE_STEPS_SAMPLED_LIFETIME, module_id), n, reduce="lifetime_sum")
+        if self._prometheus_steps:
+            super()._log_env_steps(self._metrics_num_env_steps_sampled, self._prometheus_steps)

@@ -16,8 +16,9 @@ Without a residual (``reskill_no_residual``) there is only ``high``, and one of 
 whole decoded skill (H task steps).
 
 Every returned agent's info carries ``task_steps`` (task env steps executed by this call) and
-``is_success`` (the task's own flag after this call), so callbacks can count real env steps
-(RLlib's own count also includes the high level's decision steps) and the success rate.
+``is_success`` (the task's own flag after this call). RLlib's own step count also includes the
+high level's decision steps; the env also keeps a running count of real task steps, which
+``take_task_steps`` hands to the callbacks once per ``sample()``.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ class ReSkillEnv(MultiAgentEnv):
         self.high_action_limit = float(env_config["high_action_limit"])
         self._seed = env_config.get("seed")
         self.w = float(env_config.get("residual_weight", 0.0))
+        self._untaken_task_steps = 0
 
         obs_dim = int(self.task.observation_space.shape[0])
         act_dim = int(self.task.action_space.shape[0])
@@ -76,6 +78,11 @@ class ReSkillEnv(MultiAgentEnv):
 
     def set_residual_weight(self, w: float) -> None:
         self.w = float(w)
+
+    def take_task_steps(self) -> int:
+        """Task env steps executed since the last call (``pipeline.rl.callbacks``)."""
+        steps, self._untaken_task_steps = self._untaken_task_steps, 0
+        return steps
 
     # -- episode ------------------------------------------------------------------------------
 
@@ -106,6 +113,7 @@ class ReSkillEnv(MultiAgentEnv):
         self.state, reward, terminated, truncated, info = self.task.step(np.clip(action, -1.0, 1.0))
         self.state = self.state.astype(np.float32)
         self.skill_step += 1
+        self._untaken_task_steps += 1
         return float(reward), bool(terminated or truncated), bool(info["is_success"])
 
     def _residual_obs(self) -> np.ndarray:
