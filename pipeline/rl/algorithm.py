@@ -132,7 +132,8 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
     )
     # Per-level PPO and learner settings: RLlib applies these over the shared ones per module.
     config.algorithm_config_overrides_per_module = {
-        agent: {**_loss_settings(levels[agent]), "learner_config_dict": _learner_settings(levels[agent])}
+        agent: {**_loss_settings(levels[agent]),
+                "learner_config_dict": _learner_settings(levels[agent])}
         for agent in agents
     }
     return config

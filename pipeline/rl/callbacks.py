@@ -2,10 +2,11 @@
 
 RLlib counts a ``MultiAgentEnv.step`` as one env step, the high level's decision steps included;
 the paper's budgets count task (physics) steps. The envs count them, and after every
-``sample()`` each env runner adds its envs' new task steps to ``env_runners/task_env_steps_lifetime``
-(once per sample, not per step: a per-step callback cost ~3% of the hierarchy's throughput). After every training iteration the
-driver turns that lifetime count (summed over all env runners) into w and sends it to every env
-runner's envs, so the gate is global, not per worker.
+``sample()`` each env runner adds its envs' new task steps to
+``env_runners/task_env_steps_lifetime`` (once per sample: a per-step callback cost ~3% of the
+hierarchy's throughput). After every training iteration the driver turns that lifetime count
+(summed over all env runners) into w and sends it to every env runner's envs, so the gate is
+global, not per worker.
 """
 
 from __future__ import annotations
