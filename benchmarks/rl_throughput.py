@@ -38,13 +38,14 @@ from pipeline.skills.model import SkillModel, model_config
 RESULTS = Path(__file__).resolve().parent / "results" / "rl_throughput.json"
 
 
-def flat_ppo(params, env_id: str, seed: int):
+def flat_ppo(params, env_id: str, seed: int, envs_per_runner: int = 1):
     rl, level = params.rl, params.rl.residual  # the level that, like flat PPO, acts every step
     gym.register(id="ReSkillBench/Flat-v0", entry_point=lambda **kw: pipeline.envs.make_env(env_id))
     return (
         PPOConfig(algo_class=ReSkillPPO)
         .environment("ReSkillBench/Flat-v0", normalize_actions=False, clip_actions=False)
-        .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto")
+        .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto",
+                     num_envs_per_env_runner=envs_per_runner)
         .rl_module(rl_module_spec=RLModuleSpec(
             module_class=GaussianPolicyModule,
             model_config={"hidden": list(level.hidden), "log_std_init": level.log_std_init,
@@ -63,6 +64,8 @@ def main() -> None:
     parser.add_argument("--task", default="slippery_push")
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--envs-per-runner", type=int, default=1,
+                        help="vectorised envs per env runner, for both runs (training uses 1)")
     args = parser.parse_args()
 
     params = load_params()
@@ -73,9 +76,11 @@ def main() -> None:
     blob = FrozenSkills(SkillModel(model_config(params.skills, obs_dim, 4))).to_config()
     init_ray(params.run.num_cpus)
     algos = {
-        "flat PPO": (flat_ppo(params, params.rl.tasks[args.task].env, args.seed),
+        "flat PPO": (flat_ppo(params, params.rl.tasks[args.task].env, args.seed,
+                              args.envs_per_runner),
                      lambda r: r["env_runners"]["num_env_steps_sampled_lifetime"]),
         "ReSkill hierarchy": (build_ppo_config(params, args.task, "reskill", args.seed, blob)
+                              .env_runners(num_envs_per_env_runner=args.envs_per_runner)
                               .build_algo(), lambda r: r["env_runners"][TASK_STEPS]),
     }
     rates: dict[str, list[float]] = {name: [] for name in algos}
@@ -100,6 +105,7 @@ def main() -> None:
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps({
         "task": args.task, "task_steps_per_iteration": params.rl.task_steps_per_iteration,
+        "envs_per_runner": args.envs_per_runner,
         "steps_per_s": medians, "all": rates, "ratio_hierarchy_over_flat": ratio,
     }, indent=2))
 
