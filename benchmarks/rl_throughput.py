@@ -23,14 +23,12 @@ from pathlib import Path
 import gymnasium as gym
 import torch
 from ray.rllib.algorithms.ppo import PPOConfig
-from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
 import pipeline.envs
 from pipeline.config import load_params
-from pipeline.rl.algorithm import ReSkillPPO, build_ppo_config
+from pipeline.rl.algorithm import ReSkillPPO, build_ppo_config, learner_settings, module_spec
 from pipeline.rl.callbacks import TASK_STEPS
 from pipeline.rl.learner import TwoRatePPOLearner
-from pipeline.rl.modules import GaussianPolicyModule
 from pipeline.rl.skill_policy import FrozenSkills
 from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
@@ -46,14 +44,10 @@ def flat_ppo(params, env_id: str, seed: int, envs_per_runner: int = 1):
         .environment("ReSkillBench/Flat-v0", normalize_actions=False, clip_actions=False)
         .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto",
                      num_envs_per_env_runner=envs_per_runner)
-        .rl_module(rl_module_spec=RLModuleSpec(
-            module_class=GaussianPolicyModule,
-            model_config={"hidden": list(level.hidden), "log_std_init": level.log_std_init,
-                          "mean_init_scale": level.mean_init_scale},
-        ))
+        .rl_module(rl_module_spec=module_spec(level))
         .training(train_batch_size_per_learner=rl.task_steps_per_iteration,
                   minibatch_size=level.minibatch_size, num_epochs=rl.num_epochs, lr=level.lr)
-        .learners(learner_class=TwoRatePPOLearner, learner_config_dict={"vf_lr": level.vf_lr})
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
         .debugging(seed=seed)
         .build_algo()
     )

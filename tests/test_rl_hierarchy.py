@@ -41,8 +41,8 @@ def run_episode(env, residual_action, high_action=None):
                                     dtype=np.float32)
         else:
             actions[RESIDUAL] = residual_action
-        obs, rewards, _, truncated, infos = env.step(actions)
-        task_steps += max(info["task_steps"] for info in infos.values())
+        obs, _, _, truncated, _ = env.step(actions)
+        task_steps += env.take_task_steps()
         trace.append(env.state.copy())
         done = truncated["__all__"]
     return np.array(trace), task_steps, decisions, obs

@@ -37,7 +37,8 @@ class ReSkillPPO(PPO):
         self._logdir = tempfile.mkdtemp(prefix="reskill-rllib-")
 
 
-def _module_spec(level) -> RLModuleSpec:
+def module_spec(level) -> RLModuleSpec:
+    """The RLModule of one level (``rl.high`` or ``rl.residual``)."""
     return RLModuleSpec(
         module_class=GaussianPolicyModule,
         model_config={
@@ -48,7 +49,8 @@ def _module_spec(level) -> RLModuleSpec:
     )
 
 
-def _learner_settings(level) -> dict[str, Any]:
+def learner_settings(level) -> dict[str, Any]:
+    """``learner_config_dict`` of one level for ``TwoRatePPOLearner``."""
     return {VALUE_LR: level.vf_lr, MINIBATCH_SIZE: level.minibatch_size}
 
 
@@ -115,7 +117,7 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
         .multi_agent(policies=set(agents), policy_mapping_fn=_agent_is_module)
         .rl_module(
             rl_module_spec=MultiRLModuleSpec(
-                rl_module_specs={agent: _module_spec(levels[agent]) for agent in agents}
+                rl_module_specs={agent: module_spec(levels[agent]) for agent in agents}
             )
         )
         .training(
@@ -125,7 +127,7 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
             num_epochs=rl.num_epochs,
             **_loss_settings(rl.high),
         )
-        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=_learner_settings(rl.high))
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(rl.high))
         .callbacks(make_callbacks(rl.gate.centre, rl.gate.growth, success_window=100))
         .debugging(seed=seed)
         .reporting(metrics_num_episodes_for_smoothing=100)
@@ -133,7 +135,7 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
     # Per-level PPO and learner settings: RLlib applies these over the shared ones per module.
     config.algorithm_config_overrides_per_module = {
         agent: {**_loss_settings(levels[agent]),
-                "learner_config_dict": _learner_settings(levels[agent])}
+                "learner_config_dict": learner_settings(levels[agent])}
         for agent in agents
     }
     return config

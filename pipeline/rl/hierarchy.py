@@ -15,10 +15,9 @@ acted gets its last observation (RLlib requires it).
 Without a residual (``reskill_no_residual``) there is only ``high``, and one of its steps runs the
 whole decoded skill (H task steps).
 
-Every returned agent's info carries ``task_steps`` (task env steps executed by this call) and
-``is_success`` (the task's own flag after this call). RLlib's own step count also includes the
-high level's decision steps; the env also keeps a running count of real task steps, which
-``take_task_steps`` hands to the callbacks once per ``sample()``.
+Every returned agent's info carries ``is_success`` (the task's own flag after this call). RLlib's
+own step count also includes the high level's decision steps, so the env counts real task steps
+itself; ``take_task_steps`` hands them to the callbacks once per ``sample()``.
 """
 
 from __future__ import annotations
@@ -94,13 +93,13 @@ class ReSkillEnv(MultiAgentEnv):
         self.z = None
         self.proposal = None
         self.skill_step = 0
-        return {HIGH: self.state}, {HIGH: {"task_steps": 0, "is_success": False}}
+        return {HIGH: self.state}, {HIGH: {"is_success": False}}
 
     def step(self, action_dict):
         if HIGH in action_dict:
             self._choose_skill(np.asarray(action_dict[HIGH], dtype=np.float32))
             if self.method.uses_residual:
-                return self._ask_residual(task_steps=0, success=False)
+                return self._ask_residual(success=False)
             return self._run_whole_skill()
         return self._apply_residual(np.asarray(action_dict[RESIDUAL], dtype=np.float32))
 
@@ -120,29 +119,28 @@ class ReSkillEnv(MultiAgentEnv):
         self.proposal = self.skills.decode(self.state, self.z)
         return np.concatenate([self.state, self.z, self.proposal]).astype(np.float32)
 
-    def _ask_residual(self, task_steps: int, success: bool, rewards=None):
-        info = {"task_steps": task_steps, "is_success": success}
+    def _ask_residual(self, success: bool, rewards=None):
+        info = {"is_success": success}
         return ({RESIDUAL: self._residual_obs()}, rewards or {}, {"__all__": False},
                 {"__all__": False}, {RESIDUAL: info})
 
     def _apply_residual(self, delta: np.ndarray):
         reward, done, success = self._task_step(self.proposal + self.w * delta)
         rewards = {HIGH: reward, RESIDUAL: reward}
-        info = {"task_steps": 1, "is_success": success}
+        info = {"is_success": success}
         if done:
             obs = {HIGH: self.state, RESIDUAL: self._residual_obs()}
             return obs, rewards, {"__all__": False}, {"__all__": True}, {a: info for a in obs}
         if self.skill_step >= self.skills.horizon:
             return {HIGH: self.state}, rewards, {"__all__": False}, {"__all__": False}, {HIGH: info}
-        return self._ask_residual(task_steps=1, success=success, rewards=rewards)
+        return self._ask_residual(success=success, rewards=rewards)
 
     def _run_whole_skill(self):
-        total, done, success, steps = 0.0, False, False, 0
+        total, done, success = 0.0, False, False
         while not done and self.skill_step < self.skills.horizon:
             reward, done, success = self._task_step(self.skills.decode(self.state, self.z))
             total += reward
-            steps += 1
-        info = {HIGH: {"task_steps": steps, "is_success": success}}
+        info = {HIGH: {"is_success": success}}
         return {HIGH: self.state}, {HIGH: total}, {"__all__": False}, {"__all__": done}, info
 
     def render(self):
