@@ -21,9 +21,7 @@ from pipeline.config import REPO_ROOT
 
 MLFLOW_DB = REPO_ROOT / "mlflow.db"
 MLFLOW_ARTIFACTS = REPO_ROOT / "mlartifacts"
-# The user's choice, read once: mlflow.set_tracking_uri() itself exports MLFLOW_TRACKING_URI, so
-# reading the variable later cannot tell a user's server from our own default.
-_USER_TRACKING_URI = os.environ.get("MLFLOW_TRACKING_URI") or None
+DEFAULT_TRACKING_URI = f"sqlite:///{MLFLOW_DB}"
 
 
 def ray_address() -> str | None:
@@ -79,8 +77,12 @@ def _give_embedded_cluster_a_token() -> None:
 
 
 def mlflow_tracking_uri() -> str:
-    """``MLFLOW_TRACKING_URI`` if set, else the project's sqlite store at the repo root."""
-    return _USER_TRACKING_URI or f"sqlite:///{MLFLOW_DB}"
+    """``MLFLOW_TRACKING_URI`` if set, else the project's sqlite store at the repo root.
+
+    Read at every call (tests and users may set it after import). ``mlflow.set_tracking_uri``
+    exports the variable itself, so after ``init_mlflow`` it may hold our own default again.
+    """
+    return os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
 
 
 def init_mlflow(experiment: str) -> str:
@@ -91,12 +93,14 @@ def init_mlflow(experiment: str) -> str:
     """
     import mlflow
 
-    mlflow.set_tracking_uri(mlflow_tracking_uri())
+    uri = mlflow_tracking_uri()
+    mlflow.set_tracking_uri(uri)
     existing = mlflow.get_experiment_by_name(experiment)
     if existing is not None:
         experiment_id = existing.experiment_id
     else:
-        location = None if _USER_TRACKING_URI else MLFLOW_ARTIFACTS.as_uri()
+        # the project's store keeps artifacts beside it; another store decides for itself
+        location = MLFLOW_ARTIFACTS.as_uri() if uri == DEFAULT_TRACKING_URI else None
         experiment_id = mlflow.create_experiment(experiment, artifact_location=location)
     mlflow.set_experiment(experiment_id=experiment_id)
     return experiment_id

@@ -3,6 +3,7 @@ the baselines, the model file round-trips, the exploration measure, the stage en
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -158,7 +159,7 @@ def test_object_moved_threshold():
     assert object_moved(a, b, sl, 1e-3).tolist() == [False, False, True]
     counter = InteractionCounter(sl, 1e-3)
     for i in range(3):
-        counter.update(a[i], b[i], "env")
+        counter.update(a[i], b[i])
     assert counter.share == pytest.approx(1 / 3)
 
 
@@ -208,9 +209,12 @@ def test_stage_end_to_end_with_mlflow(dataset, tmp_path, monkeypatch, block_envs
         assert key in json.loads((tmp_path / "m.json").read_text())
     assert (out / "skill_model.pt").exists() and (out / "skill_space.png").stat().st_size > 1000
     assert len((tmp_path / "h.csv").read_text().splitlines()) == 3  # header + 2 epochs
+    assert mlflow.get_tracking_uri() == f"sqlite:///{tmp_path}/mlflow.db"  # not the checkout's
     run = mlflow.get_run(metrics["mlflow_run_id"])
     assert run.data.params["skills.beta"] == str(params.skills.beta)
-    assert run.data.tags["dataset_checksum"] == SkillModel.load(out).dataset["manifest_sha256"]
+    manifest_sha = hashlib.sha256((dataset / "manifest.json").read_bytes()).hexdigest()
+    assert run.data.tags["dataset_checksum"] == manifest_sha
+    assert SkillModel.load(out).dataset["manifest_sha256"] == manifest_sha
     assert "git_commit" in run.data.tags
     history = mlflow.tracking.MlflowClient().get_metric_history(run.info.run_id, "val_recon_mse")
     assert [m.step for m in history] == [1, 2]
