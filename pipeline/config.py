@@ -411,7 +411,7 @@ class RLParams(Section):
     """Training iterations between checkpoints (each one is evaluated)."""
     evaluation: RLEvaluationParams = RLEvaluationParams()
     gate: GateParams = GateParams()
-    high: PPOLevelParams = PPOLevelParams()
+    high: PPOLevelParams = PPOLevelParams(minibatch_size=64)
     residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
 
 
@@ -474,7 +474,8 @@ class Params(Section):
                 problems.append(("rl.methods", method,
                                  f"unknown method; allowed: {', '.join(METHODS)}"))
         if problems:
-            raise ValueError("; ".join(f"{k} = {v!r}: {why}" for k, v, why in problems))
+            # one problem per line: the messages themselves contain "; allowed: ..."
+            raise ValueError("\n".join(f"{k} = {v!r}: {why}" for k, v, why in problems))
         return self
 
 
@@ -544,7 +545,7 @@ def _describe(err: ValidationError, path: Path, scale: str) -> str:
     for e in err.errors():
         key = ".".join(str(part) for part in e["loc"]) or "(top level)"
         if e["type"] == "value_error" and not e["loc"]:
-            lines.extend(f"  {part}" for part in str(e["ctx"]["error"]).split("; "))
+            lines.extend(f"  {part}" for part in str(e["ctx"]["error"]).splitlines())
             continue
         if e["type"] == "extra_forbidden":
             lines.append(f"  {key} = {e['input']!r}: unknown key ({_allowed_keys(e['loc'])})")

@@ -93,6 +93,17 @@ def test_negative_seed_names_key_value_and_bound(tmp_path):
     assert "run.seed" in message and "-1" in message and "greater than or equal to 0" in message
 
 
+def test_names_that_refer_to_nothing_are_one_line_each(tmp_path):
+    data = _set(BASE, ("collect", "datasets", "block", "controllers"), {"nope": 1.0})
+    data = _set(data, ("rl", "methods"), ["bogus"])
+    with pytest.raises(ParamsError) as err:
+        load_params(_write_params(tmp_path, data))
+    lines = str(err.value).splitlines()
+    assert "2 invalid parameter(s)" in lines[0]
+    assert "controllers.nope" in lines[1] and "allowed: push" in lines[1]
+    assert "rl.methods = 'bogus'" in lines[2] and "allowed: reskill" in lines[2]
+
+
 def test_overlay_may_not_invent_keys(tmp_path):
     path = _write_params(tmp_path, BASE, {"smoke": {"run": {"sede": 1}}})
     with pytest.raises(ParamsError, match=r"smoke\.yaml: unknown key 'run\.sede'"):
