@@ -102,8 +102,10 @@ def _env_params(params: Params, env_id: str) -> dict[str, Any]:
 def prepare(params: Params, name: str) -> Plan:
     """Check everything about collecting ``name`` that can be checked without Ray.
 
-    Raises ``CollectError`` naming the parameter: an unknown data set, env or controller, a
-    horizon that no episode can exceed, a noise channel mask that does not fit the action.
+    Raises ``CollectError`` naming the parameter: an unknown data set or env, a controller that
+    does not apply to the env, a horizon that no episode can exceed, a noise channel mask that
+    does not fit the action. (Controller names and episode counts are checked when the params
+    load, in ``pipeline.config``.)
     """
     datasets = params.collect.datasets
     if name not in datasets:
@@ -111,23 +113,16 @@ def prepare(params: Params, name: str) -> Plan:
         raise CollectError(f"collect.datasets has no data set {name!r}; known: {known}")
     dataset = datasets[name]
     where = f"collect.datasets.{name}"
-    if dataset.episodes < 1:
-        raise CollectError(f"{where}.episodes = {dataset.episodes}: no trajectories requested")
 
     import pipeline.envs as envs
-    from pipeline.controllers import APPLIES_TO, CONTROLLERS
+    from pipeline.controllers import APPLIES_TO
 
     if dataset.env not in envs.ENV_IDS:
         raise CollectError(
             f"{where}.env = {dataset.env!r}: unknown env; known: {', '.join(envs.ENV_IDS)}"
         )
     for controller in dataset.controllers:
-        if controller not in CONTROLLERS:
-            raise CollectError(
-                f"{where}.controllers: unknown controller {controller!r}; "
-                f"known: {', '.join(sorted(CONTROLLERS))}"
-            )
-        if dataset.env not in APPLIES_TO.get(controller, (dataset.env,)):
+        if dataset.env not in APPLIES_TO[controller]:
             raise CollectError(
                 f"{where}.controllers: {controller!r} does not apply to {dataset.env} "
                 f"(it applies to {', '.join(APPLIES_TO[controller])})"
@@ -136,11 +131,9 @@ def prepare(params: Params, name: str) -> Plan:
     try:
         obs_dim = int(np.prod(env.observation_space.shape))
         act_dim = int(np.prod(env.action_space.shape))
-        max_steps = env.spec.max_episode_steps if env.spec is not None else None
+        max_steps = env.spec.max_episode_steps  # make_env always sets the task's time limit
     finally:
         env.close()
-    if max_steps is None:
-        raise CollectError(f"{where}.env = {dataset.env!r} has no time limit")
     if params.collect.horizon >= max_steps:
         raise CollectError(
             f"collect.horizon = {params.collect.horizon}: episodes of {dataset.env} last at most "
@@ -155,8 +148,10 @@ def prepare(params: Params, name: str) -> Plan:
 
 
 CODE_PATHS = ("envs", "controllers", "noise.py", "collect.py", "data/schema.py")
-"""The code (under ``pipeline/``) whose every byte counts in the fingerprint: the same files
-DVC tracks as the stage's dependencies, so a DVC rerun for changed code really re-collects."""
+"""The code (under ``pipeline/``) whose every byte counts in the fingerprint: the code that
+decides what is collected. DVC's dependencies of the stage are wider (all of ``pipeline/data``
+and ``stages/collect.py``): a change there reruns the stage, which then keeps the shards whose
+fingerprint still matches (e.g. after a change of the shard writer's compression)."""
 
 
 def code_fingerprint() -> str:
@@ -402,7 +397,7 @@ def _valid_shards(out_dir: Path, plan: Plan, fp: str) -> dict[int, dict[str, Any
     return entries
 
 
-def _state(params: Params, plan: Plan, content: dict, fp: str, entries: dict) -> dict[str, Any]:
+def _state(plan: Plan, content: dict, fp: str, entries: dict) -> dict[str, Any]:
     return {
         "schema_version": SCHEMA_VERSION,
         "dataset": plan.name,
@@ -455,13 +450,13 @@ def collect_dataset(
     progress_path = out_dir / shard_io.PROGRESS
     if todo:
         # not finished any more: the record of what is done moves to progress.json first
-        shard_io.write_json_atomic(progress_path, _state(params, plan, content, fp, entries))
+        shard_io.write_json_atomic(progress_path, _state(plan, content, fp, entries))
         manifest_path.unlink(missing_ok=True)
         timing = _collect_shards(params, plan, todo, out_dir, content, fp, entries, progress)
     else:
         timing = {"startup_s": 0.0, "collect_s": 0.0, "env_steps": 0}
 
-    manifest = _state(params, plan, content, fp, entries)
+    manifest = _state(plan, content, fp, entries)
     manifest["complete"] = True
     manifest["totals"] = totals(manifest["shards"])
     shard_io.write_json_atomic(manifest_path, manifest)
@@ -534,7 +529,7 @@ def _collect_shards(params, plan, todo, out_dir, content, fp, entries, progress)
                 entry["stats"] = shard_stats([s for c in chunks for s in c.summaries])
                 entries[k] = entry
                 shard_io.write_json_atomic(
-                    out_dir / shard_io.PROGRESS, _state(params, plan, content, fp, entries)
+                    out_dir / shard_io.PROGRESS, _state(plan, content, fp, entries)
                 )
     finally:
         bar.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 import pyarrow as pa
 import pytest
@@ -43,7 +45,8 @@ def test_write_and_read_in_shard_order(tmp_path):
     for k in (2, 0, 1):  # written out of order, read in index order
         entry = shard_io.write_shard(tmp_path, k, table([3 * k, 3 * k + 1]))
         entries.append({"index": k, **entry})
-        assert entry["sha256"] == shard_io.sha256_file(tmp_path / entry["file"])
+        written = (tmp_path / entry["file"]).read_bytes()
+        assert entry["sha256"] == hashlib.sha256(written).hexdigest()
     assert not list(tmp_path.glob(".*.tmp"))  # the temporary names are gone
     with pytest.raises(shard_io.DatasetError, match="did not finish"):
         shard_io.read_table(tmp_path)

@@ -38,10 +38,6 @@ def shard_name(index: int) -> str:
     return f"shard-{index:05d}.parquet"
 
 
-def shard_index(path: str | Path) -> int:
-    return int(Path(path).name[len("shard-") : -len(".parquet")])
-
-
 def sha256_file(path: str | Path) -> str:
     digest = hashlib.sha256()
     with open(path, "rb") as f:
@@ -72,6 +68,7 @@ def write_shard(directory: str | Path, index: int, table: pa.Table) -> dict[str,
 def write_json_atomic(path: str | Path, obj: Any) -> None:
     """Write ``obj`` as JSON to ``path`` so that a reader sees the old file or the new one."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
     _fsync(tmp)

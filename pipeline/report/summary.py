@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.config import REPO_ROOT, Params
+from pipeline.data.shards import write_json_atomic
 from pipeline.rl.stage import summarize
 
 
@@ -132,5 +133,5 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "summary.md").write_text("\n".join(lines) + "\n")
     metrics_path.parent.mkdir(parents=True, exist_ok=True)
-    metrics_path.write_text(json.dumps(summary, indent=2) + "\n")
+    write_json_atomic(metrics_path, summary)
     return summary

@@ -21,17 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.config import REPO_ROOT, Params
+from pipeline.data.shards import write_json_atomic
 
 
 class RLStageError(ValueError):
     """Bad input to the RL stage, found before Ray starts."""
-
-
-def _atomic_json(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    tmp.replace(path)
 
 
 def skill_model_path(params: Params, task: str) -> Path:
@@ -95,10 +89,10 @@ def run_rl_stage(params: Params, task: str) -> dict:
     if run_dir.exists() and (not stamp.exists() or json.loads(stamp.read_text()) != fingerprint):
         print(f"rl@{task}: parameters or skill model changed; starting the sweep over")
         shutil.rmtree(run_dir)
-    _atomic_json(stamp, fingerprint)
+    write_json_atomic(stamp, fingerprint)
 
     records = run_sweep(params, task, model, run_dir, REPO_ROOT / "results" / f"{task}.json",
                         REPO_ROOT / "results" / "videos" / task)
     metrics = summarize(records, list(params.rl.methods))
-    _atomic_json(REPO_ROOT / "metrics" / f"rl-{task}.json", metrics)
+    write_json_atomic(REPO_ROOT / "metrics" / f"rl-{task}.json", metrics)
     return metrics

@@ -21,6 +21,7 @@ from typing import Any
 from ray import tune
 
 from pipeline.config import Params
+from pipeline.data.shards import write_json_atomic
 from pipeline.rl.algorithm import build_ppo_config, env_config
 from pipeline.rl.callbacks import SUCCESS, TASK_STEPS
 from pipeline.rl.evaluate import evaluate
@@ -112,10 +113,7 @@ def collect_results(result_grid, out_json: Path, videos_dir: Path) -> list[dict]
         for evaluation in state["evaluations"]:
             records.append({"method": trial["method"], "seed": trial["seed"], **evaluation})
     records.sort(key=lambda r: (r["method"], r["seed"], r["env_steps"]))
-    out_json.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_json.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(records, indent=1))
-    tmp.replace(out_json)
+    write_json_atomic(out_json, records)
     return records
 
 

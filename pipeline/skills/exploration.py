@@ -11,13 +11,12 @@ Strategies, each executing a new skill every H steps (and at every reset), decod
 - ``gaussian``: single-step actions a ~ N(0, I) clipped to [-1, 1] (flat Gaussian exploration).
 
 The paper reports 45.4 % (prior), 9.39 % (skill space), 0.56 % (Gaussian) over the first 20k
-steps of training. ``object_moved`` and ``InteractionCounter`` are the measure itself, for use
-in other places (the RL stage counts the same thing during training).
+steps of training. ``object_moved`` and ``InteractionCounter`` are the measure itself.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -54,15 +53,10 @@ class InteractionCounter:
     threshold: float = 1e-3
     steps: int = 0
     moving_steps: int = 0
-    per_env: dict = field(default_factory=dict)
 
-    def update(self, prev_obs: np.ndarray, obs: np.ndarray, env_id: str = "") -> bool:
-        moved = bool(object_moved(prev_obs, obs, self.slices, self.threshold))
+    def update(self, prev_obs: np.ndarray, obs: np.ndarray) -> None:
         self.steps += 1
-        self.moving_steps += moved
-        s, m = self.per_env.get(env_id, (0, 0))
-        self.per_env[env_id] = (s + 1, m + moved)
-        return moved
+        self.moving_steps += bool(object_moved(prev_obs, obs, self.slices, self.threshold))
 
     @property
     def share(self) -> float:
@@ -79,11 +73,9 @@ def measure_interaction(
     threshold: float = 1e-3,
     seed: int = 0,
     envs_params=None,
-    record_paths: int = 0,
 ) -> dict:
     """Run ``strategy`` for ``steps`` env steps split evenly over ``env_ids`` (episodes from
-    seeded resets); return the overall share of object-moving steps, the share per env and,
-    if ``record_paths`` > 0, the gripper paths of the first episodes of each env."""
+    seeded resets); return the overall share of object-moving steps and the share per env."""
     import pipeline.envs as envs
 
     if strategy not in STRATEGIES:
@@ -95,13 +87,11 @@ def measure_interaction(
     H, latent = model.horizon, model.latent_dim
     per_env_steps = [steps // len(env_ids) + (i < steps % len(env_ids))
                      for i in range(len(env_ids))]
-    result = {"strategy": strategy, "per_env": {}, "paths": {}}
+    result = {"strategy": strategy, "per_env": {}}
     total = moving = 0
     for env_id, n_steps in zip(env_ids, per_env_steps):
         env = envs.make_env(env_id, envs_params)
         counter = InteractionCounter(object_slices(env_id, objects), threshold)
-        grip = envs.layout(env_id)["grip_pos"]
-        paths, path = [], []
         obs, _ = env.reset(seed=int(reset_rng.integers(2**31)))
         t, z = 0, None
         for _ in range(n_steps):
@@ -114,20 +104,13 @@ def measure_interaction(
                     z = model.prior.inverse(g, s) if strategy == "prior" else g
                 action = model.decode(s, z)[0].numpy().astype(np.float64)
             next_obs, _, terminated, truncated, _ = env.step(np.clip(action, -1, 1))
-            counter.update(obs, next_obs, env_id)
-            if len(paths) < record_paths:
-                path.append(obs[grip].copy())
+            counter.update(obs, next_obs)
             obs, t = next_obs, t + 1
             if terminated or truncated:
-                if len(paths) < record_paths:
-                    paths.append(np.asarray(path + [obs[grip].copy()]))
-                path = []
                 obs, _ = env.reset(seed=int(reset_rng.integers(2**31)))
                 t = 0
         env.close()
         result["per_env"][env_id] = counter.share
-        if record_paths:
-            result["paths"][env_id] = paths
         total += counter.steps
         moving += counter.moving_steps
     result["share"] = moving / max(total, 1)

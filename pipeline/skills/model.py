@@ -45,7 +45,7 @@ import torch
 from torch import nn
 
 from pipeline.skills.flow import ConditionalRealNVP, standard_normal_log_prob
-from pipeline.skills.vae import SkillVAE
+from pipeline.skills.vae import SkillVAE, kl_to_standard_normal
 
 FORMAT = "reskill.skill_model"
 FORMAT_VERSION = 1
@@ -142,11 +142,6 @@ class SkillModel(nn.Module):
         """Closed-loop decoder: state(s) (..., obs) and skill(s) (..., latent) -> action(s)."""
         return self.vae.decode(self.normalizer(obs), z)
 
-    def reconstruct(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """Encode windows to their posterior mean and decode them again (B, H, act)."""
-        mu, _ = self.encode(obs, act)
-        return self.vae.decode_window(self.normalizer(obs), mu)
-
     def losses(self, obs: torch.Tensor, act: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
         """The joint training objective on a batch of raw windows.
 
@@ -158,7 +153,7 @@ class SkillModel(nn.Module):
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
         recon = self.vae.decode_window(s, z)
         recon_mse = (recon - act).pow(2).mean()
-        kl = (0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1)).mean()
+        kl = kl_to_standard_normal(mu, logvar).mean()
         prior_nll = -self.flow.log_prob(z.detach(), s[:, 0]).mean()
         loss = recon_mse + beta * kl + prior_nll
         return {"loss": loss, "recon_mse": recon_mse, "kl": kl, "prior_nll": prior_nll}
@@ -180,7 +175,7 @@ class SkillModel(nn.Module):
             sums["recon_mse"] += (recon - a).pow(2).mean(dim=(1, 2)).sum().item()
             sums["prior_nll"] += -self.flow.log_prob(mu, s[:, 0]).sum().item()
             sums["normal_nll"] += -standard_normal_log_prob(mu).sum().item()
-            sums["kl"] += (0.5 * (mu.pow(2) + logvar.exp() - 1 - logvar).sum(-1)).sum().item()
+            sums["kl"] += kl_to_standard_normal(mu, logvar).sum().item()
         self.train(was_training)
         return {k: v / n for k, v in sums.items()}
 

@@ -28,6 +28,7 @@ from typing import Any
 import torch
 
 from pipeline.config import REPO_ROOT, Params
+from pipeline.data.shards import write_json_atomic
 from pipeline.skills import windows as W
 from pipeline.skills.exploration import measure_all
 from pipeline.skills.figures import plot_skill_space, skill_space_points
@@ -146,7 +147,7 @@ def run_skills_stage(
             stage_seconds=time.perf_counter() - t0,
         )
         metrics_path.parent.mkdir(parents=True, exist_ok=True)
-        metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
+        write_json_atomic(metrics_path, metrics)
         _write_history(history_path, result.history)
 
         if mlflow is not None:

@@ -74,12 +74,6 @@ class SkillVAE(nn.Module):
         """Closed-loop reconstruction of a window: (B, H, obs), (B, latent) -> (B, H, act)."""
         return self.decode(obs, z[:, None, :].expand(-1, obs.shape[1], -1))
 
-    def forward(self, obs: torch.Tensor, act: torch.Tensor, sample: bool = True):
-        """Encode, draw z (reparameterised; the mean if ``sample`` is False), reconstruct."""
-        mu, logvar = self.encode(obs, act)
-        z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar) if sample else mu
-        return self.decode_window(obs, z), z, mu, logvar
-
 
 def kl_to_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
     """KL(N(mu, exp(logvar)) || N(0, I)) per sample, summed over latent dimensions."""

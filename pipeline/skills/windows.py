@@ -82,7 +82,7 @@ def load_trajectories(directory: str | Path) -> Trajectories:
     """Read a finished data set folder (``pipeline.data.shards``)."""
     from pipeline.data.shards import read_table
 
-    return from_table(read_table(directory, columns=["episode", "step", "observation", "action"]))
+    return from_table(read_table(directory, columns=["episode", "observation", "action"]))
 
 
 def _fixed_size_to_numpy(column) -> np.ndarray:
