@@ -90,12 +90,16 @@ stages:
             cache: false
 
   # report: success-rate curves per task (mean and spread over seeds, one line per method, the
-  # scripted controller dashed), the exploration table, reports/summary.md.
+  # scripted controller dashed), the exploration table, reports/summary.md. The scripted baseline
+  # runs the controllers in the task envs, hence their code and params.
   report:
     cmd: python -m stages.report
     deps:
       - stages/report.py
       - pipeline/report
+      - pipeline/rl/stage.py
+      - pipeline/controllers
+      - pipeline/envs
       - results
       - models/skills
     params:
@@ -103,6 +107,7 @@ stages:
       - report
       - rl.methods
       - rl.tasks
+      - envs
       - params/${scale}.yaml:
     outs:
       - reports
