@@ -11,7 +11,6 @@ collect:
   episodes_per_shard: 50
 skills:
   epochs: 10
-  windows_per_trajectory: 4
   flow_hidden: 128
   val_windows: 1000
   exploration:

@@ -144,7 +144,7 @@ def test_cli_exits_2_and_names_the_key(tmp_path):
     ids=["unknown-key", "negative-count"],
 )
 def test_first_stage_refuses_bad_params_before_any_work(tmp_path, change, key):
-    """The first stage of `dvc repro` exits non-zero at once, naming the key; nothing is written."""
+    """The first stage of `dvc repro` exits with 2 at once, naming the key; nothing is written."""
     path = _write_params(tmp_path, _set(BASE, change, -3))
     out = tmp_path / "out"
     result = subprocess.run(
@@ -152,6 +152,6 @@ def test_first_stage_refuses_bad_params_before_any_work(tmp_path, change, key):
          "--out", str(out), "--metrics", str(tmp_path / "metrics.json"), "--no-progress"],
         capture_output=True, text=True, timeout=120, cwd=REPO_ROOT,
     )
-    assert result.returncode != 0
+    assert result.returncode == 2
     assert key in result.stderr
     assert not out.exists()

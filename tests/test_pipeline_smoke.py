@@ -14,6 +14,8 @@ import pytest
 import yaml
 from repo_copy import copy_checkout, run  # tests/repo_copy.py
 
+from pipeline.config import load_params
+
 pytestmark = pytest.mark.slow
 
 
@@ -29,8 +31,6 @@ def smoke_repo(tmp_path_factory) -> Path:
 
 
 def test_smoke_pipeline_writes_every_stage_output(smoke_repo):
-    stages = yaml.safe_load((smoke_repo / "dvc.yaml").read_text())["stages"]
-    assert {"collect", "skills"} <= set(stages)
     for dataset in ("block", "hook"):
         manifest = json.loads(
             (smoke_repo / "data" / "trajectories" / dataset / "manifest.json").read_text()
@@ -45,18 +45,16 @@ def test_smoke_pipeline_writes_every_stage_output(smoke_repo):
 
 
 def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
-    params = yaml.safe_load((smoke_repo / "params.yaml").read_text())
-    smoke = yaml.safe_load((smoke_repo / "params" / "smoke.yaml").read_text())
-    methods = set(params["rl"]["methods"])
-    seeds = set(smoke["rl"]["seeds"])
-    for task in params["rl"]["tasks"]:
+    params = load_params(smoke_repo / "params.yaml")  # the copy's: scale smoke + its overlay
+    methods, seeds = set(params.rl.methods), set(params.rl.seeds)
+    for task in params.rl.tasks:
         records = json.loads((smoke_repo / "results" / f"{task}.json").read_text())
         assert {(r["method"], r["seed"]) for r in records} == {(m, s) for m in methods for s in seeds}
         assert all(0.0 <= r["success_rate"] <= 1.0 and r["env_steps"] > 0 for r in records)
         assert {v.stem for v in (smoke_repo / "results" / "videos" / task).glob("*.gif")} == methods
         assert (smoke_repo / "reports" / f"{task}.png").stat().st_size > 0
     summary = (smoke_repo / "reports" / "summary.md").read_text()
-    assert all(task in summary for task in params["rl"]["tasks"])
+    assert all(task in summary for task in params.rl.tasks)
 
 
 def test_dvc_metrics_show_reads_every_stage(smoke_repo):
@@ -79,8 +77,8 @@ def test_runs_are_in_the_copys_mlflow_store(smoke_repo):
         assert runs and "val_recon_mse" in runs[0].data.metrics
     experiment = client.get_experiment_by_name("rl-slippery_push")
     runs = client.search_runs([experiment.experiment_id])
-    assert {run.data.tags["method"] for run in runs} == {"reskill", "reskill_no_prior",
-                                                          "reskill_no_residual"}
+    methods = set(load_params(smoke_repo / "params.yaml").rl.methods)
+    assert {run.data.tags["method"] for run in runs} == methods
     assert all("eval_success_rate" in run.data.metrics and "skill_model_sha256" in run.data.tags
                for run in runs)
 

@@ -179,7 +179,7 @@ def test_rl_smoke_sweep_on_two_node_cluster_lands_in_mlflow(smoke_skills_repo, c
     assert {(r["method"], r["seed"]) for r in records} == expected
 
     # the trials ran on the cluster, on both of its 1-CPU nodes
-    trials = [a for a in actors(cluster, "*") if a["class"] == TRIAL_ACTOR_CLASS]
+    trials = actors(cluster, TRIAL_ACTOR_CLASS)
     assert len(trials) == len(expected), actors(cluster, "*")
     assert {a["node_id"] for a in trials} == {n["node_id"] for n in nodes}, trials
 
