@@ -1,11 +1,21 @@
 """Task env steps/s of the ReSkill hierarchy against RLlib's flat PPO on the same task.
 
-Both sample and learn in one process (``num_env_runners = 0``, the default in params), with the
-same PPO settings (task env steps per iteration, minibatch size, epochs, 64x64 networks with a
-separate value net). Flat PPO acts on the task directly; the hierarchy adds the skill decoder at
-every step, the flow's inverse every H steps and a second module to train. The two run
-interleaved, iteration by iteration after a warm-up, so machine noise hits both alike. The skill
-model is freshly initialised: its cost does not depend on training.
+Three runs, each sampling and learning in one process (``num_env_runners = 0`` and
+``num_envs_per_env_runner`` from params, as a sweep trial), with the same PPO settings (task
+env steps per iteration, the residual level's minibatch size, epochs and learning rate, 64x64
+tanh networks with a separate value net):
+
+- ``RLlib PPO``: RLlib's own PPO as a user would run it on the task: its default module
+  (``DefaultModelConfig``: the same hidden sizes, ``vf_share_layers=False``, a free log-std)
+  and its default learner. This is the baseline of the issue's ">= 0.8x".
+- ``flat PPO, ReSkill module``: the same flat PPO with the hierarchy's own module and learner
+  (``module_spec`` / ``learner_settings`` of ``rl.residual``), which are faster than RLlib's;
+  the ratio against it is the cost of the hierarchy alone.
+- ``ReSkill hierarchy``: the decoder at every step, the flow's inverse every H steps, one more
+  RLlib step per skill for the high level's decision and a second module to train.
+
+The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
+alike. The skill model is freshly initialised: its cost does not depend on training.
 
     .venv/bin/python benchmarks/rl_throughput.py [--task slippery_push] [--iterations 4]
 
@@ -23,6 +33,7 @@ from pathlib import Path
 import gymnasium as gym
 import torch
 from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
 import pipeline.envs
 from pipeline.config import load_params
@@ -36,21 +47,30 @@ from pipeline.skills.model import SkillModel, model_config
 RESULTS = Path(__file__).resolve().parent / "results" / "rl_throughput.json"
 
 
-def flat_ppo(params, env_id: str, seed: int, envs_per_runner: int = 1):
-    rl, level = params.rl, params.rl.residual  # the level that, like flat PPO, acts every step
-    gym.register(id="ReSkillBench/Flat-v0", entry_point=lambda **kw: pipeline.envs.make_env(env_id))
-    return (
+FLAT_ENV = "ReSkillBench/Flat-v0"
+RLLIB_PPO, FLAT_RESKILL_MODULE, HIERARCHY = "RLlib PPO", "flat PPO, ReSkill module", "ReSkill hierarchy"
+
+
+def flat_ppo(params, envs_per_runner: int, seed: int, reskill_module: bool):
+    """Flat PPO on ``FLAT_ENV`` with the settings of the level that, like it, acts every step."""
+    rl, level = params.rl, params.rl.residual
+    config = (
         PPOConfig(algo_class=ReSkillPPO)
-        .environment("ReSkillBench/Flat-v0", normalize_actions=False, clip_actions=False)
+        .environment(FLAT_ENV, normalize_actions=False, clip_actions=False)
         .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto",
                      num_envs_per_env_runner=envs_per_runner)
-        .rl_module(rl_module_spec=module_spec(level))
         .training(train_batch_size_per_learner=rl.task_steps_per_iteration,
                   minibatch_size=level.minibatch_size, num_epochs=rl.num_epochs, lr=level.lr)
-        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
         .debugging(seed=seed)
-        .build_algo()
     )
+    if reskill_module:
+        config = config.rl_module(rl_module_spec=module_spec(level)).learners(
+            learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
+    else:
+        config = config.rl_module(model_config=DefaultModelConfig(
+            fcnet_hiddens=list(level.hidden), fcnet_activation="tanh", vf_share_layers=False,
+            free_log_std=True))
+    return config.build_algo()
 
 
 def main() -> None:
@@ -58,24 +78,28 @@ def main() -> None:
     parser.add_argument("--task", default="slippery_push")
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--envs-per-runner", type=int, default=1,
-                        help="vectorised envs per env runner, for both runs (training uses 1)")
+    parser.add_argument("--envs-per-runner", type=int, default=None,
+                        help="vectorised envs per env runner, for every run "
+                             "(default: rl.num_envs_per_env_runner)")
     args = parser.parse_args()
 
     params = load_params()
+    envs = args.envs_per_runner or params.rl.num_envs_per_env_runner
     # As in a sweep trial: Tune gives it 1 CPU and Ray sets OMP_NUM_THREADS=1 in its process.
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
-    obs_dim = pipeline.envs.make_env(params.rl.tasks[args.task].env).observation_space.shape[0]
+    env_id = params.rl.tasks[args.task].env
+    gym.register(id=FLAT_ENV, entry_point=lambda **kw: pipeline.envs.make_env(env_id))
+    obs_dim = pipeline.envs.make_env(env_id).observation_space.shape[0]
     blob = FrozenSkills(SkillModel(model_config(params.skills, obs_dim, 4))).to_config()
     init_ray(params.run.num_cpus)
+    env_steps = lambda r: r["env_runners"]["num_env_steps_sampled_lifetime"]  # noqa: E731
     algos = {
-        "flat PPO": (flat_ppo(params, params.rl.tasks[args.task].env, args.seed,
-                              args.envs_per_runner),
-                     lambda r: r["env_runners"]["num_env_steps_sampled_lifetime"]),
-        "ReSkill hierarchy": (build_ppo_config(params, args.task, "reskill", args.seed, blob)
-                              .env_runners(num_envs_per_env_runner=args.envs_per_runner)
-                              .build_algo(), lambda r: r["env_runners"][TASK_STEPS]),
+        RLLIB_PPO: (flat_ppo(params, envs, args.seed, reskill_module=False), env_steps),
+        FLAT_RESKILL_MODULE: (flat_ppo(params, envs, args.seed, reskill_module=True), env_steps),
+        HIERARCHY: (build_ppo_config(params, args.task, "reskill", args.seed, blob)
+                    .env_runners(num_envs_per_env_runner=envs).build_algo(),
+                    lambda r: r["env_runners"][TASK_STEPS]),
     }
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
@@ -91,16 +115,19 @@ def main() -> None:
         algo.stop()
 
     medians = {name: statistics.median(r) for name, r in rates.items()}
-    ratio = medians["ReSkill hierarchy"] / medians["flat PPO"]
-    print(f"{'run':>18} | task env steps/s (median, sample + learn) | per iteration")
+    ratios = {baseline: medians[HIERARCHY] / medians[baseline]
+              for baseline in (RLLIB_PPO, FLAT_RESKILL_MODULE)}
+    print(f"{'run':>24} | task env steps/s (median, sample + learn) | per iteration")
     for name, values in rates.items():
-        print(f"{name:>18} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
-    print(f"hierarchy / flat PPO: {ratio:.2f}x")
+        print(f"{name:>24} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
+    for baseline, ratio in ratios.items():
+        print(f"hierarchy / {baseline}: {ratio:.2f}x")
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps({
         "task": args.task, "task_steps_per_iteration": params.rl.task_steps_per_iteration,
-        "envs_per_runner": args.envs_per_runner,
-        "steps_per_s": medians, "all": rates, "ratio_hierarchy_over_flat": ratio,
+        "envs_per_runner": envs, "steps_per_s": medians, "all": rates,
+        "ratio_hierarchy_over_rllib_ppo": ratios[RLLIB_PPO],
+        "ratio_hierarchy_over_flat_reskill_module": ratios[FLAT_RESKILL_MODULE],
     }, indent=2))
 
 

@@ -99,6 +99,17 @@ def test_same_seed_same_episode(skills_blob):
     np.testing.assert_array_equal(a, b)
 
 
+def test_a_passed_first_seed_replaces_the_configured_one(skills_blob):
+    # RLlib passes its own seed to the first reset; the configured seed must not come back on
+    # the second reset and replay the first episode's start.
+    env = make_env(skills_blob, seed=0)
+    first, _ = env.reset(seed=7)
+    second, _ = env.reset()
+    configured, _ = make_env(skills_blob, seed=0).reset()
+    assert not np.array_equal(second[HIGH], configured[HIGH])
+    assert not np.array_equal(second[HIGH], first[HIGH])
+
+
 def test_gate_is_logistic_around_its_centre():
     assert residual_weight(10_000, 10_000, 3e-4) == pytest.approx(0.5)
     values = [residual_weight(x, 10_000, 3e-4) for x in range(0, 40_001, 5_000)]
@@ -139,8 +150,11 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
     try:
         result = algo.train()
         task_steps = result["env_runners"][TASK_STEPS]
-        # the batch is 300 task steps; RLlib may sample one more decision (<= H task steps)
-        assert 300 <= task_steps <= 300 + algo.config.env_config["skills"]["config"]["horizon"]
+        # the batch is 300 task steps; RLlib rounds it up to whole steps of every sub-env
+        horizon = algo.config.env_config["skills"]["config"]["horizon"]
+        assert 300 <= task_steps <= 300 + params.rl.num_envs_per_env_runner * horizon
+        if method == "reskill_no_residual":  # one RLlib step = one whole skill
+            assert task_steps == horizon * result["env_runners"]["num_env_steps_sampled"]
         expected_w = residual_weight(task_steps, rl.gate.centre, rl.gate.growth)
         assert result["residual_weight"] == pytest.approx(expected_w)
         trained = set(result["learners"]) - {"__all_modules__"}
@@ -222,21 +236,27 @@ def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 
     from pipeline.rl.algorithm import build_ppo_config
-    from pipeline.rl.env_runner import ReSkillEnvRunner
+    from pipeline.rl.env_runner import ReSkillEnvRunner, sub_env_seeds
+
+    class RLlibBookkeeping(MultiAgentEnvRunner):  # our seeds, RLlib's own bookkeeping
+        def _try_env_reset(self, *, seed=None, options=None):
+            seed = None if seed is None else sub_env_seeds(self)
+            return super()._try_env_reset(seed=seed, options=options)
 
     params = load_params()
     config = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob)
+    steps = 69 * params.rl.num_envs_per_env_runner  # episodes end mid-sample; whole vector steps
     samples = {}
-    for runner_cls in (MultiAgentEnvRunner, ReSkillEnvRunner):
+    for runner_cls in (RLlibBookkeeping, ReSkillEnvRunner):
         runner = runner_cls(config=config.copy(copy_frozen=False).env_runners(
             env_runner_cls=runner_cls))
         try:
-            episodes = runner.sample(num_timesteps=275, explore=True)
+            episodes = runner.sample(num_timesteps=steps, explore=True)
             metrics = runner.get_metrics()
             samples[runner_cls] = (episodes, metrics)
         finally:
             runner.stop()
-    (ours, ours_metrics), (theirs, theirs_metrics) = samples[ReSkillEnvRunner], samples[MultiAgentEnvRunner]
+    (ours, ours_metrics), (theirs, theirs_metrics) = samples[ReSkillEnvRunner], samples[RLlibBookkeeping]
     assert [e.env_steps() for e in ours] == [e.env_steps() for e in theirs]
     assert all(e.is_numpy for e in ours)
     for mine, reference in zip(ours, theirs):
@@ -248,4 +268,59 @@ def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
     for key in ("num_env_steps_sampled", "num_env_steps_sampled_lifetime", "num_episodes",
                 "num_agent_steps_sampled", "num_module_steps_sampled"):
         assert ours_metrics[key] == theirs_metrics[key], key
-    assert ours_metrics["num_env_steps_sampled"] == 275
+    assert ours_metrics["num_env_steps_sampled"] == steps
+
+
+def _episode_starts(config, seed: int, num_timesteps: int) -> list[bytes]:
+    """The first high-level observation of every episode a runner starts in one sample."""
+    from pipeline.rl.env_runner import ReSkillEnvRunner
+
+    runner = ReSkillEnvRunner(config=config.copy(copy_frozen=False).debugging(seed=seed))
+    try:
+        episodes = runner.sample(num_timesteps=num_timesteps, explore=True)
+    finally:
+        runner.stop()
+    return [e.agent_episodes[HIGH].get_observations(0).tobytes()
+            for e in episodes if e.env_t_started == 0]
+
+
+def test_sub_envs_episodes_and_trial_seeds_start_from_distinct_states(skills_blob):
+    """Vectorised envs: RLlib's seed + index scheme made neighbouring trial seeds share sub-env
+    streams, and every sub-env's second episode replayed the configured seed's start."""
+    from pipeline.rl.algorithm import build_ppo_config
+
+    params = load_params()
+    assert params.rl.num_envs_per_env_runner > 1
+    config = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob)
+    steps = 3 * params.rl.num_envs_per_env_runner * 55  # ~3 episodes of 50 task steps per sub-env
+    starts = {seed: _episode_starts(config, seed, steps) for seed in (0, 1)}
+    assert len(starts[0]) >= 2 * params.rl.num_envs_per_env_runner
+    everything = starts[0] + starts[1]
+    assert len(set(everything)) == len(everything)
+    assert starts[0] == _episode_starts(config, 0, steps)  # and the same seed repeats them
+
+
+def test_policy_module_skips_the_mode_switch_only_when_the_mode_cannot_matter():
+    import gymnasium as gym
+    from ray.rllib.core.columns import Columns
+
+    from pipeline.rl.modules import GaussianPolicyModule
+
+    def build():
+        torch.manual_seed(0)
+        return GaussianPolicyModule(
+            observation_space=gym.spaces.Box(-1, 1, (6,), np.float32),
+            action_space=gym.spaces.Box(-1, 1, (2,), np.float32),
+            model_config={"hidden": [8], "log_std_init": 0.0, "mean_init_scale": 1.0},
+        )
+
+    batch = {Columns.OBS: torch.randn(5, 6)}
+    module = build().train()
+    out = module.forward_exploration(batch)[Columns.ACTION_DIST_INPUTS]
+    with torch.no_grad():  # the same numbers as RLlib's eval-mode path
+        expected = build().eval()._forward(batch)[Columns.ACTION_DIST_INPUTS]
+    torch.testing.assert_close(out, expected)
+    assert module.training and module._mode_free
+    with_dropout = build()
+    with_dropout.pi.insert(1, torch.nn.Dropout(0.5))
+    assert not with_dropout._is_mode_free()

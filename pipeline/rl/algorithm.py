@@ -112,6 +112,7 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
         .env_runners(
             env_runner_cls=ReSkillEnvRunner,
             num_env_runners=rl.num_env_runners,
+            num_envs_per_env_runner=rl.num_envs_per_env_runner,
             rollout_fragment_length="auto",
         )
         .multi_agent(policies=set(agents), policy_mapping_fn=_agent_is_module)

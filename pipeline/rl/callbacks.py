@@ -39,6 +39,10 @@ def make_callbacks(gate_centre: float, gate_growth: float, success_window: int) 
     """A callback class bound to the gate's parameters (RLlib instantiates it without args)."""
 
     class ReSkillCallbacks(RLlibCallback):
+        def on_environment_created(self, *, env_runner=None, **kwargs):
+            for env in _hierarchy_envs(env_runner):  # RLlib's env checker stepped them
+                env.take_task_steps()
+
         def on_sample_end(self, *, env_runner=None, metrics_logger=None, **kwargs):
             steps = sum(env.take_task_steps() for env in _hierarchy_envs(env_runner))
             if metrics_logger is not None:

@@ -1,8 +1,14 @@
-"""RLlib's multi-agent env runner, with its per-sample bookkeeping done once per sample.
+"""RLlib's multi-agent env runner, with distinct sub-env seeds and per-sample bookkeeping.
 
-Two things ``MultiAgentEnvRunner._sample`` (Ray 2.60) does per env step that the single-agent
-runner does once per ``sample()``; together they cost the hierarchy a quarter of its sampling
-time (cProfile, ``benchmarks/rl_throughput.py``):
+Seeds. RLlib seeds sub-env i of env runner w with ``seed + w + i``, so with several envs per
+runner the trials of neighbouring seeds (seed 0's sub-env 1 is seed 1's sub-env 0) and
+neighbouring runners replay the same episode streams. Here every sub-env's first reset takes a
+seed drawn from ``SeedSequence([seed, w, evaluation])``: distinct across sub-envs, runners and
+trial seeds, and still a pure function of the trial's seed.
+
+Bookkeeping. Two things ``MultiAgentEnvRunner._sample`` (Ray 2.60) does per env step that the
+single-agent runner does once per ``sample()``; together they cost the hierarchy a quarter of
+its sampling time (cProfile, ``benchmarks/rl_throughput.py``):
 
 - It numpy-izes the list of episodes finished so far at the end of *every* env step, so an
   iteration of n steps with episodes of length L pays O(n^2 / L) conversions and validations
@@ -17,6 +23,7 @@ from __future__ import annotations
 
 from collections import Counter
 
+import numpy as np
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 from ray.rllib.utils.metrics import (
     NUM_AGENT_STEPS_SAMPLED,
@@ -30,8 +37,19 @@ from ray.rllib.utils.metrics import (
 )
 
 
+def sub_env_seeds(runner: MultiAgentEnvRunner) -> list[int]:
+    """The first-reset seed of each of ``runner``'s sub-envs."""
+    entropy = [runner.config.seed, runner.worker_index or 0, int(runner.config.in_evaluation)]
+    return [int(s) for s in np.random.SeedSequence(entropy).generate_state(runner.num_envs)]
+
+
 class ReSkillEnvRunner(MultiAgentEnvRunner):
     _sampling = False
+
+    def _try_env_reset(self, *, seed=None, options=None):
+        if seed is not None:  # RLlib's seed + worker index, on the initial reset only
+            seed = sub_env_seeds(self)
+        return super()._try_env_reset(seed=seed, options=options)
 
     def _sample(self, **kwargs):
         to_numpy, self.episodes_to_numpy = self.episodes_to_numpy, False

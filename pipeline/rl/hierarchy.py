@@ -86,8 +86,9 @@ class ReSkillEnv(MultiAgentEnv):
     # -- episode ------------------------------------------------------------------------------
 
     def reset(self, *, seed=None, options=None):
-        if seed is None and self._seed is not None:
-            seed, self._seed = self._seed, None  # seed the first episode, then continue the stream
+        # Only the first episode falls back on env_config's seed: later ones continue the
+        # task's random stream unless a seed is passed.
+        seed, self._seed = (self._seed if seed is None else seed), None
         self.state, _ = self.task.reset(seed=seed)
         self.state = self.state.astype(np.float32)
         self.z = None

@@ -12,6 +12,11 @@ module, which shares one trunk (``vf_share_layers``).
 - ``mean_init_scale``: the last policy layer's weights are scaled by this at init; a small value
   starts the mean near zero, which the residual needs so that it does not distort the decoded
   skills before it has learned anything.
+
+RLlib's ``TorchRLModule`` puts the module in eval mode and back around every inference and
+exploration forward pass: two recursive walks over the submodules at every env step, ~2% of the
+hierarchy's sampling time. Only dropout and normalisation layers behave differently in the two
+modes; this module has none, so it skips the switch (and keeps it, should such a layer be added).
 """
 
 from __future__ import annotations
@@ -22,6 +27,9 @@ from ray.rllib.core.distribution.torch.torch_distribution import TorchDiagGaussi
 from ray.rllib.core.rl_module.apis import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from torch import nn
+
+# Layers whose output depends on train / eval mode.
+MODE_DEPENDENT = (nn.Dropout, nn.modules.batchnorm._BatchNorm, nn.modules.instancenorm._InstanceNorm)
 
 
 def mlp(in_dim: int, hidden: list[int], out_dim: int) -> nn.Sequential:
@@ -49,6 +57,20 @@ class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
         # Built on env runners too (inference-only): weight syncs send the whole state dict.
         self.vf = mlp(obs_dim, hidden, 1)
         self.action_dist_cls = TorchDiagGaussian
+        self._mode_free = self._is_mode_free()
+
+    def _is_mode_free(self) -> bool:
+        return not any(isinstance(m, MODE_DEPENDENT) for m in self.modules())
+
+    def forward_exploration(self, batch, **kwargs):
+        if self._mode_free:
+            return self._forward_exploration(batch, **kwargs)
+        return super().forward_exploration(batch, **kwargs)
+
+    def forward_inference(self, batch, **kwargs):
+        if self._mode_free:
+            return self._forward_inference(batch, **kwargs)
+        return super().forward_inference(batch, **kwargs)
 
     def _dist_inputs(self, obs: torch.Tensor) -> torch.Tensor:
         mean = self.pi(obs)
