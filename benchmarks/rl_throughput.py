@@ -73,6 +73,14 @@ def flat_ppo(params, envs_per_runner: int, seed: int, reskill_module: bool):
     return config.build_algo()
 
 
+def env_steps(result: dict) -> float:
+    return result["env_runners"]["num_env_steps_sampled_lifetime"]
+
+
+def task_steps(result: dict) -> float:
+    return result["env_runners"][TASK_STEPS]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="slippery_push")
@@ -93,13 +101,12 @@ def main() -> None:
     obs_dim = pipeline.envs.make_env(env_id).observation_space.shape[0]
     blob = FrozenSkills(SkillModel(model_config(params.skills, obs_dim, 4))).to_config()
     init_ray(params.run.num_cpus)
-    env_steps = lambda r: r["env_runners"]["num_env_steps_sampled_lifetime"]  # noqa: E731
     algos = {
         RLLIB_PPO: (flat_ppo(params, envs, args.seed, reskill_module=False), env_steps),
         FLAT_RESKILL_MODULE: (flat_ppo(params, envs, args.seed, reskill_module=True), env_steps),
         HIERARCHY: (build_ppo_config(params, args.task, "reskill", args.seed, blob)
                     .env_runners(num_envs_per_env_runner=envs).build_algo(),
-                    lambda r: r["env_runners"][TASK_STEPS]),
+                    task_steps),
     }
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}

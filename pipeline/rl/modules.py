@@ -29,7 +29,9 @@ from ray.rllib.core.rl_module.torch import TorchRLModule
 from torch import nn
 
 # Layers whose output depends on train / eval mode.
-MODE_DEPENDENT = (nn.Dropout, nn.modules.batchnorm._BatchNorm, nn.modules.instancenorm._InstanceNorm)
+MODE_DEPENDENT = (
+    nn.modules.dropout._DropoutNd, nn.modules.batchnorm._BatchNorm, nn.modules.instancenorm._InstanceNorm,
+)
 
 
 def mlp(in_dim: int, hidden: list[int], out_dim: int) -> nn.Sequential:
