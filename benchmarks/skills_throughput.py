@@ -1,8 +1,8 @@
 """Skill-model training throughput (windows/s) with 1 and 2 torch threads, measured in one run.
 
-One training step = gather a batch of H-step windows from the trajectory arrays, the joint loss
-(VAE + flow prior), backward, two Adam steps: exactly the body of
-``pipeline.skills.train.train_skill_model``, at the sizes of ``params.yaml`` (``skills``). The
+One training step = gather a batch of H-step windows from the trajectory arrays, then
+``pipeline.skills.train.train_step`` (the joint VAE + flow prior loss, backward, two Adam steps),
+as ``train_skill_model`` runs it, at the sizes of ``params.yaml`` (``skills``). The
 thread counts are interleaved in rounds so that machine noise hits both alike. From the faster
 setting it estimates how long the paper's budget takes here: 40k trajectories, one window per
 trajectory per epoch (the reference code's epoch), 200 epochs. Prints a table and writes
@@ -30,6 +30,7 @@ from pipeline.config import REPO_ROOT, load_params
 from pipeline.skills import synthetic
 from pipeline.skills import windows as W
 from pipeline.skills.model import SkillModel, model_config
+from pipeline.skills.train import make_optimisers, train_step
 
 RESULTS = Path(__file__).resolve().parent / "results" / "skills_throughput.json"
 PAPER_TRAJECTORIES, PAPER_EPOCHS = 40_000, 200
@@ -41,18 +42,12 @@ def measure(trajs, p, threads: int, steps: int, seed: int) -> float:
     rng = np.random.default_rng(seed)
     model = SkillModel(model_config(p, trajs.obs_dim, trajs.act_dim))
     model.train()
-    vae_opt = torch.optim.Adam(model.vae.parameters(), lr=p.lr)
-    prior_opt = torch.optim.Adam(model.flow.parameters(), lr=p.prior_lr)
+    vae_opt, prior_opt = make_optimisers(model, p)
 
     def step() -> None:
         starts = W.sample_starts(trajs, p.horizon, 1, rng)[: p.batch_size]
         obs, act = (torch.from_numpy(x) for x in W.gather(trajs, starts, p.horizon))
-        losses = model.losses(obs, act, p.beta)
-        vae_opt.zero_grad()
-        prior_opt.zero_grad()
-        losses["loss"].backward()
-        vae_opt.step()
-        prior_opt.step()
+        train_step(model, vae_opt, prior_opt, obs, act, p.beta)
 
     for _ in range(3):  # warm-up
         step()

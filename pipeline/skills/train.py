@@ -44,6 +44,24 @@ class TrainResult:
     val_starts: np.ndarray = field(repr=False)
 
 
+def make_optimisers(model: SkillModel, p) -> tuple[torch.optim.Adam, torch.optim.Adam]:
+    """The VAE's and the flow prior's Adam, at their own learning rates."""
+    return (torch.optim.Adam(model.vae.parameters(), lr=p.lr),
+            torch.optim.Adam(model.flow.parameters(), lr=p.prior_lr))
+
+
+def train_step(model: SkillModel, vae_opt, prior_opt, obs: torch.Tensor, act: torch.Tensor,
+               beta: float) -> dict[str, torch.Tensor]:
+    """One SGD step on a batch of windows: the joint loss, one backward pass, both Adams."""
+    losses = model.losses(obs, act, beta)
+    vae_opt.zero_grad(set_to_none=True)
+    prior_opt.zero_grad(set_to_none=True)
+    losses["loss"].backward()
+    vae_opt.step()
+    prior_opt.step()
+    return losses
+
+
 def train_skill_model(
     trajs: W.Trajectories,
     p,  # pipeline.config.SkillsParams
@@ -66,8 +84,7 @@ def train_skill_model(
     model = SkillModel(model_config(p, trajs.obs_dim, trajs.act_dim))
     if p.normalize_observations:
         model.normalizer.set(*W.normalization_stats(train_t))
-    vae_opt = torch.optim.Adam(model.vae.parameters(), lr=p.lr)
-    prior_opt = torch.optim.Adam(model.flow.parameters(), lr=p.prior_lr)
+    vae_opt, prior_opt = make_optimisers(model, p)
     prior_sched = torch.optim.lr_scheduler.ExponentialLR(prior_opt, gamma=p.prior_lr_decay)
 
     # the baseline a reconstruction has to beat: the training set's mean action at every step
@@ -92,12 +109,7 @@ def train_skill_model(
             if len(batch) < 2:  # batch norm needs two samples
                 continue
             obs, act = (torch.from_numpy(x) for x in W.gather(train_t, batch, H))
-            losses = model.losses(obs, act, p.beta)
-            vae_opt.zero_grad(set_to_none=True)
-            prior_opt.zero_grad(set_to_none=True)
-            losses["loss"].backward()
-            vae_opt.step()
-            prior_opt.step()
+            losses = train_step(model, vae_opt, prior_opt, obs, act, p.beta)
             for k in sums:
                 sums[k] += losses[k].item() * len(batch)
             n_epoch += len(batch)
