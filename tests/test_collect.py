@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pytest
-import yaml
+from param_files import small_collect, write_params  # tests/param_files.py
 
 from pipeline import collect as collect_mod
 from pipeline.collect import (
@@ -38,28 +38,11 @@ EPISODES, PER_SHARD = 24, 4
 
 def tiny(**collect) -> dict:
     """A small parameter set as a plain dict (block: EPISODES episodes in shards of PER_SHARD)."""
-    p = load_params(REPO_ROOT / "params.yaml", scale="default").model_dump(mode="json")
-    p["scale"] = "default"
-    p["run"]["num_cpus"] = 2
-    c = p["collect"]
-    c["datasets"]["block"]["episodes"] = EPISODES
-    c["datasets"]["hook"]["episodes"] = 4
-    c.update(episodes_per_shard=PER_SHARD, episodes_per_task=2, num_actors=2)
-    c.update(collect)
-    return p
+    return small_collect("default", EPISODES, PER_SHARD, 2, **collect)
 
 
 def params_of(d: dict) -> Params:
     return Params.model_validate(d)
-
-
-def write_params(directory: Path, d: dict) -> Path:
-    """``d`` as a parameter file (plus the empty overlay its scale names) for the stage."""
-    (directory / "params").mkdir(parents=True, exist_ok=True)
-    (directory / "params" / f"{d['scale']}.yaml").write_text("{}\n")
-    path = directory / "params.yaml"
-    path.write_text(yaml.safe_dump(d))
-    return path
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
+from param_files import small_collect, write_params  # tests/param_files.py
 from ray_cluster import LocalRayCluster  # tests/ray_cluster.py
 from repo_copy import copy_checkout, run, stage_env  # tests/repo_copy.py
 
@@ -36,17 +36,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 def smoke_params(directory: Path) -> Path:
     """The smoke scale with a tiny block data set, as a parameter file (+ an empty overlay)."""
-    p = load_params(REPO_ROOT / "params.yaml", scale="smoke").model_dump(mode="json")
-    p["scale"] = "smoke"
-    p["run"]["num_cpus"] = 2  # sizes only the embedded cluster
-    c = p["collect"]
-    c["datasets"]["block"]["episodes"] = EPISODES
-    c.update(episodes_per_shard=PER_SHARD, episodes_per_task=PER_TASK, num_actors=2)
-    (directory / "params").mkdir(parents=True, exist_ok=True)
-    (directory / "params" / "smoke.yaml").write_text("{}\n")
-    path = directory / "params.yaml"
-    path.write_text(yaml.safe_dump(p))
-    return path
+    return write_params(directory, small_collect("smoke", EPISODES, PER_SHARD, PER_TASK))
 
 
 def run_collect(params_file: Path, out: Path, env: dict[str, str]) -> dict:
