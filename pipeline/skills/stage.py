@@ -28,12 +28,12 @@ from typing import Any
 import torch
 
 from pipeline.config import REPO_ROOT, Params
-from pipeline.data.shards import write_json_atomic
+from pipeline.data.shards import MANIFEST, read_manifest, sha256_file, write_json_atomic
 from pipeline.skills import windows as W
 from pipeline.skills.exploration import measure_all
 from pipeline.skills.figures import plot_skill_space, skill_space_points
 from pipeline.skills.model import MODEL_FILE
-from pipeline.skills.train import describe_dataset, stage_seeds, train_skill_model
+from pipeline.skills.train import stage_seeds, train_skill_model
 
 FIGURE_FILE = "skill_space.png"
 
@@ -46,6 +46,21 @@ def flatten(prefix: str, obj: Any) -> dict[str, str]:
             out.update(flatten(f"{prefix}.{k}" if prefix else str(k), v))
         return out
     return {prefix: json.dumps(obj) if isinstance(obj, (list, tuple)) else str(obj)}
+
+
+def describe_dataset(directory: Path, name: str) -> dict[str, Any]:
+    """The ``dataset`` block of the model file: name, manifest checksum and totals."""
+    manifest = read_manifest(directory)
+    info = {
+        "name": name,
+        "path": str(directory),
+        "manifest_sha256": sha256_file(Path(directory) / MANIFEST),
+        "fingerprint": str(manifest.get("fingerprint", "")),
+    }
+    for k, v in (manifest.get("totals") or {}).items():
+        if isinstance(v, (int, float, str, bool)):
+            info[f"totals_{k}"] = v
+    return info
 
 
 def git_state() -> dict[str, str]:

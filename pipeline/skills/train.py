@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -147,23 +147,3 @@ def train_skill_model(
         "val_windows": len(val_starts),
     }
     return TrainResult(model, history, summary, train_t, val_t, val_starts)
-
-
-def describe_dataset(directory, name: str) -> dict[str, Any]:
-    """The ``dataset`` block of the model file: name, manifest checksum and totals."""
-    from pathlib import Path
-
-    from pipeline.data.shards import MANIFEST, read_manifest, sha256_file
-
-    manifest = read_manifest(directory)
-    info = {
-        "name": name,
-        "path": str(directory),
-        "manifest_sha256": sha256_file(Path(directory) / MANIFEST),
-        "fingerprint": str(manifest.get("fingerprint", "")),
-    }
-    totals = manifest.get("totals") or {}
-    for k, v in totals.items():
-        if isinstance(v, (int, float, str, bool)):
-            info[f"totals_{k}"] = v
-    return info
