@@ -138,7 +138,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_epochs: 10         # passes over each level's own batch per iteration
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
-  num_envs_per_env_runner: 4  # envs stepped together per runner (~1.5x the steps/s of 1)
+  num_envs_per_env_runner: 4  # envs stepped together per runner (1.3-1.6x the steps/s of 1)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
   checkpoint_every: 5   # iterations; every checkpoint is evaluated
   evaluation:

@@ -15,7 +15,9 @@ tanh networks with a separate value net):
   RLlib step per skill for the high level's decision and a second module to train.
 
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
-alike. The skill model is freshly initialised: its cost does not depend on training.
+alike. The skill model is freshly initialised: its cost does not depend on training. Before the
+runs, the skill model's two calls are timed on their own: the decoder (every task step) and the
+flow's inverse (every skill).
 
     .venv/bin/python benchmarks/rl_throughput.py [--task slippery_push] [--iterations 4]
 
@@ -28,9 +30,11 @@ import argparse
 import json
 import statistics
 import time
+import timeit
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 import torch
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
@@ -73,6 +77,18 @@ def flat_ppo(params, envs_per_runner: int, seed: int, reskill_module: bool):
     return config.build_algo()
 
 
+def skill_model_costs(skills: FrozenSkills, obs_dim: int, calls: int = 2000) -> dict[str, float]:
+    """Microseconds per call of the decoder and of the flow's inverse, on one random state."""
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=obs_dim).astype(np.float32)
+    g = rng.normal(size=skills.latent_dim).astype(np.float32)
+    return {
+        "decode_us": timeit.timeit(lambda: skills.decode(obs, g), number=calls) / calls * 1e6,
+        "prior_inverse_us":
+            timeit.timeit(lambda: skills.prior_inverse(g, obs), number=calls) / calls * 1e6,
+    }
+
+
 def env_steps(result: dict) -> float:
     return result["env_runners"]["num_env_steps_sampled_lifetime"]
 
@@ -99,7 +115,9 @@ def main() -> None:
     env_id = params.rl.tasks[args.task].env
     gym.register(id=FLAT_ENV, entry_point=lambda **kw: pipeline.envs.make_env(env_id))
     obs_dim = pipeline.envs.make_env(env_id).observation_space.shape[0]
-    blob = FrozenSkills(SkillModel(model_config(params.skills, obs_dim, 4))).to_config()
+    skills = FrozenSkills(SkillModel(model_config(params.skills, obs_dim, 4)))
+    blob = skills.to_config()
+    costs = skill_model_costs(skills, obs_dim)
     init_ray(params.run.num_cpus)
     algos = {
         RLLIB_PPO: (flat_ppo(params, envs, args.seed, reskill_module=False), env_steps),
@@ -129,12 +147,15 @@ def main() -> None:
         print(f"{name:>24} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
     for baseline, ratio in ratios.items():
         print(f"hierarchy / {baseline}: {ratio:.2f}x")
+    print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
+          f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps({
         "task": args.task, "task_steps_per_iteration": params.rl.task_steps_per_iteration,
         "envs_per_runner": envs, "steps_per_s": medians, "all": rates,
         "ratio_hierarchy_over_rllib_ppo": ratios[RLLIB_PPO],
         "ratio_hierarchy_over_flat_reskill_module": ratios[FLAT_RESKILL_MODULE],
+        "skill_model_us_per_call": costs,
     }, indent=2))
 
 

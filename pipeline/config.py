@@ -407,7 +407,7 @@ class RLParams(Section):
     """0 = sample in the trial's own process (fastest on 2 cores, STACK.md)."""
     num_envs_per_env_runner: PositiveInt = 4
     """Envs each env runner steps together, one batched forward pass for all of them: RLlib's
-    per-step overhead is shared, ~1.5x the task steps/s of one env (``benchmarks/rl_throughput.py``)."""
+    per-step overhead is shared, 1.3-1.6x the task steps/s of one env (``benchmarks/rl_throughput.py``)."""
     high_action_limit: PositiveFloat = 3.0
     """High-level actions are clipped to [-limit, limit] (in the flow's N(0, I) base space)."""
     checkpoint_every: PositiveInt = 5

@@ -316,11 +316,18 @@ def test_policy_module_skips_the_mode_switch_only_when_the_mode_cannot_matter():
 
     batch = {Columns.OBS: torch.randn(5, 6)}
     module = build().train()
+    module.eval = lambda: pytest.fail("the mode-free module switched to eval mode")
     out = module.forward_exploration(batch)[Columns.ACTION_DIST_INPUTS]
     with torch.no_grad():  # the same numbers as RLlib's eval-mode path
         expected = build().eval()._forward(batch)[Columns.ACTION_DIST_INPUTS]
     torch.testing.assert_close(out, expected)
     assert module.training and module._mode_free
-    with_dropout = build()
-    with_dropout.pi.insert(1, torch.nn.Dropout(0.5))
+    # With a dropout layer the switch stays: sampling is deterministic, training mode comes back.
+    with_dropout = build().train()
+    with_dropout.pi.insert(1, torch.nn.Dropout(0.9))
     assert not with_dropout._is_mode_free()
+    with_dropout._mode_free = with_dropout._is_mode_free()
+    first, second = (with_dropout.forward_exploration(batch)[Columns.ACTION_DIST_INPUTS]
+                     for _ in range(2))
+    torch.testing.assert_close(first, second)
+    assert with_dropout.training

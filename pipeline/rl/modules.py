@@ -14,9 +14,9 @@ module, which shares one trunk (``vf_share_layers``).
   skills before it has learned anything.
 
 RLlib's ``TorchRLModule`` puts the module in eval mode and back around every inference and
-exploration forward pass: two recursive walks over the submodules at every env step, ~2% of the
-hierarchy's sampling time. Only dropout and normalisation layers behave differently in the two
-modes; this module has none, so it skips the switch (and keeps it, should such a layer be added).
+exploration forward pass: two recursive walks over the submodules at every env step. Only
+dropout and normalisation layers behave differently in the two modes; this module has none, so
+it skips the switch (and keeps it, should such a layer be added).
 """
 
 from __future__ import annotations
