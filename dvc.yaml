@@ -20,7 +20,7 @@ stages:
         - collect.datasets.${key}
         - collect.horizon
         - collect.keep_failed
-        - collect.stop_on_success
+        - collect.steps_after_success
         - collect.episodes_per_shard
         - envs
         - params/${scale}.yaml:

@@ -20,7 +20,7 @@ envs:                   # the six MuJoCo Fetch tasks (pipeline/envs); defaults: 
     min_block_gripper_distance: 0.1
     min_goal_block_distance: 0.05 # no episodes solved at reset (the reference allows them)
   slippery_push:        # fixed goal, every geom's friction lowered, fingers locked
-    max_episode_steps: 50         # reference config: 50; paper: 100
+    max_episode_steps: 100        # paper and reference registration: 100; reference RL config: 50
     goal_offset: [0.0, 0.0]       # fixed goal = gripper start xy + this
     sliding_friction: 0.25        # MuJoCo default 1.0
     torsional_friction: 0.005
@@ -83,7 +83,8 @@ collect:                # collection stage (pipeline/collect.py, dvc stage colle
       episodes: 2000
   horizon: 10           # keep a trajectory only if it is longer than this (skill horizon H)
   keep_failed: true     # keep unsuccessful trajectories (flagged success = false)
-  stop_on_success: true # end a trajectory at the first successful step
+  steps_after_success: 20  # steps recorded past the first success (0: stop there; null: to the
+                           # time limit); success is judged at the last step, at rest
   episodes_per_shard: 1000
   episodes_per_task: 5  # scheduling granularity; does not change the data
   num_actors: null      # null = one actor per CPU of the Ray cluster
@@ -136,9 +137,9 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   seeds: [0, 1]         # paper: 5 seeds (params/paper.yaml)
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
-  num_epochs: 10         # passes over each level's own batch per iteration
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
   num_envs_per_env_runner: 4  # envs stepped together per runner (1.3-1.6x the steps/s of 1)
+  normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
   checkpoint_every: 5   # iterations; every checkpoint is evaluated
   evaluation:
@@ -148,6 +149,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))
     centre: 10000       # paper 10k steps; reference code 18k (PyramidStack 45k)
     growth: 3.0e-4      # paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)
+    from_zero: true     # rescaled to start at exactly 0 (the paper); false: raw logistic (0.047)
   high:                 # high-level PPO (paper appendix: SpinningUp PPO)
     lr: 3.0e-4          # paper 3e-4; reference code 1e-4
     vf_lr: 1.0e-3       # paper 1e-3
@@ -156,10 +158,11 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     gae_lambda: 0.97
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
-    vf_clip_param: 10.0
+    vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
     kl_coeff: 0.2       # RLlib's adaptive KL penalty (SpinningUp: early stop at KL 0.01)
     kl_target: 0.01
     minibatch_size: 64  # ~200 decisions per iteration at H = 10
+    num_epochs: 10      # passes over this level's own batch per iteration
     hidden: [64, 64]    # tanh MLPs
     log_std_init: 0.0   # state-independent log-std
     mean_init_scale: 1.0
@@ -171,10 +174,11 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     gae_lambda: 0.97
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
-    vf_clip_param: 10.0
+    vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
     kl_coeff: 0.2
     kl_target: 0.01
     minibatch_size: 250
+    num_epochs: 10
     hidden: [64, 64]
     log_std_init: -2.5  # std 0.08; -1.0 (std 0.37) wrecked the skills once w opened (README)
     mean_init_scale: 0.01

@@ -22,12 +22,13 @@ rl:
   seeds: [0]
   env_steps: 600
   task_steps_per_iteration: 300
-  num_epochs: 2
   checkpoint_every: 1
   high:
     minibatch_size: 16
+    num_epochs: 2
   residual:
     minibatch_size: 100
+    num_epochs: 2
   evaluation:
     episodes: 2
 report:

@@ -12,8 +12,9 @@ on scheduling, or on how often the collection was interrupted.
 
 Per episode: draw the controller by its weight, reset env and controller, draw the episode's
 noise ``(T, 4)``; at every step execute ``clip(clip(controller(obs)) + noise_t, -1, 1)`` and
-store it with the observation it was executed in. The trajectory ends at the time limit (or at
-the first successful step with ``collect.stop_on_success``); it is kept if it is longer than
+store it with the observation it was executed in. The trajectory ends at the time limit or
+``collect.steps_after_success`` steps after its first successful step (so that the data show the
+controller settling and releasing at the goal); it is kept if it is longer than
 ``collect.horizon`` and, unless ``collect.keep_failed``, if it succeeded.
 
 Resumption: after each shard, ``progress.json`` records its entry (rows, sha256) and the
@@ -186,7 +187,7 @@ def fingerprint_content(params: Params, plan: Plan) -> dict[str, Any]:
         "noise": params.noise.model_dump(mode="json"),
         "horizon": c.horizon,
         "keep_failed": c.keep_failed,
-        "stop_on_success": c.stop_on_success,
+        "steps_after_success": c.steps_after_success,
         "episodes_per_shard": c.episodes_per_shard,
     }
 
@@ -250,7 +251,7 @@ class EpisodeRunner:
         obs, info = self.env.reset(seed=env_seed)
         controller.reset()
         observations, actions, raw_actions = [], [], []
-        success = False
+        success, first_success = False, None
         for t in range(self.max_steps):
             raw = np.clip(np.asarray(controller(obs), dtype=np.float64), -1.0, 1.0)
             action = np.clip(raw + noise[t], -1.0, 1.0)
@@ -259,7 +260,9 @@ class EpisodeRunner:
             raw_actions.append(raw)
             obs, _, terminated, truncated, info = self.env.step(action)
             success = bool(info.get("is_success", False))
-            if terminated or truncated or (success and c.stop_on_success):
+            if success and first_success is None:
+                first_success = t
+            if terminated or truncated or _settled(t, first_success, c.steps_after_success):
                 break
         length = len(actions)
         kept = length > c.horizon and (success or c.keep_failed)
@@ -277,6 +280,13 @@ class EpisodeRunner:
             chunk.observations.append(np.stack(observations))
             chunk.actions.append(np.stack(actions).astype(np.float32))
             chunk.controller_actions.append(np.stack(raw_actions).astype(np.float32))
+
+
+def _settled(t: int, first_success: int | None, steps_after_success: int | None) -> bool:
+    """The trajectory has recorded ``steps_after_success`` steps past its first success."""
+    if first_success is None or steps_after_success is None:
+        return False
+    return t - first_success >= steps_after_success
 
 
 def chunks_to_table(chunks: list[Chunk], schema: pa.Schema) -> pa.Table:

@@ -97,7 +97,8 @@ class SlipperyPushParams(BlockCollectParams):
     """MuJoCo default 1.0."""
     torsional_friction: PositiveFloat = 5e-3
     rolling_friction: PositiveFloat = 1e-4
-    # reference config: 50 steps; the paper says 100
+    max_episode_steps: PositiveInt = 100
+    """The paper and the reference's gym registration: 100; the reference's RL config: 50."""
     max_episode_steps: PositiveInt = 50
 
 
@@ -227,8 +228,11 @@ class CollectParams(Section):
     """Skill horizon H: a trajectory is kept only if it is longer than H steps."""
     keep_failed: bool = True
     """Keep trajectories whose episode did not succeed (they carry ``success = false``)."""
-    stop_on_success: bool = True
-    """End a trajectory at the first step the env reports success (the rest is idling)."""
+    steps_after_success: NonNegativeInt | None = 20
+    """Steps recorded after the first successful step: 0 ends the trajectory there (this
+    project's old behaviour), null runs to the time limit. Success is judged at the last step
+    with the object at rest, so the skills must see the controllers settle and release at the
+    goal; the default 2H shows them that."""
     episodes_per_shard: PositiveInt = 1000
     """Episode indices per Parquet shard (fixed contiguous ranges; the unit of resumption)."""
     episodes_per_task: PositiveInt = 5
@@ -347,12 +351,17 @@ class PPOLevelParams(Section):
     gae_lambda: UnitFloat = 0.97
     entropy_coeff: NonNegativeFloat = 0.0
     vf_loss_coeff: PositiveFloat = 1.0
-    vf_clip_param: PositiveFloat = 10.0
+    vf_clip_param: PositiveFloat | None = None
+    """RLlib clamps the *squared* value error at this (a sample further off than its square root
+    gives the critic no gradient); null = no clamp, as SpinningUp and the reference code. RLlib's
+    default 10 kept the critics from ever fitting success returns."""
     kl_coeff: NonNegativeFloat = 0.2
     kl_target: PositiveFloat = 0.01
     minibatch_size: PositiveInt = 250
-    """Samples of this level per SGD step; each level makes ``rl.num_epochs`` passes over its own
+    """Samples of this level per SGD step; each level makes ``num_epochs`` passes over its own
     batch (``pipeline.rl.learner``). The high level has ~1/H of the residual's samples."""
+    num_epochs: PositiveInt = 10
+    """Shuffled passes over this level's own batch per iteration (``pipeline.rl.learner``)."""
     hidden: list[PositiveInt] = Field(default=[64, 64], min_length=1)
     log_std_init: float = 0.0
     mean_init_scale: PositiveFloat = 1.0
@@ -366,6 +375,9 @@ class GateParams(Section):
     """Paper 10k steps; reference code 18k (PyramidStack 45k)."""
     growth: PositiveFloat = 3e-4
     """Paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)."""
+    from_zero: bool = True
+    """Rescale the logistic to start at exactly 0 (the paper's description); false = the raw
+    logistic, 0.047 at step 0 with the paper's centre and growth (``pipeline.rl.gate``)."""
 
 
 class RLTaskParams(Section):
@@ -402,12 +414,15 @@ class RLParams(Section):
     task_steps_per_iteration: PositiveInt = 2_000
     """Task env steps sampled per PPO iteration, whatever the method (RLlib counts a high-level
     decision as an env step too; ``pipeline.rl.algorithm`` converts)."""
-    num_epochs: PositiveInt = 10
     num_env_runners: NonNegativeInt = 0
     """0 = sample in the trial's own process (fastest on 2 cores, STACK.md)."""
     num_envs_per_env_runner: PositiveInt = 4
     """Envs each env runner steps together, one batched forward pass for all of them: RLlib's
     per-step overhead is shared, 1.3-1.6x the task steps/s of one env (``benchmarks/rl_throughput.py``)."""
+    normalize_observations: bool = True
+    """Both levels (policies and critics) see the task state as (s - mean) / std with the skill
+    model's statistics of the collection data: Fetch scales velocities by dt (~1e-3), so raw
+    inputs hide exactly what a policy needs to stop a sliding block. Reference code: raw."""
     high_action_limit: PositiveFloat = 3.0
     """High-level actions are clipped to [-limit, limit] (in the flow's N(0, I) base space)."""
     checkpoint_every: PositiveInt = 5

@@ -111,10 +111,20 @@ def test_a_passed_first_seed_replaces_the_configured_one(skills_blob):
 
 
 def test_gate_is_logistic_around_its_centre():
-    assert residual_weight(10_000, 10_000, 3e-4) == pytest.approx(0.5)
-    values = [residual_weight(x, 10_000, 3e-4) for x in range(0, 40_001, 5_000)]
+    assert residual_weight(10_000, 10_000, 3e-4, from_zero=False) == pytest.approx(0.5)
+    values = [residual_weight(x, 10_000, 3e-4, from_zero=False) for x in range(0, 40_001, 5_000)]
     assert values == sorted(values) and values[0] < 0.05 and values[-1] > 0.99
-    assert residual_weight(0, 1e9, 1.0) == 0.0  # no overflow far before the centre
+    assert residual_weight(0, 1e9, 1.0, from_zero=False) == 0.0  # no overflow before the centre
+
+
+def test_gate_from_zero_starts_shut_and_still_opens():
+    # the raw logistic lets 4.7% of the untrained residual through at step 0 (paper's C and k)
+    assert residual_weight(0, 10_000, 3e-4, from_zero=False) == pytest.approx(0.0474, abs=1e-4)
+    assert residual_weight(0, 10_000, 3e-4, from_zero=True) == 0.0
+    values = [residual_weight(x, 10_000, 3e-4, from_zero=True) for x in range(0, 40_001, 5_000)]
+    assert values == sorted(values) and values[-1] > 0.99
+    assert residual_weight(10_000, 10_000, 3e-4, from_zero=True) == pytest.approx(
+        (0.5 - 0.0474) / (1 - 0.0474), abs=1e-3)
 
 
 def test_method_registry_rejects_unknown_names():
@@ -141,9 +151,9 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
     init_ray(1)
     params = load_params()
     rl = params.rl.model_copy(update={
-        "task_steps_per_iteration": 300, "num_epochs": 1,
-        "high": params.rl.high.model_copy(update={"minibatch_size": 8}),
-        "residual": params.rl.residual.model_copy(update={"minibatch_size": 100}),
+        "task_steps_per_iteration": 300,
+        "high": params.rl.high.model_copy(update={"minibatch_size": 8, "num_epochs": 1}),
+        "residual": params.rl.residual.model_copy(update={"minibatch_size": 100, "num_epochs": 1}),
     })
     params = params.model_copy(update={"rl": rl})
     algo = build_ppo_config(params, "slippery_push", method, 0, skills_blob).build_algo()
@@ -155,7 +165,7 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
         assert 300 <= task_steps <= 300 + params.rl.num_envs_per_env_runner * horizon
         if method == "reskill_no_residual":  # one RLlib step = one whole skill
             assert task_steps == horizon * result["env_runners"]["num_env_steps_sampled"]
-        expected_w = residual_weight(task_steps, rl.gate.centre, rl.gate.growth)
+        expected_w = residual_weight(task_steps, rl.gate.centre, rl.gate.growth, rl.gate.from_zero)
         assert result["residual_weight"] == pytest.approx(expected_w)
         trained = set(result["learners"]) - {"__all_modules__"}
         assert trained == ({HIGH, RESIDUAL} if method == "reskill" else {HIGH})
@@ -215,7 +225,8 @@ def test_each_module_makes_num_epochs_passes_in_its_own_minibatches(high_minibat
         {mid: SampleBatch({"id": np.arange(n)}) for mid, n in sizes.items()}, env_steps=331
     )
     minibatches = {RESIDUAL: 100, HIGH: high_minibatch}
-    iterator = PerModuleMiniBatchIterator(batch, num_epochs=3, minibatch_sizes=minibatches,
+    epochs = {RESIDUAL: 3, HIGH: 3}
+    iterator = PerModuleMiniBatchIterator(batch, num_epochs=epochs, minibatch_sizes=minibatches,
                                           shuffle_batch_per_epoch=True)
     seen = {mid: [] for mid in sizes}
     steps = 0
@@ -245,7 +256,9 @@ def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
 
     params = load_params()
     config = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob)
-    steps = 69 * params.rl.num_envs_per_env_runner  # episodes end mid-sample; whole vector steps
+    # one RLlib step per task step plus one per skill decision: episodes end mid-sample
+    episode = params.envs.slippery_push.max_episode_steps * 11 // 10
+    steps = (episode + 14) * params.rl.num_envs_per_env_runner  # whole vector steps
     samples = {}
     for runner_cls in (RLlibBookkeeping, ReSkillEnvRunner):
         runner = runner_cls(config=config.copy(copy_frozen=False).env_runners(
@@ -331,3 +344,69 @@ def test_policy_module_skips_the_mode_switch_only_when_the_mode_cannot_matter():
                      for _ in range(2))
     torch.testing.assert_close(first, second)
     assert with_dropout.training
+
+
+@pytest.fixture
+def small_algo(skills_blob):
+    """A real PPO hierarchy with tiny batches; residual gamma 0 (targets = rewards) while the
+    high level keeps 0.99, and RLlib's value clamp left at the params' default."""
+    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.runtime import init_ray, shutdown_ray
+
+    init_ray(1)
+    params = load_params()
+    rl = params.rl.model_copy(update={
+        "task_steps_per_iteration": 200,
+        "high": params.rl.high.model_copy(update={"minibatch_size": 8, "num_epochs": 1}),
+        "residual": params.rl.residual.model_copy(
+            update={"minibatch_size": 100, "num_epochs": 1, "gamma": 0.0}),
+    })
+    algo = build_ppo_config(params.model_copy(update={"rl": rl}), "slippery_push", "reskill", 0,
+                            skills_blob).build_algo()
+    yield algo
+    algo.stop()
+    shutdown_ray()
+
+
+def test_each_level_gets_its_own_gamma_in_gae(small_algo):
+    from ray.rllib.core.columns import Columns
+    from ray.rllib.evaluation.postprocessing import Postprocessing
+
+    learner = small_algo.learner_group._learner
+    episodes = small_algo.env_runner.sample(num_timesteps=200, random_actions=False)
+    batch = learner._learner_connector(rl_module=learner.module, batch={}, episodes=episodes,
+                                       shared_data={}, metrics=learner.metrics)
+    for module_id, gamma in ((RESIDUAL, 0.0), (HIGH, 0.99)):
+        mask = batch[module_id][Columns.LOSS_MASK].numpy()
+        targets = batch[module_id][Postprocessing.VALUE_TARGETS].numpy()[mask]
+        rewards = np.asarray(batch[module_id][Columns.REWARDS])[mask]
+        if gamma == 0.0:  # one-step targets: exactly the rewards
+            np.testing.assert_allclose(targets, rewards, atol=1e-6)
+        else:  # bootstrapped from a random critic: not the rewards
+            assert not np.allclose(targets, rewards, atol=1e-3)
+
+
+def test_a_value_target_far_from_the_prediction_still_trains_the_critic(small_algo):
+    # RLlib clamps the squared value error at vf_clip_param; with its 10 an error of 20 gives
+    # the critic no gradient at all. The params' default (null) must not clamp.
+    from ray.rllib.core.columns import Columns
+    from ray.rllib.evaluation.postprocessing import Postprocessing
+
+    learner = small_algo.learner_group._learner
+    module = learner.module[HIGH]
+    obs = torch.zeros(4, module.observation_space.shape[0])
+    with torch.no_grad():
+        inputs = module.forward_train({Columns.OBS: obs})[Columns.ACTION_DIST_INPUTS]
+        values = module.compute_values({Columns.OBS: obs})
+    actions = torch.zeros(4, module.action_space.shape[0])
+    dist = module.get_train_action_dist_cls().from_logits(inputs)
+    batch = {Columns.OBS: obs, Columns.ACTIONS: actions, Columns.ACTION_LOGP: dist.logp(actions),
+             Columns.ACTION_DIST_INPUTS: inputs, Postprocessing.ADVANTAGES: torch.zeros(4),
+             Postprocessing.VALUE_TARGETS: values + 20.0}
+    module.zero_grad()
+    loss = learner.compute_loss_for_module(
+        module_id=HIGH, config=learner.config.get_config_for_module(HIGH), batch=batch,
+        fwd_out=module.forward_train(batch))
+    loss.backward()
+    grad = sum(float(p.grad.abs().sum()) for p in module.vf.parameters() if p.grad is not None)
+    assert grad > 0.0

@@ -18,7 +18,7 @@ from pipeline.rl.callbacks import make_callbacks
 from pipeline.rl.env_runner import ReSkillEnvRunner
 from pipeline.rl.gate import residual_weight
 from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-from pipeline.rl.learner import MINIBATCH_SIZE, VALUE_LR, TwoRatePPOLearner
+from pipeline.rl.learner import MINIBATCH_SIZE, NUM_EPOCHS, VALUE_LR, TwoRatePPOLearner
 from pipeline.rl.methods import get_method
 from pipeline.rl.modules import GaussianPolicyModule
 
@@ -51,7 +51,8 @@ def module_spec(level) -> RLModuleSpec:
 
 def learner_settings(level) -> dict[str, Any]:
     """``learner_config_dict`` of one level for ``TwoRatePPOLearner``."""
-    return {VALUE_LR: level.vf_lr, MINIBATCH_SIZE: level.minibatch_size}
+    return {VALUE_LR: level.vf_lr, MINIBATCH_SIZE: level.minibatch_size,
+            NUM_EPOCHS: level.num_epochs}
 
 
 def _loss_settings(level) -> dict[str, Any]:
@@ -62,7 +63,7 @@ def _loss_settings(level) -> dict[str, Any]:
         "lambda_": level.gae_lambda,
         "entropy_coeff": level.entropy_coeff,
         "vf_loss_coeff": level.vf_loss_coeff,
-        "vf_clip_param": level.vf_clip_param,
+        "vf_clip_param": math.inf if level.vf_clip_param is None else level.vf_clip_param,
         "kl_coeff": level.kl_coeff,
         "kl_target": level.kl_target,
     }
@@ -76,8 +77,9 @@ def env_config(params, task: str, method: str, seed: int, skills_blob: dict) -> 
         "method": method,
         "skills": skills_blob,
         "high_action_limit": rl.high_action_limit,
+        "normalize_observations": rl.normalize_observations,
         "seed": seed,
-        "residual_weight": residual_weight(0, rl.gate.centre, rl.gate.growth),
+        "residual_weight": residual_weight(0, rl.gate.centre, rl.gate.growth, rl.gate.from_zero),
     }
 
 
@@ -125,11 +127,11 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
             train_batch_size_per_learner=batch,
             # Each level's own size applies (pipeline.rl.learner); RLlib checks this one.
             minibatch_size=min(max(levels[a].minibatch_size for a in agents), batch),
-            num_epochs=rl.num_epochs,
+            num_epochs=max(levels[a].num_epochs for a in agents),
             **_loss_settings(rl.high),
         )
         .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(rl.high))
-        .callbacks(make_callbacks(rl.gate.centre, rl.gate.growth, success_window=100))
+        .callbacks(make_callbacks(rl.gate, success_window=100))
         .debugging(seed=seed)
         .reporting(metrics_num_episodes_for_smoothing=100)
     )

@@ -35,8 +35,10 @@ def _set_weight_on_runner(env_runner, w: float) -> None:
         env.set_residual_weight(w)
 
 
-def make_callbacks(gate_centre: float, gate_growth: float, success_window: int) -> type:
-    """A callback class bound to the gate's parameters (RLlib instantiates it without args)."""
+def make_callbacks(gate, success_window: int) -> type:
+    """A callback class bound to the gate's parameters (``rl.gate``; RLlib instantiates it
+    without arguments)."""
+    centre, growth, from_zero = gate.centre, gate.growth, gate.from_zero
 
     class ReSkillCallbacks(RLlibCallback):
         def on_environment_created(self, *, env_runner=None, **kwargs):
@@ -58,7 +60,7 @@ def make_callbacks(gate_centre: float, gate_growth: float, success_window: int) 
 
         def on_train_result(self, *, algorithm, result, **kwargs):
             steps = float(result.get("env_runners", {}).get(TASK_STEPS, 0.0))
-            w = residual_weight(steps, gate_centre, gate_growth)
+            w = residual_weight(steps, centre, growth, from_zero)
             algorithm.env_runner_group.foreach_env_runner(
                 lambda runner: _set_weight_on_runner(runner, w), local_env_runner=True
             )

@@ -10,6 +10,12 @@ C = 45,000, k = 0.000125), counted per MPI worker. Here x is the lifetime count 
 steps over all env runners, computed on the driver after every training iteration and sent to
 every env runner (``pipeline.rl.callbacks``), so w is the same everywhere and does not depend on
 the number of workers.
+
+The raw logistic is not 0 at x = 0: with the paper's C and k it starts at 0.047, so the residual's
+untrained noise reaches the robot from the first step. ``from_zero`` (``rl.gate.from_zero``,
+default) rescales it to start at exactly 0, as the paper describes, and still reach 1:
+
+    w0(x) = (w(x) - w(0)) / (1 - w(0))
 """
 
 from __future__ import annotations
@@ -17,9 +23,17 @@ from __future__ import annotations
 import math
 
 
-def residual_weight(env_steps: float, centre: float, growth: float) -> float:
-    """Logistic gate value in (0, 1) after ``env_steps`` steps."""
+def _logistic(env_steps: float, centre: float, growth: float) -> float:
     exponent = -growth * (env_steps - centre)
     if exponent > 700:  # exp would overflow: the gate is shut to machine precision
         return 0.0
     return 1.0 / (1.0 + math.exp(exponent))
+
+
+def residual_weight(env_steps: float, centre: float, growth: float, from_zero: bool) -> float:
+    """Gate value in [0, 1) after ``env_steps`` steps (exactly 0 at step 0 with ``from_zero``)."""
+    w = _logistic(env_steps, centre, growth)
+    if not from_zero:
+        return w
+    w0 = _logistic(0.0, centre, growth)
+    return max(0.0, (w - w0) / (1.0 - w0))

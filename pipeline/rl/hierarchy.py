@@ -38,7 +38,8 @@ RESIDUAL = "residual"
 
 class ReSkillEnv(MultiAgentEnv):
     """``env_config`` keys: ``task`` (env id), ``envs_params`` (dict or None), ``method``,
-    ``skills`` (``FrozenSkills.to_config()``), ``high_action_limit``, ``seed``,
+    ``skills`` (``FrozenSkills.to_config()``), ``high_action_limit``, ``normalize_observations``
+    (the levels see the state normalised by the skill model's statistics), ``seed``,
     ``residual_weight`` (the gate's value until the driver sends another), ``render_mode``."""
 
     def __init__(self, env_config: dict[str, Any]):
@@ -53,6 +54,7 @@ class ReSkillEnv(MultiAgentEnv):
         self.task = pipeline.envs.make_env(env_config["task"], envs_params, **render)
         self.skills = FrozenSkills.from_config(env_config["skills"])
         self.high_action_limit = float(env_config["high_action_limit"])
+        self.normalize = bool(env_config.get("normalize_observations", False))
         self._seed = env_config.get("seed")
         self.w = float(env_config.get("residual_weight", 0.0))
         self._untaken_task_steps = 0
@@ -94,7 +96,7 @@ class ReSkillEnv(MultiAgentEnv):
         self.z = None
         self.proposal = None
         self.skill_step = 0
-        return {HIGH: self.state}, {HIGH: {"is_success": False}}
+        return {HIGH: self._high_obs()}, {HIGH: {"is_success": False}}
 
     def step(self, action_dict):
         if HIGH in action_dict:
@@ -116,9 +118,16 @@ class ReSkillEnv(MultiAgentEnv):
         self._untaken_task_steps += 1
         return float(reward), bool(terminated or truncated), bool(info["is_success"])
 
+    def _policy_state(self) -> np.ndarray:
+        """The task state as both levels see it (the skill model always gets the raw state)."""
+        return self.skills.normalise(self.state) if self.normalize else self.state
+
+    def _high_obs(self) -> np.ndarray:
+        return self._policy_state().astype(np.float32)
+
     def _residual_obs(self) -> np.ndarray:
         self.proposal = self.skills.decode(self.state, self.z)
-        return np.concatenate([self.state, self.z, self.proposal]).astype(np.float32)
+        return np.concatenate([self._policy_state(), self.z, self.proposal]).astype(np.float32)
 
     def _ask_residual(self, success: bool, rewards=None):
         info = {"is_success": success}
@@ -130,10 +139,10 @@ class ReSkillEnv(MultiAgentEnv):
         rewards = {HIGH: reward, RESIDUAL: reward}
         info = {"is_success": success}
         if done:
-            obs = {HIGH: self.state, RESIDUAL: self._residual_obs()}
+            obs = {HIGH: self._high_obs(), RESIDUAL: self._residual_obs()}
             return obs, rewards, {"__all__": False}, {"__all__": True}, {a: info for a in obs}
         if self.skill_step >= self.skills.horizon:
-            return {HIGH: self.state}, rewards, {"__all__": False}, {"__all__": False}, {HIGH: info}
+            return {HIGH: self._high_obs()}, rewards, {"__all__": False}, {"__all__": False}, {HIGH: info}
         return self._ask_residual(success=success, rewards=rewards)
 
     def _run_whole_skill(self):
@@ -142,7 +151,7 @@ class ReSkillEnv(MultiAgentEnv):
             reward, done, success = self._task_step(self.skills.decode(self.state, self.z))
             total += reward
         info = {HIGH: {"is_success": success}}
-        return {HIGH: self.state}, {HIGH: total}, {"__all__": False}, {"__all__": done}, info
+        return {HIGH: self._high_obs()}, {HIGH: total}, {"__all__": False}, {"__all__": done}, info
 
     def render(self):
         return self.task.render()

@@ -1,4 +1,7 @@
-"""PPO's learner for the two levels: two learning rates per module, minibatches per module.
+"""PPO's learner for the two levels: two learning rates, minibatches, epochs and GAE per module.
+
+Written for Ray 2.60 (RLlib's ``PPOLearner.build`` and ``Learner._create_iterator_if_necessary``);
+``tests/test_rl_hierarchy.py`` pins each override against RLlib's own behaviour.
 
 Two learning rates. The paper trains both levels with SpinningUp's PPO: policy lr 3e-4, value
 lr 1e-3. RLlib's PPO learner puts every parameter of a module under one optimizer with one
@@ -13,7 +16,14 @@ SGD step, cycling through a smaller module's batch until the *largest* one has s
 ``num_epochs`` epochs: at H = 10 the high level went through its batch ~90 times per iteration
 instead of 10, and the learner did twice the work. ``PerModuleMiniBatchIterator`` makes
 ``num_epochs`` passes over every module's own batch, cut into minibatches of that module's
-``learner_config_dict["minibatch_size"]`` (params ``rl.<level>.minibatch_size``).
+``learner_config_dict["minibatch_size"]`` (params ``rl.<level>.minibatch_size``), for that
+module's ``learner_config_dict["num_epochs"]`` (``rl.<level>.num_epochs``): the high level has ~H
+times fewer samples per iteration, so it can afford (and needs) more passes over them.
+
+GAE per module. RLlib's PPO learner builds one ``GeneralAdvantageEstimation`` connector from the
+algorithm's shared ``gamma`` / ``lambda_``; per-module overrides reach the loss but not GAE, so
+the residual's discounting silently followed the high level's. ``PerModuleGAE`` runs RLlib's
+own GAE once per module with that module's ``gamma`` / ``lambda_``.
 """
 
 from __future__ import annotations
@@ -21,11 +31,62 @@ from __future__ import annotations
 import numpy as np
 import torch
 from ray.rllib.algorithms.ppo.torch.ppo_torch_learner import PPOTorchLearner
+from ray.rllib.connectors.learner import GeneralAdvantageEstimation
 from ray.rllib.policy.sample_batch import MultiAgentBatch
 from ray.rllib.utils.minibatch_utils import MiniBatchIteratorBase
 
 VALUE_LR = "vf_lr"
 MINIBATCH_SIZE = "minibatch_size"
+NUM_EPOCHS = "num_epochs"
+LEVEL_STATISTICS = ("value_target_mean", "value_target_max", "advantage_mean", "advantage_std",
+                    "vf_explained_var_before_update")
+"""Per-level statistics the GAE connector logs (``learners/<level>/<name>``, MLflow too)."""
+
+
+class PerModuleGAE(GeneralAdvantageEstimation):
+    """RLlib's GAE connector, run module by module with each module's ``(gamma, lambda_)``."""
+
+    def __init__(self, *args, settings: dict, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.settings = settings
+        self.default = (self.gamma, self.lambda_)
+
+    def __call__(self, *, rl_module, episodes, batch, metrics=None, **kwargs):
+        # The parent computes GAE for every module present in the batch it is given: hand it
+        # one module at a time.
+        for module_id in list(batch):
+            self.gamma, self.lambda_ = self.settings.get(module_id, self.default)
+            batch[module_id] = super().__call__(
+                rl_module=rl_module, episodes=episodes, batch={module_id: batch[module_id]},
+                metrics=metrics, **kwargs,
+            )[module_id]
+            if metrics is not None:
+                self._log_statistics(rl_module[module_id], batch[module_id], module_id, metrics)
+        self.gamma, self.lambda_ = self.default
+        return batch
+
+    @staticmethod
+    def _log_statistics(module, module_batch, module_id, metrics) -> None:
+        """What the critic has to fit and how far off it is, before the update (the advantages
+        in the batch are already standardised, so the raw ones are recomputed)."""
+        from ray.rllib.core.columns import Columns
+        from ray.rllib.evaluation.postprocessing import Postprocessing
+
+        targets = module_batch[Postprocessing.VALUE_TARGETS]
+        mask = module_batch.get(Columns.LOSS_MASK)
+        with torch.no_grad():
+            raw = targets - module.compute_values(module_batch)
+        if mask is not None:
+            targets, raw = targets[mask], raw[mask]
+        variance = torch.var(targets)
+        explained = 1.0 - torch.var(raw) / variance if variance > 0 else torch.tensor(0.0)
+        metrics.log_dict({
+            "value_target_mean": float(targets.mean()),
+            "value_target_max": float(targets.max()),
+            "advantage_mean": float(raw.mean()),
+            "advantage_std": float(raw.std()),
+            "vf_explained_var_before_update": float(explained),
+        }, key=module_id, window=1)
 
 
 class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
@@ -35,11 +96,12 @@ class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
     minibatches sits out the last steps of the epoch (its parameters get no gradient there).
     """
 
-    def __init__(self, batch: MultiAgentBatch, *, num_epochs: int, minibatch_sizes: dict,
+    def __init__(self, batch: MultiAgentBatch, *, num_epochs: dict, minibatch_sizes: dict,
                  shuffle_batch_per_epoch: bool):
-        super().__init__(batch, num_epochs=num_epochs, minibatch_size=max(minibatch_sizes.values()))
+        super().__init__(batch, num_epochs=max(num_epochs.values()),
+                         minibatch_size=max(minibatch_sizes.values()))
         self._batch = batch
-        self._num_epochs = num_epochs
+        self._epochs = num_epochs
         self._sizes = minibatch_sizes
         self._shuffle = shuffle_batch_per_epoch
 
@@ -49,9 +111,11 @@ class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
         return [module_batch[start:end] for start, end in zip(bounds[:-1], bounds[1:])]
 
     def __iter__(self):
-        for _ in range(self._num_epochs):
+        for epoch in range(max(self._epochs.values())):
             parts = {}
             for module_id, module_batch in self._batch.policy_batches.items():
+                if epoch >= self._epochs[module_id]:
+                    continue  # this module has made its passes
                 if self._shuffle:
                     module_batch.shuffle()
                 parts[module_id] = self._split(module_id, module_batch)
@@ -63,6 +127,20 @@ class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
 
 
 class TwoRatePPOLearner(PPOTorchLearner):
+    def build(self) -> None:
+        super().build()
+        if self._learner_connector is None or not self.config.add_default_connectors_to_learner_pipeline:
+            return
+        settings = {
+            module_id: (self.config.get_config_for_module(module_id).gamma,
+                        self.config.get_config_for_module(module_id).lambda_)
+            for module_id in self.module.keys()
+        }
+        self._learner_connector.remove("GeneralAdvantageEstimation")
+        self._learner_connector.append(
+            PerModuleGAE(gamma=self.config.gamma, lambda_=self.config.lambda_, settings=settings)
+        )
+
     def configure_optimizers_for_module(self, module_id, config=None):
         module = self._module[module_id]
         value = list(module.vf.parameters())
@@ -93,12 +171,11 @@ class TwoRatePPOLearner(PPOTorchLearner):
         if not batch.policy_batches:
             return {}
         batch = self._set_slicing_by_batch_id(batch, value=True)
-        sizes = {
-            mid: self.config.get_config_for_module(mid).learner_config_dict.get(
-                MINIBATCH_SIZE, minibatch_size)
-            for mid in batch.policy_batches
-        }
+        settings = {mid: self.config.get_config_for_module(mid).learner_config_dict
+                    for mid in batch.policy_batches}
+        sizes = {mid: s.get(MINIBATCH_SIZE, minibatch_size) for mid, s in settings.items()}
+        epochs = {mid: s.get(NUM_EPOCHS, num_epochs) for mid, s in settings.items()}
         return PerModuleMiniBatchIterator(
-            batch, num_epochs=num_epochs, minibatch_sizes=sizes,
-            shuffle_batch_per_epoch=shuffle_batch_per_epoch and num_epochs > 1,
+            batch, num_epochs=epochs, minibatch_sizes=sizes,
+            shuffle_batch_per_epoch=shuffle_batch_per_epoch and max(epochs.values()) > 1,
         )

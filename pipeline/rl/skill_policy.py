@@ -87,12 +87,13 @@ class FrozenSkills:
     def from_config(cls, blob: dict[str, Any]) -> "FrozenSkills":
         return cls(SkillModel.from_file_dict(blob))
 
-    def _normalise(self, obs: np.ndarray) -> np.ndarray:
+    def normalise(self, obs: np.ndarray) -> np.ndarray:
+        """(obs - mean) / std with the statistics the model was trained with."""
         return (np.asarray(obs, dtype=np.float32) - self.obs_mean) / self.obs_std
 
     def decode(self, obs: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Closed-loop decoder a = decoder(s, z) for one raw state (obs,) and skill (latent,)."""
-        x = np.concatenate([self._normalise(obs), np.asarray(z, dtype=np.float32)])
+        x = np.concatenate([self.normalise(obs), np.asarray(z, dtype=np.float32)])
         for weight, bias in self.decoder[:-1]:
             x = x @ weight + bias
             x = np.where(x > 0.0, x, self.negative_slope * x)
@@ -101,7 +102,7 @@ class FrozenSkills:
 
     def prior_inverse(self, g: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """z = f^-1(g, s) of the skill prior for one base-space action g (latent,) and raw state."""
-        s = self._normalise(obs)
+        s = self.normalise(obs)
         z = np.asarray(g, dtype=np.float32).copy()
         for keep, scale_net, shift_net, clamp in reversed(self.couplings):
             h = np.concatenate([z[keep], s])

@@ -25,8 +25,10 @@ from pipeline.data.shards import write_json_atomic
 from pipeline.rl.algorithm import build_ppo_config, env_config
 from pipeline.rl.callbacks import SUCCESS, TASK_STEPS
 from pipeline.rl.evaluate import evaluate
+from pipeline.rl.learner import LEVEL_STATISTICS
 
 EVAL_KEY = "eval_success_rate"
+STOCHASTIC_EVAL_KEY = "eval_stochastic_success_rate"
 VIDEO_NAME = "episode.gif"
 STATE_FILE = "trial_state.json"
 
@@ -46,7 +48,8 @@ def _flat_metrics(result: dict, agents: list[str], previous_steps: float) -> dic
     returns = runners.get("agent_episode_returns_mean", {})
     for agent in agents:
         metrics[f"{agent}/return_mean"] = float(returns.get(agent, float("nan")))
-        for key in ("policy_loss", "vf_loss", "entropy", "mean_kl_loss"):
+        for key in ("policy_loss", "vf_loss", "vf_loss_unclipped", "vf_explained_var", "entropy",
+                    "mean_kl_loss", "curr_kl_coeff", *LEVEL_STATISTICS):
             if key in learners.get(agent, {}):
                 metrics[f"{agent}/{key}"] = float(learners[agent][key])
     return metrics
@@ -69,6 +72,8 @@ def train_trial(trial: dict[str, Any], skills_blob: dict) -> None:
     steps = 0.0
     while True:
         metrics = _flat_metrics(algo.train(), agents, steps)
+        # training wall time (sampling + learning, evaluations excluded), kept in the checkpoint
+        state["wall_s"] = state.get("wall_s", 0.0) + metrics["time_this_iter_s"]
         steps = metrics["env_steps"]
         state["iteration"] += 1
         finished = metrics["env_steps"] >= rl.env_steps
@@ -78,10 +83,12 @@ def train_trial(trial: dict[str, Any], skills_blob: dict) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             modules = {agent: algo.get_module(agent) for agent in agents}
             video = Path(tmp) / VIDEO_NAME if finished and rl.evaluation.video else None
-            success = evaluate(eval_config, modules, rl.evaluation.episodes, rl.evaluation.seed,
+            outcome = evaluate(eval_config, modules, rl.evaluation.episodes, rl.evaluation.seed,
                                gate=metrics["residual_weight"], video_path=video)
-            metrics[EVAL_KEY] = success
-            state["evaluations"].append({"env_steps": metrics["env_steps"], "success_rate": success})
+            metrics[EVAL_KEY] = outcome["success_rate"]
+            metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
+            state["evaluations"].append({"env_steps": metrics["env_steps"],
+                                         "wall_s": state["wall_s"], **outcome})
             algo.save_to_path(Path(tmp) / "algorithm")
             (Path(tmp) / STATE_FILE).write_text(json.dumps(state))
             tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))

@@ -83,6 +83,7 @@ class MLflowTrialLogger(tune.Callback):
 
 
 _REPORTED = ("env_steps", "rllib_env_steps", "train_success_rate", "eval_success_rate",
+             "eval_stochastic_success_rate",
              "residual_weight", "env_steps_per_s", "time_this_iter_s")
 
 
