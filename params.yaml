@@ -129,21 +129,23 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
 
 rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc stage rl@<task>)
   tasks:                # rl@<name>: downstream env + the data set whose skill model it uses
+    block_collect: {env: ReSkill/BlockCollect-v0, skills: block}   # sanity check: the skills' own env
     slippery_push: {env: ReSkill/SlipperyPush-v0, skills: block}
     table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
     pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}
     complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
   methods: [reskill, reskill_no_prior, reskill_no_residual]   # pipeline/rl/methods.py
-  seeds: [0, 1]         # paper: 5 seeds (params/paper.yaml)
+  seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
   num_envs_per_env_runner: 4  # envs stepped together per runner (1.3-1.6x the steps/s of 1)
   normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
+  time_aware: false     # append 1 - t/T to both levels' inputs (paper, reference: no)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
-  checkpoint_every: 5   # iterations; every checkpoint is evaluated
+  checkpoint_every: 10  # iterations; every checkpoint is evaluated
   evaluation:
-    episodes: 40        # deterministic (mean-action) episodes per evaluation
+    episodes: 100       # seeded episodes per evaluation, each run deterministically and stochastically
     seed: 1000000       # evaluation seeds seed .. seed + episodes - 1
     video: true         # GIF of one episode of the final evaluation per method
   gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))
@@ -151,7 +153,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     growth: 3.0e-4      # paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)
     from_zero: true     # rescaled to start at exactly 0 (the paper); false: raw logistic (0.047)
   high:                 # high-level PPO (paper appendix: SpinningUp PPO)
-    lr: 3.0e-4          # paper 3e-4; reference code 1e-4
+    lr: 1.0e-3          # paper 3e-4; reference code 1e-4; 1e-3 with 30 epochs learned faster (docs/learning.md)
     vf_lr: 1.0e-3       # paper 1e-3
     clip_param: 0.2     # paper 0.2; reference code 0.3
     gamma: 0.99
@@ -162,7 +164,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     kl_coeff: 0.2       # RLlib's adaptive KL penalty (SpinningUp: early stop at KL 0.01)
     kl_target: 0.01
     minibatch_size: 64  # ~200 decisions per iteration at H = 10
-    num_epochs: 10      # passes over this level's own batch per iteration
+    num_epochs: 30      # passes over this level's own batch per iteration (SpinningUp: up to 80 steps)
     hidden: [64, 64]    # tanh MLPs
     log_std_init: 0.0   # state-independent log-std
     mean_init_scale: 1.0

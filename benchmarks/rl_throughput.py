@@ -64,7 +64,7 @@ def flat_ppo(params, envs_per_runner: int, seed: int, reskill_module: bool):
         .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto",
                      num_envs_per_env_runner=envs_per_runner)
         .training(train_batch_size_per_learner=rl.task_steps_per_iteration,
-                  minibatch_size=level.minibatch_size, num_epochs=rl.num_epochs, lr=level.lr)
+                  minibatch_size=level.minibatch_size, num_epochs=level.num_epochs, lr=level.lr)
         .debugging(seed=seed)
     )
     if reskill_module:

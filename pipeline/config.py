@@ -99,7 +99,6 @@ class SlipperyPushParams(BlockCollectParams):
     rolling_friction: PositiveFloat = 1e-4
     max_episode_steps: PositiveInt = 100
     """The paper and the reference's gym registration: 100; the reference's RL config: 50."""
-    max_episode_steps: PositiveInt = 50
 
 
 class TableCleanupParams(BlockCollectParams):
@@ -388,8 +387,8 @@ class RLTaskParams(Section):
 
 
 class RLEvaluationParams(Section):
-    episodes: PositiveInt = 40
-    """Seeded episodes of the deterministic policy per evaluation."""
+    episodes: PositiveInt = 100
+    """Seeded episodes per evaluation, each run with the policies' means and sampled."""
     seed: NonNegativeInt = 1_000_000
     """Evaluation episodes use seeds seed .. seed + episodes - 1 (apart from training seeds)."""
     video: bool = True
@@ -398,17 +397,19 @@ class RLEvaluationParams(Section):
 
 class RLParams(Section):
     tasks: dict[str, RLTaskParams] = {
+        "block_collect": RLTaskParams(env="ReSkill/BlockCollect-v0", skills="block"),
         "slippery_push": RLTaskParams(env="ReSkill/SlipperyPush-v0", skills="block"),
         "table_cleanup": RLTaskParams(env="ReSkill/TableCleanup-v0", skills="block"),
         "pyramid_stack": RLTaskParams(env="ReSkill/PyramidStack-v0", skills="block"),
         "complex_hook": RLTaskParams(env="ReSkill/ComplexHook-v0", skills="hook"),
     }
-    """The downstream tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task."""
+    """The RL tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task. ``block_collect`` is the
+    sanity check: the skills' own collection env, where the agent must match the controllers."""
     methods: list[str] = Field(
         default=["reskill", "reskill_no_prior", "reskill_no_residual"], min_length=1
     )
     """Names from ``pipeline.rl.methods.METHODS``."""
-    seeds: list[NonNegativeInt] = Field(default=[0, 1], min_length=1)
+    seeds: list[NonNegativeInt] = Field(default=[0, 1, 2], min_length=1)
     env_steps: PositiveInt = 60_000
     """Task env steps per trial (the reference: ~24M)."""
     task_steps_per_iteration: PositiveInt = 2_000
@@ -423,13 +424,17 @@ class RLParams(Section):
     """Both levels (policies and critics) see the task state as (s - mean) / std with the skill
     model's statistics of the collection data: Fetch scales velocities by dt (~1e-3), so raw
     inputs hide exactly what a policy needs to stop a sliding block. Reference code: raw."""
+    time_aware: bool = False
+    """Append the share of the episode left, 1 - t / T, to both levels' inputs. Episodes end only
+    at the time limit, where GAE bootstraps with V(s_T); without the time a critic cannot tell a
+    state with 5 steps left from one with 50 (Pardo et al. 2018). Paper and reference: no."""
     high_action_limit: PositiveFloat = 3.0
     """High-level actions are clipped to [-limit, limit] (in the flow's N(0, I) base space)."""
-    checkpoint_every: PositiveInt = 5
+    checkpoint_every: PositiveInt = 10
     """Training iterations between checkpoints (each one is evaluated)."""
     evaluation: RLEvaluationParams = RLEvaluationParams()
     gate: GateParams = GateParams()
-    high: PPOLevelParams = PPOLevelParams(minibatch_size=64)
+    high: PPOLevelParams = PPOLevelParams(lr=1e-3, minibatch_size=64, num_epochs=30)
     residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
 
 

@@ -238,6 +238,28 @@ def test_keep_filters(ray_cluster, tmp_path):
     assert manifest["totals"]["trajectories"] < EPISODES  # something was left out
 
 
+def test_trajectories_run_on_past_the_first_success():
+    """The data must show the controllers settle at the goal: steps_after_success more steps
+    are recorded after the first success (0 = stop there), up to the time limit."""
+    import pipeline.envs as envs
+
+    lengths, first = {}, {}
+    for after in (0, 7, None):
+        chunk = collect_local(params_of(tiny(steps_after_success=after)), "block", 0, 8)
+        lengths[after] = [s["length"] for s in chunk.summaries]
+        if after == 0:
+            first = dict(enumerate(lengths[0]))  # these stopped at their first success
+            succeeded = [s["success"] for s in chunk.summaries]
+    limit = envs.make_env("ReSkill/BlockCollect-v0").spec.max_episode_steps
+    assert any(succeeded)
+    for i, ok in enumerate(succeeded):
+        if ok:
+            assert lengths[7][i] == min(first[i] + 7, limit)
+            assert lengths[None][i] == limit
+        else:
+            assert lengths[0][i] == lengths[7][i] == lengths[None][i] == limit
+
+
 # ---------------------------------------------------------------------------------------------
 # bad input stops before Ray starts, naming the parameter
 # ---------------------------------------------------------------------------------------------

@@ -155,3 +155,17 @@ def test_first_stage_refuses_bad_params_before_any_work(tmp_path, change, key):
     assert result.returncode == 2
     assert key in result.stderr
     assert not out.exists()
+
+
+def test_code_defaults_are_the_default_scale():
+    # every number has one home: a code default must equal params.yaml's value
+    from pipeline.config import Params
+
+    def differences(code, file, path=""):
+        if isinstance(code, dict) and isinstance(file, dict):
+            return [d for key in sorted(set(code) | set(file))
+                    for d in differences(code.get(key), file.get(key), f"{path}.{key}")]
+        return [] if code == file else [f"{path}: code {code!r}, params.yaml {file!r}"]
+
+    assert differences(Params().model_dump(mode="json"),
+                       load_params(scale="default").model_dump(mode="json")) == []

@@ -51,10 +51,21 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
         records = json.loads((smoke_repo / "results" / f"{task}.json").read_text())
         assert {(r["method"], r["seed"]) for r in records} == {(m, s) for m in methods for s in seeds}
         assert all(0.0 <= r["success_rate"] <= 1.0 and r["env_steps"] > 0 for r in records)
+        episodes = params.rl.evaluation.episodes
+        assert all(len(r["successes"]) == len(r["stochastic_successes"]) == episodes and
+                   r["stochastic_success_rate"] == sum(r["stochastic_successes"]) / episodes
+                   for r in records)
+        metrics = json.loads((smoke_repo / "metrics" / f"rl-{task}.json").read_text())
+        for method in methods:
+            for mode in ("deterministic", "stochastic"):
+                low, high = metrics[method][mode]["ci95"]
+                assert low <= metrics[method][mode]["mean"] <= high
+                assert metrics[method][mode]["episodes"] == episodes * len(seeds)
         assert {v.stem for v in (smoke_repo / "results" / "videos" / task).glob("*.gif")} == methods
         assert (smoke_repo / "reports" / f"{task}.png").stat().st_size > 0
     summary = (smoke_repo / "reports" / "summary.md").read_text()
     assert all(task in summary for task in params.rl.tasks)
+    assert "stochastic" in summary and "steps to 0.5" in summary
 
 
 def test_dvc_metrics_show_reads_every_stage(smoke_repo):
@@ -81,6 +92,8 @@ def test_runs_are_in_the_copys_mlflow_store(smoke_repo):
     assert {run.data.tags["method"] for run in runs} == methods
     assert all("eval_success_rate" in run.data.metrics and "skill_model_sha256" in run.data.tags
                for run in runs)
+    assert all({"eval_stochastic_success_rate", "high.vf_explained_var_before_update",
+                "high.advantage_std"} <= set(run.data.metrics) for run in runs)
 
 
 def test_dvc_lock_records_the_smoke_parameters(smoke_repo):

@@ -410,3 +410,23 @@ def test_a_value_target_far_from_the_prediction_still_trains_the_critic(small_al
     loss.backward()
     grad = sum(float(p.grad.abs().sum()) for p in module.vf.parameters() if p.grad is not None)
     assert grad > 0.0
+
+
+def test_time_aware_levels_see_the_share_of_the_episode_left(skills_blob):
+    env = ReSkillEnv({"task": TASK, "envs_params": None, "method": "reskill", "skills": skills_blob,
+                      "high_action_limit": 3.0, "seed": 0, "time_aware": True})
+    plain = make_env(skills_blob)
+    assert env.observation_spaces[HIGH].shape[0] == plain.observation_spaces[HIGH].shape[0] + 1
+    assert env.observation_spaces[RESIDUAL].shape[0] == plain.observation_spaces[RESIDUAL].shape[0] + 1
+    n = plain.observation_spaces[HIGH].shape[0]  # the time follows the state in both inputs
+    obs, _ = env.reset()
+    left, done = [obs[HIGH][n]], False
+    while not done:
+        actions = ({HIGH: np.zeros(4, np.float32)} if HIGH in obs
+                   else {RESIDUAL: np.zeros(4, np.float32)})
+        obs, _, _, truncated, _ = env.step(actions)
+        left += [o[n] for o in obs.values()]
+        done = truncated["__all__"]
+    assert left[0] == 1.0 and left[-1] == 0.0
+    assert all(a >= b for a, b in zip(left, left[1:]))
+    assert env.observation_spaces[HIGH].contains(obs[HIGH])

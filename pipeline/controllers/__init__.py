@@ -34,12 +34,14 @@ APPLIES_TO: dict[str, tuple[str, ...]] = {
 """Controller -> env ids it can run on (same observation layout), its collection env first."""
 
 BASELINE_FOR: dict[str, str] = {
+    "ReSkill/BlockCollect-v0": "push",  # the ladder's sanity task: the skills' own env
     "ReSkill/SlipperyPush-v0": "push",
     "ReSkill/TableCleanup-v0": "pick_and_place",
     "ReSkill/PyramidStack-v0": "pick_and_place",
     "ReSkill/ComplexHook-v0": "hook",
 }
-"""Downstream task -> the controller that matches it (the paper's "scripted controller")."""
+"""RL task -> the controller that matches it (the paper's "scripted controller"); BlockCollect is
+the collection env itself, where the RL agent should reach what the controllers do."""
 
 
 def make_controller(name: str, **kwargs) -> Controller:

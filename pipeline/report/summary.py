@@ -6,8 +6,10 @@ controller"), and writes to ``reports/``:
 
 - ``<task>.png``: success rate against task env steps, one line per method: the mean over seeds
   with a band from the lowest to the highest seed; the scripted controller dashed.
-- ``summary.md``: per task and method the final success rate (mean +- std over seeds), the
-  baseline, the exploration table of the skill models and links to the figures and videos.
+- ``summary.md``: per task and method the final deterministic and stochastic success rates
+  (pooled over seeds x episodes, 95% bootstrap intervals), the task steps and wall time to 0.5
+  success, the scripted baseline (95% Wilson interval), the exploration table of the skill
+  models and links to the figures and videos.
 and ``metrics/report.json``: the same numbers for ``dvc metrics``.
 """
 
@@ -20,6 +22,7 @@ import numpy as np
 
 from pipeline.config import REPO_ROOT, Params
 from pipeline.data.shards import write_json_atomic
+from pipeline.rl.results import wilson
 from pipeline.rl.stage import summarize
 
 
@@ -77,26 +80,41 @@ def scripted_baseline(params: Params, env_id: str) -> dict:
     controller = BASELINE_FOR[env_id]
     result = evaluate(env_id, controller, params.report.baseline_episodes,
                       params.report.baseline_seed, params.envs)
+    successes = round(result["success_rate"] * result["episodes"])
     return {"controller": controller, "success_rate": result["success_rate"],
-            "episodes": result["episodes"]}
+            "episodes": result["episodes"], "ci95": list(wilson(successes, result["episodes"]))}
 
 
-def _fmt(entry: dict | None) -> str:
-    if entry is None:
+def _fmt_rate(entry: dict) -> str:
+    if not entry:
         return "-"
-    return f"{entry['success_rate']:.2f} ± {entry['success_rate_std']:.2f} ({entry['seeds']})"
+    low, high = entry["ci95"]
+    return f"{entry['mean']:.2f} [{low:.2f}, {high:.2f}]"
+
+
+def _fmt_steps(reached: dict | None) -> str:
+    if reached is None:
+        return "not reached"
+    wall = f", {reached['wall_s'] / 60:.1f} min" if reached.get("wall_s") is not None else ""
+    return f"{reached['env_steps'] / 1000:.0f}k{wall}"
 
 
 def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
                  metrics_path: Path = REPO_ROOT / "metrics" / "report.json") -> dict:
     methods = list(params.rl.methods)
     summary: dict = {}
+    ev = params.rl.evaluation
     lines = ["# ReSkill results", "",
-             f"Scale `{params.scale}`; success rate of the deterministic policy at the last "
-             "evaluation, mean ± std over seeds (number of seeds); scripted controller over "
-             f"{params.report.baseline_episodes} seeded episodes.", "",
-             "| task | " + " | ".join(methods) + " | scripted controller |",
-             "| --- |" + " --- |" * (len(methods) + 1)]
+             f"Scale `{params.scale}`. Success = the task's success flag at the last step of an "
+             f"episode, at each trial's last evaluation ({ev.episodes} seeded episodes per seed, "
+             "the same episode seeds for every method), pooled over seeds x episodes, with a 95% "
+             "confidence interval from a two-level bootstrap (seeds, then episodes); "
+             "*deterministic* acts with the policies' means, *stochastic* samples as in training. "
+             "*Steps to 0.5*: task env steps (and training wall time) until the mean over seeds "
+             "first reaches 0.5 deterministic success. Scripted controller: "
+             f"{params.report.baseline_episodes} seeded episodes, 95% Wilson interval.", "",
+             "| task | method | seeds | deterministic | stochastic | steps to 0.5 |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for task, spec in params.rl.tasks.items():
         results_file = REPO_ROOT / "results" / f"{task}.json"
         records = json.loads(results_file.read_text()) if results_file.exists() else []
@@ -104,9 +122,17 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
         baseline = scripted_baseline(params, spec.env)
         plot_task(task, records, methods, baseline, out_dir / f"{task}.png")
         summary[task] = {"methods": final, "scripted": baseline}
-        cells = [_fmt(final.get(m)) for m in methods]
-        lines.append(f"| {task} | " + " | ".join(cells) +
-                     f" | {baseline['success_rate']:.2f} ({baseline['controller']}) |")
+        for method in methods:
+            entry = final.get(method)
+            if entry is None:
+                lines.append(f"| {task} | {method} | 0 | - | - | - |")
+                continue
+            lines.append(f"| {task} | {method} | {entry['seeds']} | "
+                         f"{_fmt_rate(entry['deterministic'])} | {_fmt_rate(entry['stochastic'])} | "
+                         f"{_fmt_steps(entry['steps_to_0.5'])} |")
+        low, high = baseline["ci95"]
+        lines.append(f"| {task} | scripted {baseline['controller']} | - | "
+                     f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}] | - | - |")
 
     lines += ["", "## Success-rate curves", ""]
     for task in params.rl.tasks:

@@ -78,6 +78,7 @@ def env_config(params, task: str, method: str, seed: int, skills_blob: dict) -> 
         "skills": skills_blob,
         "high_action_limit": rl.high_action_limit,
         "normalize_observations": rl.normalize_observations,
+        "time_aware": rl.time_aware,
         "seed": seed,
         "residual_weight": residual_weight(0, rl.gate.centre, rl.gate.growth, rl.gate.from_zero),
     }

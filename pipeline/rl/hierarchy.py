@@ -39,7 +39,8 @@ RESIDUAL = "residual"
 class ReSkillEnv(MultiAgentEnv):
     """``env_config`` keys: ``task`` (env id), ``envs_params`` (dict or None), ``method``,
     ``skills`` (``FrozenSkills.to_config()``), ``high_action_limit``, ``normalize_observations``
-    (the levels see the state normalised by the skill model's statistics), ``seed``,
+    (the levels see the state normalised by the skill model's statistics), ``time_aware`` (they
+    also see the share of the episode left), ``seed``,
     ``residual_weight`` (the gate's value until the driver sends another), ``render_mode``."""
 
     def __init__(self, env_config: dict[str, Any]):
@@ -55,11 +56,14 @@ class ReSkillEnv(MultiAgentEnv):
         self.skills = FrozenSkills.from_config(env_config["skills"])
         self.high_action_limit = float(env_config["high_action_limit"])
         self.normalize = bool(env_config.get("normalize_observations", False))
+        self.time_aware = bool(env_config.get("time_aware", False))
+        self.time_limit = int(self.task.spec.max_episode_steps)
+        self.t = 0
         self._seed = env_config.get("seed")
         self.w = float(env_config.get("residual_weight", 0.0))
         self._untaken_task_steps = 0
 
-        obs_dim = int(self.task.observation_space.shape[0])
+        obs_dim = int(self.task.observation_space.shape[0]) + int(self.time_aware)
         act_dim = int(self.task.action_space.shape[0])
         latent = self.skills.latent_dim
         limit = self.high_action_limit
@@ -93,6 +97,7 @@ class ReSkillEnv(MultiAgentEnv):
         seed, self._seed = (self._seed if seed is None else seed), None
         self.state, _ = self.task.reset(seed=seed)
         self.state = self.state.astype(np.float32)
+        self.t = 0
         self.z = None
         self.proposal = None
         self.skill_step = 0
@@ -115,12 +120,17 @@ class ReSkillEnv(MultiAgentEnv):
         self.state, reward, terminated, truncated, info = self.task.step(np.clip(action, -1.0, 1.0))
         self.state = self.state.astype(np.float32)
         self.skill_step += 1
+        self.t += 1
         self._untaken_task_steps += 1
         return float(reward), bool(terminated or truncated), bool(info["is_success"])
 
     def _policy_state(self) -> np.ndarray:
-        """The task state as both levels see it (the skill model always gets the raw state)."""
-        return self.skills.normalise(self.state) if self.normalize else self.state
+        """The task state as both levels see it (the skill model always gets the raw state):
+        normalised, and with the share of the episode left appended when time-aware."""
+        state = self.skills.normalise(self.state) if self.normalize else self.state
+        if self.time_aware:
+            state = np.append(state, np.float32(1.0 - self.t / self.time_limit))
+        return state
 
     def _high_obs(self) -> np.ndarray:
         return self._policy_state().astype(np.float32)

@@ -8,7 +8,8 @@ Outputs (paths relative to the repo root):
   removed before a new one starts.
 - ``results/<task>.json``: every evaluation (method, seed, env_steps, success_rate).
 - ``results/videos/<task>/<method>.gif``: one evaluated episode per method.
-- ``metrics/rl-<task>.json``: final success rate per method (mean and spread over seeds).
+- ``metrics/rl-<task>.json``: final success per method: mean and spread over seeds, the pooled
+  deterministic and stochastic rates with 95% intervals, task steps to 0.5 success.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ import json
 import shutil
 from pathlib import Path
 
-import numpy as np
 
 from pipeline.config import REPO_ROOT, Params
 from pipeline.data.shards import write_json_atomic
@@ -61,22 +61,10 @@ def _fingerprint(params: Params, task: str, model: Path) -> str:
 
 
 def summarize(records: list[dict], methods: list[str]) -> dict:
-    """Final success rate per method: the last evaluation of each seed, mean and std over seeds."""
-    summary: dict = {}
-    for method in methods:
-        finals: dict[int, dict] = {}
-        for r in records:
-            if r["method"] == method and r["env_steps"] >= finals.get(r["seed"], {}).get("env_steps", -1):
-                finals[r["seed"]] = r
-        rates = [r["success_rate"] for r in finals.values()]
-        if rates:
-            summary[method] = {
-                "success_rate": float(np.mean(rates)),
-                "success_rate_std": float(np.std(rates)),
-                "seeds": len(rates),
-                "env_steps": float(np.mean([r["env_steps"] for r in finals.values()])),
-            }
-    return summary
+    """Final success per method (``pipeline.rl.results.final_summary``)."""
+    from pipeline.rl.results import final_summary
+
+    return final_summary(records, methods)
 
 
 def run_rl_stage(params: Params, task: str) -> dict:

@@ -1,0 +1,118 @@
+"""Evaluation records of a sweep (``results/<task>.json``) turned into the numbers people compare.
+
+A record is one evaluation of one trial: ``method``, ``seed``, ``env_steps``, ``wall_s`` (training
+seconds so far), ``success_rate`` / ``stochastic_success_rate`` and the per-episode outcomes
+``successes`` / ``stochastic_successes`` (1 = success at the episode's last step).
+
+- ``final_summary``: per method, the last evaluation of every seed pooled: the success rate over
+  seeds x episodes with a 95% confidence interval from a two-level bootstrap (seeds resampled,
+  then episodes within each drawn seed), deterministic and stochastic; and the mean and spread
+  over seeds.
+- ``steps_to_reach``: the task env steps (and training wall time) at which the mean over seeds
+  first reaches a success rate, or ``None``.
+
+Records written before per-episode outcomes existed carry only the rates; their interval is then
+over seeds alone.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+BOOTSTRAP_RESAMPLES = 2000
+CONFIDENCE = 0.95
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial rate (e.g. a scripted controller's episodes)."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def final_records(records: list[dict], method: str) -> dict[int, dict]:
+    """The last evaluation of every seed of ``method``."""
+    finals: dict[int, dict] = {}
+    for r in records:
+        if r["method"] == method and r["env_steps"] >= finals.get(r["seed"], {}).get("env_steps", -1):
+            finals[r["seed"]] = r
+    return finals
+
+
+def bootstrap_ci(outcomes: list[list[int]], seed: int = 0) -> tuple[float, float]:
+    """95% interval of the pooled success rate: seeds resampled, then episodes within them."""
+    rng = np.random.default_rng(seed)
+    groups = [np.asarray(o, dtype=float) for o in outcomes if len(o)]
+    if not groups:
+        return (float("nan"), float("nan"))
+    means = np.empty(BOOTSTRAP_RESAMPLES)
+    for i in range(BOOTSTRAP_RESAMPLES):
+        drawn = rng.integers(len(groups), size=len(groups))
+        means[i] = np.mean(np.concatenate(
+            [groups[j][rng.integers(len(groups[j]), size=len(groups[j]))] for j in drawn]))
+    tail = (1 - CONFIDENCE) / 2
+    return (float(np.quantile(means, tail)), float(np.quantile(means, 1 - tail)))
+
+
+def _rate_and_ci(finals: list[dict], rate_key: str, outcome_key: str) -> dict:
+    per_seed = [r[rate_key] for r in finals if rate_key in r]
+    if not per_seed:
+        return {}
+    outcomes = [r[outcome_key] if outcome_key in r else [r[rate_key]] for r in finals]
+    pooled = np.concatenate([np.asarray(o, dtype=float) for o in outcomes])
+    low, high = bootstrap_ci(outcomes)
+    return {"mean": float(pooled.mean()), "ci95": [low, high],
+            "seed_mean": float(np.mean(per_seed)), "seed_std": float(np.std(per_seed)),
+            "episodes": int(sum(len(o) for o in outcomes))}
+
+
+def steps_to_reach(records: list[dict], method: str, threshold: float,
+                   key: str = "success_rate") -> dict | None:
+    """First evaluation point where the mean over seeds reaches ``threshold`` (each seed's curve
+    interpolated on the union of evaluation steps); ``None`` if it never does."""
+    by_seed: dict[int, list[dict]] = {}
+    for r in records:
+        if r["method"] == method and key in r:
+            by_seed.setdefault(r["seed"], []).append(r)
+    if not by_seed:
+        return None
+    grid = np.array(sorted({r["env_steps"] for rs in by_seed.values() for r in rs}))
+    rates, walls = [], []
+    for rs in by_seed.values():
+        rs = sorted(rs, key=lambda r: r["env_steps"])
+        steps = [r["env_steps"] for r in rs]
+        rates.append(np.interp(grid, steps, [r[key] for r in rs]))
+        walls.append(np.interp(grid, steps, [r.get("wall_s", np.nan) for r in rs]))
+    mean = np.mean(rates, axis=0)
+    hits = np.flatnonzero(mean >= threshold)
+    if not len(hits):
+        return None
+    i = int(hits[0])
+    return {"env_steps": float(grid[i]), "wall_s": float(np.nanmean(np.array(walls)[:, i]))
+            if not np.all(np.isnan(np.array(walls)[:, i])) else None}
+
+
+def final_summary(records: list[dict], methods: list[str]) -> dict:
+    """Per method: final deterministic and stochastic success (pooled, 95% CI, over seeds)."""
+    summary: dict = {}
+    for method in methods:
+        finals = list(final_records(records, method).values())
+        if not finals:
+            continue
+        deterministic = _rate_and_ci(finals, "success_rate", "successes")
+        summary[method] = {
+            # the seed mean and spread keep the names metrics/rl-<task>.json always had
+            "success_rate": deterministic["seed_mean"],
+            "success_rate_std": deterministic["seed_std"],
+            "seeds": len(finals),
+            "env_steps": float(np.mean([r["env_steps"] for r in finals])),
+            "deterministic": deterministic,
+            "stochastic": _rate_and_ci(finals, "stochastic_success_rate", "stochastic_successes"),
+            "steps_to_0.5": steps_to_reach(records, method, 0.5),
+        }
+    return summary

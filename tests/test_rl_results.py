@@ -1,0 +1,65 @@
+"""Evaluation statistics: pooled success rates, bootstrap intervals, steps to a success rate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.rl.results import bootstrap_ci, final_summary, steps_to_reach, wilson
+
+
+def record(method, seed, steps, outcomes, wall=None):
+    r = {"method": method, "seed": seed, "env_steps": steps, "success_rate": float(np.mean(outcomes)),
+         "successes": outcomes, "stochastic_success_rate": float(np.mean(outcomes[::-1])),
+         "stochastic_successes": outcomes[::-1]}
+    if wall is not None:
+        r["wall_s"] = wall
+    return r
+
+
+def test_bootstrap_interval_holds_the_rate_and_narrows_with_episodes():
+    rng = np.random.default_rng(0)
+    few = [list(rng.random(20) < 0.3) for _ in range(3)]
+    many = [list(rng.random(400) < 0.3) for _ in range(3)]
+    (a, b), (c, d) = bootstrap_ci(few), bootstrap_ci(many)
+    assert a < 0.3 < b and c < 0.3 < d
+    assert d - c < (b - a) / 2
+
+
+def test_seed_spread_widens_the_interval():
+    # same pooled rate 0.5: seeds that disagree (0 / 1) must give a wider interval than seeds
+    # that agree, which an interval over pooled episodes alone would not show
+    agree = [[1, 0] * 50, [0, 1] * 50, [1, 0] * 50]
+    disagree = [[1] * 100, [0] * 100, [1] * 50 + [0] * 50]
+    (a, b), (c, d) = bootstrap_ci(agree), bootstrap_ci(disagree)
+    assert d - c > 2 * (b - a)
+
+
+def test_final_summary_uses_each_seeds_last_evaluation():
+    records = [record("m", 0, 100, [0] * 10), record("m", 0, 200, [1] * 10),
+               record("m", 1, 200, [1] * 5 + [0] * 5)]
+    summary = final_summary(records, ["m", "absent"])
+    assert set(summary) == {"m"}
+    entry = summary["m"]
+    assert entry["seeds"] == 2 and entry["deterministic"]["episodes"] == 20
+    assert entry["deterministic"]["mean"] == pytest.approx(0.75)
+    assert entry["success_rate"] == pytest.approx(0.75) and entry["success_rate_std"] == pytest.approx(0.25)
+    low, high = entry["stochastic"]["ci95"]
+    assert low <= entry["stochastic"]["mean"] <= high
+
+
+def test_steps_to_reach_is_the_first_point_of_the_mean_curve():
+    records = [record("m", 0, s, [1] * k + [0] * (10 - k), wall=s / 100)
+               for s, k in ((10, 0), (20, 4), (30, 8))]
+    records += [record("m", 1, s, [1] * k + [0] * (10 - k), wall=s / 50)
+                for s, k in ((10, 2), (20, 4), (30, 6))]
+    reached = steps_to_reach(records, "m", 0.5)
+    assert reached["env_steps"] == 30  # means 0.1, 0.4, 0.7
+    assert reached["wall_s"] == pytest.approx((0.3 + 0.6) / 2)
+    assert steps_to_reach(records, "m", 0.9) is None
+
+
+def test_wilson_interval():
+    low, high = wilson(100, 200)
+    assert low == pytest.approx(0.431, abs=1e-3) and high == pytest.approx(0.569, abs=1e-3)
+    assert wilson(0, 200)[0] == 0.0
