@@ -98,6 +98,7 @@ stages:
       - stages/report.py
       - pipeline/report
       - pipeline/rl/stage.py
+      - pipeline/rl/results.py
       - pipeline/controllers
       - pipeline/envs
       - results
