@@ -4,8 +4,9 @@ Reads ``results/<task>.json`` (every evaluation of every trial, written by ``rl@
 each task's matching scripted controller for the baseline line (the paper's "scripted
 controller"), and writes to ``reports/``:
 
-- ``<task>.png``: success rate against task env steps, one line per method: the mean over seeds
-  with a band from the lowest to the highest seed; the scripted controller dashed.
+- ``<task>.png``: success rate against task env steps, one colour per method: the deterministic
+  mean over seeds with a band from the lowest to the highest seed, the stochastic mean dotted;
+  the scripted controller dashed.
 - ``summary.md``: per task and method the final deterministic and stochastic success rates
   (pooled over seeds x episodes, 95% bootstrap intervals), the task steps and wall time to 0.5
   success, the scripted baseline (95% Wilson interval), the exploration table of the skill
@@ -26,12 +27,12 @@ from pipeline.rl.results import wilson
 from pipeline.rl.stage import summarize
 
 
-def curves(records: list[dict], method: str):
+def curves(records: list[dict], method: str, key: str = "success_rate"):
     """(steps, mean, low, high) over seeds; each seed's curve is held flat after its last point."""
     by_seed: dict[int, list[tuple[float, float]]] = {}
     for r in records:
-        if r["method"] == method:
-            by_seed.setdefault(r["seed"], []).append((r["env_steps"], r["success_rate"]))
+        if r["method"] == method and key in r:
+            by_seed.setdefault(r["seed"], []).append((r["env_steps"], r[key]))
     if not by_seed:
         return None
     grid = np.array(sorted({s for points in by_seed.values() for s, _ in points}))
@@ -59,11 +60,14 @@ def plot_task(task: str, records: list[dict], methods: list[str], baseline: dict
         seeds = len({r["seed"] for r in records if r["method"] == method})
         (line,) = ax.plot(steps, mean, marker="o", markersize=3, label=f"{method} ({seeds} seeds)")
         ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+        stochastic = curves(records, method, "stochastic_success_rate")
+        if stochastic is not None:
+            ax.plot(stochastic[0], stochastic[1], linestyle=":", color=line.get_color())
     if baseline is not None:
         ax.axhline(baseline["success_rate"], color="black", linestyle="--",
                    label=f"scripted {baseline['controller']}")
-    ax.set(title=task, xlabel="task env steps", ylabel="success rate (deterministic policy)",
-           ylim=(-0.02, 1.02))
+    ax.set(title=task, xlabel="task env steps",
+           ylabel="success rate (solid: deterministic, dotted: stochastic)", ylim=(-0.02, 1.02))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
