@@ -1,0 +1,108 @@
+"""One RL trial outside the sweep, printing its learning curve: the runs of docs/learning.md.
+
+Builds the trial exactly as the sweep does (``pipeline.rl.algorithm.build_ppo_config`` from the
+effective params, the task's trained skill model) and trains it in this process, without Tune,
+checkpoints, MLflow or DVC outputs, so it can run beside a ``make run`` without touching its
+files. Every ``--eval-every`` iterations it evaluates as the sweep does (``--episodes`` seeded
+episodes, deterministic and stochastic) and prints one line per iteration with the per-level
+critic statistics. ``--set`` overrides any parameter (YAML values); ``--out`` writes the curve
+as JSON.
+
+    .venv/bin/python benchmarks/trial_curve.py --task block_collect --method reskill --seed 0 \\
+        --env-steps 100000 --episodes 100 --set rl.high.lr=1e-3 --out /tmp/curve.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import yaml
+
+from pipeline.config import Params, load_params
+from pipeline.rl.methods import METHODS
+
+STATISTICS = ("vf_explained_var_before_update", "value_target_mean", "advantage_std",
+              "mean_kl_loss", "entropy")
+
+
+def override(params: dict, assignment: str) -> None:
+    key, sep, value = assignment.partition("=")
+    if not sep:
+        raise SystemExit(f"--set {assignment!r}: expected KEY=VALUE, e.g. rl.high.lr=1e-3")
+    *path, last = key.split(".")
+    node = params
+    for part in path:
+        if not isinstance(node.get(part), dict):
+            raise SystemExit(f"--set {assignment!r}: {key} is not a parameter")
+        node = node[part]
+    if last not in node:
+        raise SystemExit(f"--set {assignment!r}: {key} is not a parameter")
+    node[last] = yaml.safe_load(value)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="block_collect", help="rl.tasks name")
+    parser.add_argument("--method", default="reskill", choices=list(METHODS))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--env-steps", type=int, default=None, help="default: rl.env_steps")
+    parser.add_argument("--eval-every", type=int, default=10, help="iterations")
+    parser.add_argument("--episodes", type=int, default=None, help="default: rl.evaluation.episodes")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+
+    raw = load_params().model_dump(mode="json")
+    for assignment in args.set:
+        override(raw, assignment)
+    params = Params.model_validate(raw)
+    if args.task not in params.rl.tasks:
+        parser.error(f"--task {args.task!r}: not in rl.tasks ({', '.join(params.rl.tasks)})")
+    budget = args.env_steps or params.rl.env_steps
+    episodes = args.episodes or params.rl.evaluation.episodes
+
+    import torch
+
+    from pipeline.rl.algorithm import build_ppo_config, env_config
+    from pipeline.rl.evaluate import evaluate
+    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.rl.stage import check_inputs
+    from pipeline.rl.sweep import _flat_metrics
+    from pipeline.runtime import init_ray
+
+    torch.set_num_threads(1)
+    init_ray(1)
+    blob = FrozenSkills.from_file(check_inputs(params, args.task)).to_config()
+    algo = build_ppo_config(params, args.task, args.method, args.seed, blob).build_algo()
+    agents = sorted(algo.config.policies)
+    eval_config = env_config(params, args.task, args.method, params.rl.evaluation.seed, blob)
+    curve, steps, iteration, started = [], 0.0, 0, time.perf_counter()
+    while steps < budget:
+        result = algo.train()
+        metrics = _flat_metrics(result, agents, steps)
+        steps, iteration = metrics["env_steps"], iteration + 1
+        learners = result.get("learners", {})
+        stats = {a: {k: round(float(learners[a][k]), 3) for k in STATISTICS if k in learners.get(a, {})}
+                 for a in agents}
+        line = (f"it {iteration} steps {steps:.0f} train_success {metrics['train_success_rate']:.3f} "
+                f"w {metrics['residual_weight']:.3f} {time.perf_counter() - started:.0f}s {stats}")
+        if iteration % args.eval_every == 0 or steps >= budget:
+            outcome = evaluate(eval_config, {a: algo.get_module(a) for a in agents}, episodes,
+                               params.rl.evaluation.seed, gate=metrics["residual_weight"])
+            curve.append({"env_steps": steps, "success_rate": outcome["success_rate"],
+                          "stochastic_success_rate": outcome["stochastic_success_rate"]})
+            line += (f" | eval deterministic {outcome['success_rate']:.3f} "
+                     f"stochastic {outcome['stochastic_success_rate']:.3f}")
+            if args.out:
+                args.out.parent.mkdir(parents=True, exist_ok=True)
+                args.out.write_text(json.dumps({"args": vars(args) | {"out": str(args.out)},
+                                                "curve": curve}, indent=2))
+        print(line, flush=True)
+    algo.stop()
+
+
+if __name__ == "__main__":
+    main()
