@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.config import REPO_ROOT, load_params
-from pipeline.rl.results import wilson
+from pipeline.controllers.evaluate import wilson_interval
 from pipeline.rl.skill_policy import FrozenSkills
 
 STRATEGIES = ("prior", "prior_mode", "replay")
@@ -101,7 +101,7 @@ def probe(env_id: str, skills: FrozenSkills, strategy: str, episodes: int, seed:
     return {
         "episodes": n,
         "success_rate": k / n,
-        "success_ci95": wilson(k, n),
+        "success_ci95": wilson_interval(k, n),
         "ever_at_goal": float(np.mean(reached)),
         "lift_median_m": float(np.median(lifts)),
         "lift_max_m": float(np.max(lifts)),

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.rl.results import bootstrap_ci, final_summary, steps_to_reach, wilson
+from pipeline.rl.results import bootstrap_ci, final_summary, steps_to_reach
 
 
 def record(method, seed, steps, outcomes, wall=None):
@@ -57,9 +57,3 @@ def test_steps_to_reach_is_the_first_point_of_the_mean_curve():
     assert reached["env_steps"] == 30  # means 0.1, 0.4, 0.7
     assert reached["wall_s"] == pytest.approx((0.3 + 0.6) / 2)
     assert steps_to_reach(records, "m", 0.9) is None
-
-
-def test_wilson_interval():
-    low, high = wilson(100, 200)
-    assert low == pytest.approx(0.431, abs=1e-3) and high == pytest.approx(0.569, abs=1e-3)
-    assert wilson(0, 200)[0] == 0.0

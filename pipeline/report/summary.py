@@ -23,7 +23,6 @@ import numpy as np
 
 from pipeline.config import REPO_ROOT, Params
 from pipeline.data.shards import write_json_atomic
-from pipeline.rl.results import wilson
 from pipeline.rl.stage import summarize
 
 
@@ -84,9 +83,8 @@ def scripted_baseline(params: Params, env_id: str) -> dict:
     controller = BASELINE_FOR[env_id]
     result = evaluate(env_id, controller, params.report.baseline_episodes,
                       params.report.baseline_seed, params.envs)
-    successes = round(result["success_rate"] * result["episodes"])
     return {"controller": controller, "success_rate": result["success_rate"],
-            "episodes": result["episodes"], "ci95": list(wilson(successes, result["episodes"]))}
+            "episodes": result["episodes"], "ci95": list(result["success_rate_ci95"])}
 
 
 def _fmt_rate(entry: dict) -> str:
