@@ -57,3 +57,10 @@ def test_steps_to_reach_is_the_first_point_of_the_mean_curve():
     assert reached["env_steps"] == 30  # means 0.1, 0.4, 0.7
     assert reached["wall_s"] == pytest.approx((0.3 + 0.6) / 2)
     assert steps_to_reach(records, "m", 0.9) is None
+
+
+def test_a_mean_of_exactly_the_threshold_reaches_it():
+    # (0.48 + 0.57 + 0.45) / 3 is 0.49999999999999994 in floating point
+    records = [record("m", seed, 100, [1] * k + [0] * (100 - k))
+               for seed, k in enumerate((48, 57, 45))]
+    assert steps_to_reach(records, "m", 0.5) == {"env_steps": 100, "wall_s": None}

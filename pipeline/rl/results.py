@@ -77,7 +77,8 @@ def steps_to_reach(records: list[dict], method: str, threshold: float,
         rates.append(np.interp(grid, steps, [r[key] for r in rs]))
         walls.append(np.interp(grid, steps, [r.get("wall_s", np.nan) for r in rs]))
     mean = np.mean(rates, axis=0)
-    hits = np.flatnonzero(mean >= threshold)
+    # a mean of rates such as (0.48 + 0.57 + 0.45) / 3 lands a hair below 0.5 in floating point
+    hits = np.flatnonzero(mean >= threshold - 1e-9)
     if not len(hits):
         return None
     i = int(hits[0])

@@ -6,7 +6,8 @@ Outputs (paths relative to the repo root):
   persisted by DVC so that an interrupted sweep resumes from its checkpoints. When the
   parameters or the skill model change, the old sweep no longer matches its fingerprint and is
   removed before a new one starts.
-- ``results/<task>.json``: every evaluation (method, seed, env_steps, success_rate).
+- ``results/<task>.json``: every evaluation (method, seed, env_steps, wall_s, the deterministic
+  and stochastic success rates and per-episode outcomes; ``pipeline.rl.results``).
 - ``results/videos/<task>/<method>.gif``: one evaluated episode per method.
 - ``metrics/rl-<task>.json``: final success per method: mean and spread over seeds, the pooled
   deterministic and stochastic rates with 95% intervals, task steps to 0.5 success.
@@ -18,7 +19,6 @@ import hashlib
 import json
 import shutil
 from pathlib import Path
-
 
 from pipeline.config import REPO_ROOT, Params
 from pipeline.data.shards import write_json_atomic
