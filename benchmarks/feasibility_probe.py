@@ -6,7 +6,8 @@ Per task, seeded episodes in which a new skill is picked every H steps and execu
 - ``prior``: g ~ N(0, I), z = f^-1(g, s): what ReSkill's high level explores with at the start;
 - ``prior_mode``: g = 0, the prior's most likely skill in every state: what a deterministic
   high level whose mean starts at 0 executes;
-- ``replay``: the task's matching scripted controller runs an episode (no noise); each of its
+- ``replay``: the task's matching scripted controller (or ``--replay-controller``) runs an
+  episode (no noise); each of its
   H-step windows is encoded (posterior mean) and the same episode (same reset seed) is run again
   with those skills decoded closed-loop. It measures how faithfully the skill model reproduces
   the controller it was trained on (on the collection env) or the controller's behaviour on a
@@ -68,7 +69,7 @@ def controller_skills(env, skills: FrozenSkills, controller: str, seed: int) -> 
 
 
 def probe(env_id: str, skills: FrozenSkills, strategy: str, episodes: int, seed: int,
-          envs_params) -> dict:
+          envs_params, replay_controller: str | None = None) -> dict:
     import pipeline.envs as envs
     from pipeline.controllers import BASELINE_FOR
 
@@ -78,7 +79,8 @@ def probe(env_id: str, skills: FrozenSkills, strategy: str, episodes: int, seed:
     final, reached, lifts = [], [], []
     for episode in range(episodes):
         if strategy == "replay":
-            replayed = controller_skills(env, skills, BASELINE_FOR[env_id], seed + episode)
+            replayed = controller_skills(env, skills, replay_controller or BASELINE_FOR[env_id],
+                                         seed + episode)
         obs, _ = env.reset(seed=seed + episode)
         start_z, top, ever, success, done, t = obs[object_z], obs[object_z], False, False, False, 0
         while not done:
@@ -118,6 +120,9 @@ def main() -> None:
     parser.add_argument("--model", action="append", default=[], metavar="DATASET=PATH",
                         help="use this skill model file for a data set (e.g. a variant)")
     parser.add_argument("--strategies", nargs="*", default=list(STRATEGIES), choices=STRATEGIES)
+    parser.add_argument("--replay-controller", default=None, metavar="NAME",
+                        help="controller whose skills `replay` encodes (default: the task's "
+                        "matching one, pipeline.controllers.BASELINE_FOR)")
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "benchmarks" / "results" /
                         "feasibility.json")
     args = parser.parse_args()
@@ -147,7 +152,8 @@ def main() -> None:
         skills = FrozenSkills.from_file(model)
         for strategy in args.strategies:
             started = time.perf_counter()
-            r = probe(env_id, skills, strategy, args.episodes, args.seed, params.envs)
+            r = probe(env_id, skills, strategy, args.episodes, args.seed, params.envs,
+                      args.replay_controller)
             r["seconds"] = time.perf_counter() - started
             results.setdefault(task, {})[strategy] = r
             low, high = r["success_ci95"]
