@@ -161,8 +161,8 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
-    kl_coeff: 0.2       # RLlib's adaptive KL penalty (SpinningUp: early stop at KL 0.01)
-    kl_target: 0.01
+    kl_coeff: 0.0       # RLlib's adaptive KL penalty, off: clip only (reference: KL stop at 0.3, rarely
+    kl_target: 0.01     # fires; SpinningUp: stop at 0.015); RLlib's 0.2 was slower (docs/learning.md)
     minibatch_size: 64  # ~200 decisions per iteration at H = 10
     num_epochs: 30      # passes over this level's own batch per iteration (SpinningUp: up to 80 steps)
     hidden: [64, 64]    # tanh MLPs
@@ -177,7 +177,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
-    kl_coeff: 0.2
+    kl_coeff: 0.0
     kl_target: 0.01
     minibatch_size: 250
     num_epochs: 10

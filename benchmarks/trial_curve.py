@@ -1,7 +1,7 @@
 """One RL trial outside the sweep, printing its learning curve: the runs of docs/learning.md.
 
 Builds the trial exactly as the sweep does (``pipeline.rl.algorithm.build_ppo_config`` from the
-effective params, the task's trained skill model) and trains it in this process, without Tune,
+effective params, the task's trained skill model, or ``--model``) and trains it in this process, without Tune,
 checkpoints, MLflow or DVC outputs, so it can run beside a ``make run`` without touching its
 files. Every ``--eval-every`` iterations it evaluates as the sweep does (``--episodes`` seeded
 episodes, deterministic and stochastic) and prints one line per iteration with the per-level
@@ -53,6 +53,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=None, help="default: rl.evaluation.episodes")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--model", type=Path, default=None,
+                        help="skill model file to use instead of the task's trained one (a variant)")
     args = parser.parse_args()
 
     raw = load_params().model_dump(mode="json")
@@ -75,7 +77,10 @@ def main() -> None:
 
     torch.set_num_threads(1)
     init_ray(1)
-    blob = FrozenSkills.from_file(check_inputs(params, args.task)).to_config()
+    model = args.model or check_inputs(params, args.task)
+    if not model.is_file():
+        parser.error(f"--model {model}: no such file")
+    blob = FrozenSkills.from_file(model).to_config()
     algo = build_ppo_config(params, args.task, args.method, args.seed, blob).build_algo()
     agents = sorted(algo.config.policies)
     eval_config = env_config(params, args.task, args.method, params.rl.evaluation.seed, blob)
@@ -98,8 +103,8 @@ def main() -> None:
                      f"stochastic {outcome['stochastic_success_rate']:.3f}")
             if args.out:
                 args.out.parent.mkdir(parents=True, exist_ok=True)
-                args.out.write_text(json.dumps({"args": vars(args) | {"out": str(args.out)},
-                                                "curve": curve}, indent=2))
+                run_args = vars(args) | {"out": str(args.out), "model": str(model)}
+                args.out.write_text(json.dumps({"args": run_args, "curve": curve}, indent=2))
         print(line, flush=True)
     algo.stop()
 

@@ -354,8 +354,12 @@ class PPOLevelParams(Section):
     """RLlib clamps the *squared* value error at this (a sample further off than its square root
     gives the critic no gradient); null = no clamp, as SpinningUp and the reference code. RLlib's
     default 10 kept the critics from ever fitting success returns."""
-    kl_coeff: NonNegativeFloat = 0.2
+    kl_coeff: NonNegativeFloat = 0.0
+    """Initial weight of RLlib's adaptive KL penalty (0 = none: the clipped objective alone, as
+    the reference code, whose KL early stop at 0.3 rarely fires; RLlib's default 0.2 with
+    ``kl_target`` 0.01 held the high level's policy near its start, docs/learning.md)."""
     kl_target: PositiveFloat = 0.01
+    """KL the adaptive penalty steers towards (unused when ``kl_coeff`` is 0)."""
     minibatch_size: PositiveInt = 250
     """Samples of this level per SGD step; each level makes ``num_epochs`` passes over its own
     batch (``pipeline.rl.learner``). The high level has ~1/H of the residual's samples."""
