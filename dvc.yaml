@@ -8,6 +8,8 @@ stages:
       cmd: python -m stages.collect --dataset ${key}
       deps:
         - stages/collect.py
+        - pipeline/config.py
+        - pipeline/runtime.py
         - pipeline/collect.py
         - pipeline/noise.py
         - pipeline/data
@@ -40,7 +42,10 @@ stages:
       cmd: python -m stages.skills --dataset ${key}
       deps:
         - stages/skills.py
+        - pipeline/config.py
+        - pipeline/runtime.py
         - pipeline/skills
+        - pipeline/data
         - pipeline/envs
         - data/trajectories/${key}
       params:
@@ -61,16 +66,21 @@ stages:
             x: epoch
             y: val_recon_mse
 
-  # rl@<task>: Tune sweep of rl.methods x rl.seeds, RLlib multi-agent PPO of the hierarchy with
-  # the frozen skill model; one MLflow run per trial (experiment rl-<task>). The sweep folder is
-  # persisted (and not cached) so that an interrupted sweep resumes from its checkpoints.
+  # rl@<task>: Tune sweep of rl.methods x rl.seeds, one RLlib run per trial (the hierarchy with the
+  # frozen skill model, or a flat baseline); one MLflow run per trial (experiment rl-<task>). The
+  # sweep folder is persisted (and not cached): an interrupted sweep resumes from its checkpoints,
+  # and a rerun trains only the trials whose own fingerprint changed (pipeline/rl/sweep.py).
   rl:
     foreach: ${rl.tasks}
     do:
       cmd: python -m stages.rl --task ${key}
       deps:
         - stages/rl.py
+        - pipeline/config.py
+        - pipeline/runtime.py
         - pipeline/rl
+        - pipeline/skills
+        - pipeline/data/shards.py
         - pipeline/envs
         - models/skills/${item.skills}/skill_model.pt
       params:
@@ -96,6 +106,9 @@ stages:
     cmd: python -m stages.report
     deps:
       - stages/report.py
+      - pipeline/config.py
+      - pipeline/runtime.py
+      - pipeline/data/shards.py
       - pipeline/report
       - pipeline/rl/stage.py
       - pipeline/rl/results.py

@@ -134,7 +134,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
     pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}
     complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
-  methods: [reskill, reskill_no_prior, reskill_no_residual]   # pipeline/rl/methods.py
+  methods: [reskill, reskill_no_prior, reskill_no_residual]   # pipeline/rl/methods/ (also: ppo)
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
@@ -184,6 +184,22 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     hidden: [64, 64]
     log_std_init: -2.5  # std 0.08; -1.0 (std 0.37) wrecked the skills once w opened (README)
     mean_init_scale: 0.01
+  ppo:                  # method `ppo`: flat PPO on the bare task (SpinningUp's settings), no skills
+    lr: 3.0e-4
+    vf_lr: 1.0e-3
+    clip_param: 0.2
+    gamma: 0.99
+    gae_lambda: 0.97
+    entropy_coeff: 0.0
+    vf_loss_coeff: 1.0
+    vf_clip_param: null
+    kl_coeff: 0.0
+    kl_target: 0.01
+    minibatch_size: 250
+    num_epochs: 10
+    hidden: [64, 64]
+    log_std_init: -0.5  # std 0.61 (reference code's Gaussian policies)
+    mean_init_scale: 1.0
 
 report:                 # report stage (pipeline/report)
   baseline_episodes: 200  # seeded episodes of the matching scripted controller per task

@@ -2,15 +2,15 @@
 
 Three runs, each sampling and learning in one process (``num_env_runners = 0`` and
 ``num_envs_per_env_runner`` from params, as a sweep trial), with the same PPO settings (task
-env steps per iteration, the residual level's minibatch size, epochs and learning rate, 64x64
-tanh networks with a separate value net):
+env steps per iteration, ``rl.ppo``'s minibatch size, epochs and learning rate, 64x64 tanh
+networks with a separate value net), all on the same env (``pipeline.rl.task_env.FlatTaskEnv``):
 
 - ``RLlib PPO``: RLlib's own PPO as a user would run it on the task: its default module
   (``DefaultModelConfig``: the same hidden sizes, ``vf_share_layers=False``, a free log-std)
   and its default learner. This is the baseline of the issue's ">= 0.8x".
-- ``flat PPO, ReSkill module``: the same flat PPO with the hierarchy's own module and learner
-  (``module_spec`` / ``learner_settings`` of ``rl.residual``), which are faster than RLlib's;
-  the ratio against it is the cost of the hierarchy alone.
+- ``ppo method``: the library's flat baseline (method ``ppo``, ``pipeline.rl.methods.ppo``) as
+  a sweep builds it, with the hierarchy's own module and learner, which are faster than
+  RLlib's; the ratio against it is the cost of the hierarchy alone.
 - ``ReSkill hierarchy``: the decoder at every step, the flow's inverse every H steps, one more
   RLlib step per skill for the high level's decision and a second module to train.
 
@@ -33,7 +33,6 @@ import time
 import timeit
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 from ray.rllib.algorithms.ppo import PPOConfig
@@ -41,40 +40,38 @@ from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
 import pipeline.envs
 from pipeline.config import load_params
-from pipeline.rl.algorithm import ReSkillPPO, build_ppo_config, learner_settings, module_spec
-from pipeline.rl.callbacks import TASK_STEPS
-from pipeline.rl.learner import TwoRatePPOLearner
+from pipeline.rl.algorithm import ReSkillPPO
+from pipeline.rl.callbacks import TASK_STEPS, make_callbacks
+from pipeline.rl.methods import get_method
 from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.rl.task_env import FlatTaskEnv
 from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
 
 RESULTS = Path(__file__).resolve().parent / "results" / "rl_throughput.json"
 
 
-FLAT_ENV = "ReSkillBench/Flat-v0"
-RLLIB_PPO, FLAT_RESKILL_MODULE, HIERARCHY = "RLlib PPO", "flat PPO, ReSkill module", "ReSkill hierarchy"
+RLLIB_PPO, PPO_METHOD, HIERARCHY = "RLlib PPO", "ppo method", "ReSkill hierarchy"
 
 
-def flat_ppo(params, envs_per_runner: int, seed: int, reskill_module: bool):
-    """Flat PPO on ``FLAT_ENV`` with the settings of the level that, like it, acts every step."""
-    rl, level = params.rl, params.rl.residual
-    config = (
+def rllib_ppo(params, env_config: dict, envs_per_runner: int, seed: int):
+    """RLlib's PPO with its default module and learner on the flat task, ``rl.ppo``'s settings."""
+    rl, level = params.rl, params.rl.ppo
+    return (
         PPOConfig(algo_class=ReSkillPPO)
-        .environment(FLAT_ENV, normalize_actions=False, clip_actions=False)
+        .environment(FlatTaskEnv, env_config=env_config, normalize_actions=False,
+                     clip_actions=True)
         .env_runners(num_env_runners=rl.num_env_runners, rollout_fragment_length="auto",
                      num_envs_per_env_runner=envs_per_runner)
         .training(train_batch_size_per_learner=rl.task_steps_per_iteration,
                   minibatch_size=level.minibatch_size, num_epochs=level.num_epochs, lr=level.lr)
-        .debugging(seed=seed)
-    )
-    if reskill_module:
-        config = config.rl_module(rl_module_spec=module_spec(level)).learners(
-            learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
-    else:
-        config = config.rl_module(model_config=DefaultModelConfig(
+        .rl_module(model_config=DefaultModelConfig(
             fcnet_hiddens=list(level.hidden), fcnet_activation="tanh", vf_share_layers=False,
             free_log_std=True))
-    return config.build_algo()
+        .callbacks(make_callbacks(None, success_window=100))
+        .debugging(seed=seed)
+        .build_algo()
+    )
 
 
 def skill_model_costs(skills: FrozenSkills, obs_dim: int, calls: int = 2000) -> dict[str, float]:
@@ -87,10 +84,6 @@ def skill_model_costs(skills: FrozenSkills, obs_dim: int, calls: int = 2000) -> 
         "prior_inverse_us":
             timeit.timeit(lambda: skills.prior_inverse(g, obs), number=calls) / calls * 1e6,
     }
-
-
-def env_steps(result: dict) -> float:
-    return result["env_runners"]["num_env_steps_sampled_lifetime"]
 
 
 def task_steps(result: dict) -> float:
@@ -113,18 +106,20 @@ def main() -> None:
     torch.set_num_threads(1)
     torch.manual_seed(args.seed)
     env_id = params.rl.tasks[args.task].env
-    gym.register(id=FLAT_ENV, entry_point=lambda **kw: pipeline.envs.make_env(env_id))
     obs_dim = pipeline.envs.make_env(env_id).observation_space.shape[0]
     skills = FrozenSkills(SkillModel(model_config(params.skills, obs_dim, 4)))
     blob = skills.to_config()
     costs = skill_model_costs(skills, obs_dim)
     init_ray(params.run.num_cpus)
+    def library(method: str):
+        return (get_method(method).build_config(params, args.task, args.seed, blob)
+                .env_runners(num_envs_per_env_runner=envs).build_algo())
+
+    flat_config = get_method("ppo").env_config(params, args.task, args.seed, blob)
     algos = {
-        RLLIB_PPO: (flat_ppo(params, envs, args.seed, reskill_module=False), env_steps),
-        FLAT_RESKILL_MODULE: (flat_ppo(params, envs, args.seed, reskill_module=True), env_steps),
-        HIERARCHY: (build_ppo_config(params, args.task, "reskill", args.seed, blob)
-                    .env_runners(num_envs_per_env_runner=envs).build_algo(),
-                    task_steps),
+        RLLIB_PPO: (rllib_ppo(params, flat_config, envs, args.seed), task_steps),
+        PPO_METHOD: (library("ppo"), task_steps),
+        HIERARCHY: (library("reskill"), task_steps),
     }
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
@@ -141,7 +136,7 @@ def main() -> None:
 
     medians = {name: statistics.median(r) for name, r in rates.items()}
     ratios = {baseline: medians[HIERARCHY] / medians[baseline]
-              for baseline in (RLLIB_PPO, FLAT_RESKILL_MODULE)}
+              for baseline in (RLLIB_PPO, PPO_METHOD)}
     print(f"{'run':>24} | task env steps/s (median, sample + learn) | per iteration")
     for name, values in rates.items():
         print(f"{name:>24} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
@@ -154,7 +149,7 @@ def main() -> None:
         "task": args.task, "task_steps_per_iteration": params.rl.task_steps_per_iteration,
         "envs_per_runner": envs, "steps_per_s": medians, "all": rates,
         "ratio_hierarchy_over_rllib_ppo": ratios[RLLIB_PPO],
-        "ratio_hierarchy_over_flat_reskill_module": ratios[FLAT_RESKILL_MODULE],
+        "ratio_hierarchy_over_ppo_method": ratios[PPO_METHOD],
         "skill_model_us_per_call": costs,
     }, indent=2))
 

@@ -1,6 +1,6 @@
 """One RL trial outside the sweep, printing its learning curve: the runs of docs/learning.md.
 
-Builds the trial exactly as the sweep does (``pipeline.rl.algorithm.build_ppo_config`` from the
+Builds the trial exactly as the sweep does (its method's ``build_config``, from the
 effective params, the task's trained skill model, or ``--model``) and trains it in this process, without Tune,
 checkpoints, MLflow or DVC outputs, so it can run beside a ``make run`` without touching its
 files. Every ``--eval-every`` iterations it evaluates as the sweep does (``--episodes`` seeded
@@ -68,8 +68,8 @@ def main() -> None:
 
     import torch
 
-    from pipeline.rl.algorithm import build_ppo_config, env_config
     from pipeline.rl.evaluate import evaluate
+    from pipeline.rl.methods import get_method
     from pipeline.rl.skill_policy import FrozenSkills
     from pipeline.rl.stage import check_inputs
     from pipeline.rl.sweep import _flat_metrics
@@ -81,9 +81,10 @@ def main() -> None:
     if not model.is_file():
         parser.error(f"--model {model}: no such file")
     blob = FrozenSkills.from_file(model).to_config()
-    algo = build_ppo_config(params, args.task, args.method, args.seed, blob).build_algo()
-    agents = sorted(algo.config.policies)
-    eval_config = env_config(params, args.task, args.method, params.rl.evaluation.seed, blob)
+    method = get_method(args.method)
+    algo = method.build_config(params, args.task, args.seed, blob).build_algo()
+    agents = sorted(method.modules(algo))
+    eval_config = method.env_config(params, args.task, params.rl.evaluation.seed, blob)
     curve, steps, iteration, started = [], 0.0, 0, time.perf_counter()
     while steps < budget:
         result = algo.train()
@@ -95,7 +96,7 @@ def main() -> None:
         line = (f"it {iteration} steps {steps:.0f} train_success {metrics['train_success_rate']:.3f} "
                 f"w {metrics['residual_weight']:.3f} {time.perf_counter() - started:.0f}s {stats}")
         if iteration % args.eval_every == 0 or steps >= budget:
-            outcome = evaluate(eval_config, {a: algo.get_module(a) for a in agents}, episodes,
+            outcome = evaluate(method, eval_config, method.modules(algo), episodes,
                                params.rl.evaluation.seed, gate=metrics["residual_weight"])
             curve.append({"env_steps": steps, "success_rate": outcome["success_rate"],
                           "stochastic_success_rate": outcome["stochastic_success_rate"]})

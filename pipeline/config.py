@@ -412,7 +412,8 @@ class RLParams(Section):
     methods: list[str] = Field(
         default=["reskill", "reskill_no_prior", "reskill_no_residual"], min_length=1
     )
-    """Names from ``pipeline.rl.methods.METHODS``."""
+    """Names of registered methods (``pipeline.rl.methods``: ``reskill``, ``reskill_no_prior``,
+    ``reskill_no_residual``, ``ppo``, and any ``register``-ed); each (method, seed) is a trial."""
     seeds: list[NonNegativeInt] = Field(default=[0, 1, 2], min_length=1)
     env_steps: PositiveInt = 60_000
     """Task env steps per trial (the reference: ~24M)."""
@@ -439,7 +440,12 @@ class RLParams(Section):
     evaluation: RLEvaluationParams = RLEvaluationParams()
     gate: GateParams = GateParams()
     high: PPOLevelParams = PPOLevelParams(lr=1e-3, minibatch_size=64, num_epochs=30)
+    """The high level's PPO (methods ``reskill*``)."""
     residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
+    """The residual's PPO (``reskill``, ``reskill_no_prior``)."""
+    ppo: PPOLevelParams = PPOLevelParams(log_std_init=-0.5)
+    """The flat PPO baseline (method ``ppo``): SpinningUp's settings, log-std -0.5 as the
+    reference code's Gaussian policies."""
 
 
 # ---------------------------------------------------------------------------------------------

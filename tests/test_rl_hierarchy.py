@@ -24,8 +24,13 @@ def skills_blob():
     return FrozenSkills(SkillModel(model_config(params.skills, 28, 4))).to_config()
 
 
+def wiring(method: str) -> dict:
+    m = get_method(method)
+    return {"uses_prior": m.uses_prior, "uses_residual": m.uses_residual}
+
+
 def make_env(skills_blob, method="reskill", seed=0):
-    return ReSkillEnv({"task": TASK, "envs_params": None, "method": method,
+    return ReSkillEnv({"task": TASK, "envs_params": None, **wiring(method),
                        "skills": skills_blob, "high_action_limit": 3.0, "seed": seed})
 
 
@@ -42,7 +47,7 @@ def run_episode(env, residual_action, high_action=None):
         else:
             actions[RESIDUAL] = residual_action
         obs, _, _, truncated, _ = env.step(actions)
-        task_steps += env.take_task_steps()
+        task_steps += env.task.take_task_steps()
         trace.append(env.state.copy())
         done = truncated["__all__"]
     return np.array(trace), task_steps, decisions, obs
@@ -128,7 +133,7 @@ def test_gate_from_zero_starts_shut_and_still_opens():
 
 
 def test_method_registry_rejects_unknown_names():
-    assert set(METHODS) == {"reskill", "reskill_no_prior", "reskill_no_residual"}
+    assert {"reskill", "reskill_no_prior", "reskill_no_residual", "ppo"} <= set(METHODS)
     with pytest.raises(ValueError, match="reskill_no_prior"):
         get_method("reskil")
 
@@ -413,7 +418,7 @@ def test_a_value_target_far_from_the_prediction_still_trains_the_critic(small_al
 
 
 def test_time_aware_levels_see_the_share_of_the_episode_left(skills_blob):
-    env = ReSkillEnv({"task": TASK, "envs_params": None, "method": "reskill", "skills": skills_blob,
+    env = ReSkillEnv({"task": TASK, "envs_params": None, **wiring("reskill"), "skills": skills_blob,
                       "high_action_limit": 3.0, "seed": 0, "time_aware": True})
     plain = make_env(skills_blob)
     assert env.observation_spaces[HIGH].shape[0] == plain.observation_spaces[HIGH].shape[0] + 1

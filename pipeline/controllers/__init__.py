@@ -13,6 +13,7 @@ from pipeline.controllers.base import Controller
 from pipeline.controllers.hook import HookController
 from pipeline.controllers.pick_and_place import PickAndPlaceController
 from pipeline.controllers.push import PushController
+from pipeline.envs import TASKS, family_env_ids
 
 CONTROLLERS: dict[str, type[Controller]] = {
     "push": PushController,
@@ -20,25 +21,17 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "hook": HookController,
 }
 
-_BLOCK_ENVS = (
-    "ReSkill/BlockCollect-v0",
-    "ReSkill/SlipperyPush-v0",
-    "ReSkill/TableCleanup-v0",
-    "ReSkill/PyramidStack-v0",
-)
+FAMILY: dict[str, str] = {"push": "block", "pick_and_place": "block", "hook": "hook"}
+"""Controller -> the observation family it reads (``pipeline.envs.TASKS``)."""
+
 APPLIES_TO: dict[str, tuple[str, ...]] = {
-    "push": _BLOCK_ENVS,
-    "pick_and_place": _BLOCK_ENVS,
-    "hook": ("ReSkill/HookCollect-v0", "ReSkill/ComplexHook-v0"),
+    name: family_env_ids(family) for name, family in FAMILY.items()
 }
 """Controller -> env ids it can run on (same observation layout), its collection env first."""
 
 BASELINE_FOR: dict[str, str] = {
-    "ReSkill/BlockCollect-v0": "push",  # the ladder's sanity task: the skills' own env
-    "ReSkill/SlipperyPush-v0": "push",
-    "ReSkill/TableCleanup-v0": "pick_and_place",
-    "ReSkill/PyramidStack-v0": "pick_and_place",
-    "ReSkill/ComplexHook-v0": "hook",
+    task.env_id: task.controller for task in TASKS
+    if task.role == "downstream" or task.env_id == "ReSkill/BlockCollect-v0"
 }
 """RL task -> the controller that matches it (the paper's "scripted controller"); BlockCollect is
 the collection env itself, where the RL agent should reach what the controllers do."""

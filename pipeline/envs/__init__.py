@@ -7,7 +7,7 @@
 id                          steps   scene
 ==========================  ======  =========================================================
 ReSkill/BlockCollect-v0     50      one 5 cm cube, random block and goal (push + pick data)
-ReSkill/SlipperyPush-v0     50      push to a fixed goal, friction 0.25, fingers locked
+ReSkill/SlipperyPush-v0     100     push to a fixed goal, friction 0.25, fingers locked
 ReSkill/TableCleanup-v0     50      put the block into a rigid tray (~6 cm rim)
 ReSkill/PyramidStack-v0     50      put the red 5 cm cube on a blue 7 cm cube (10 Hz)
 ReSkill/HookCollect-v0      100     grasp a hook, pull an out-of-reach block (hook data)
@@ -18,7 +18,10 @@ Every env: action ``Box(-1, 1, (4,))`` (xyz gripper displacement, 5 cm per unit,
 mocap; the 4th value opens (+1) / closes (-1) both fingers), reward 1 on success else 0,
 ``info["is_success"]`` at every step, ``terminated`` always False (episodes end by truncation at
 the time limit), reproducible ``reset(seed=...)``. Task parameters come from
-``pipeline.config.EnvsParams`` (``params.yaml``, section ``envs``).
+``pipeline.config.EnvsParams`` (``params.yaml``, section ``envs``). ``TASKS`` is the one task
+table (id, entry point, params field, observation family, collection or downstream, matching
+controller); the id lists, the layouts and the controllers' ``APPLIES_TO`` / ``BASELINE_FOR``
+derive from it.
 
 Observation (flat ``Box`` of float64; index ranges as constants in ``pipeline.envs.layout``)
 -----------------------------------------------------------------------------------------
@@ -51,26 +54,60 @@ EGL) or ``MUJOCO_GL=osmesa`` (Debian package libosmesa6); set it before importin
 
 from __future__ import annotations
 
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import gymnasium as gym
 
 from pipeline.config import EnvsParams
 from pipeline.envs.layout import BLOCK_LAYOUT, BLOCK_OBS_DIM, HOOK_LAYOUT, HOOK_OBS_DIM
 
-# id -> (entry point, field of EnvsParams)
-_ENVS = {
-    "ReSkill/BlockCollect-v0": ("pipeline.envs.block:BlockCollectEnv", "block_collect"),
-    "ReSkill/SlipperyPush-v0": ("pipeline.envs.block:SlipperyPushEnv", "slippery_push"),
-    "ReSkill/TableCleanup-v0": ("pipeline.envs.block:TableCleanupEnv", "table_cleanup"),
-    "ReSkill/PyramidStack-v0": ("pipeline.envs.block:PyramidStackEnv", "pyramid_stack"),
-    "ReSkill/HookCollect-v0": ("pipeline.envs.hook:HookCollectEnv", "hook_collect"),
-    "ReSkill/ComplexHook-v0": ("pipeline.envs.hook:ComplexHookEnv", "complex_hook"),
-}
-ENV_IDS: tuple[str, ...] = tuple(_ENVS)
-BLOCK_ENV_IDS = ENV_IDS[:4]
-HOOK_ENV_IDS = ENV_IDS[4:]
-COLLECTION_ENV_IDS = ("ReSkill/BlockCollect-v0", "ReSkill/HookCollect-v0")
+
+
+@dataclass(frozen=True)
+class Task:
+    """One row of the task table: everything else about the tasks derives from ``TASKS``."""
+
+    env_id: str
+    entry_point: str
+    params_field: str
+    """Field of ``EnvsParams`` (``params.yaml`` section ``envs.<field>``)."""
+    family: Literal["block", "hook"]
+    """Observation layout (``BLOCK_LAYOUT`` / ``HOOK_LAYOUT``); controllers run on their family."""
+    role: Literal["collection", "downstream"]
+    """Collection envs give the demonstrations; downstream envs are the RL tasks."""
+    controller: str
+    """The scripted controller that matches it: the paper's baseline on a downstream task (and
+    on BlockCollect, the ladder's sanity task)."""
+
+
+TASKS: tuple[Task, ...] = (
+    Task("ReSkill/BlockCollect-v0", "pipeline.envs.block:BlockCollectEnv", "block_collect",
+         "block", "collection", "push"),
+    Task("ReSkill/SlipperyPush-v0", "pipeline.envs.block:SlipperyPushEnv", "slippery_push",
+         "block", "downstream", "push"),
+    Task("ReSkill/TableCleanup-v0", "pipeline.envs.block:TableCleanupEnv", "table_cleanup",
+         "block", "downstream", "pick_and_place"),
+    Task("ReSkill/PyramidStack-v0", "pipeline.envs.block:PyramidStackEnv", "pyramid_stack",
+         "block", "downstream", "pick_and_place"),
+    Task("ReSkill/HookCollect-v0", "pipeline.envs.hook:HookCollectEnv", "hook_collect",
+         "hook", "collection", "hook"),
+    Task("ReSkill/ComplexHook-v0", "pipeline.envs.hook:ComplexHookEnv", "complex_hook",
+         "hook", "downstream", "hook"),
+)
+_BY_ID = {task.env_id: task for task in TASKS}
+ENV_IDS: tuple[str, ...] = tuple(_BY_ID)
+BLOCK_ENV_IDS = tuple(t.env_id for t in TASKS if t.family == "block")
+HOOK_ENV_IDS = tuple(t.env_id for t in TASKS if t.family == "hook")
+COLLECTION_ENV_IDS = tuple(t.env_id for t in TASKS if t.role == "collection")
+DOWNSTREAM_ENV_IDS = tuple(t.env_id for t in TASKS if t.role == "downstream")
+_LAYOUTS = {"block": BLOCK_LAYOUT, "hook": HOOK_LAYOUT}
+
+
+def family_env_ids(family: str) -> tuple[str, ...]:
+    """The env ids of one family, its collection env first."""
+    members = [t for t in TASKS if t.family == family]
+    return tuple(t.env_id for t in sorted(members, key=lambda t: t.role != "collection"))
 
 _DEFAULTS = EnvsParams()
 
@@ -78,13 +115,13 @@ _DEFAULTS = EnvsParams()
 def task_params(env_id: str, envs_params: EnvsParams | None = None):
     """The task parameters of ``env_id`` (from ``envs_params``; None = the defaults)."""
     _check_id(env_id)
-    return getattr(envs_params if envs_params is not None else _DEFAULTS, _ENVS[env_id][1])
+    return getattr(envs_params if envs_params is not None else _DEFAULTS, _BY_ID[env_id].params_field)
 
 
 def layout(env_id: str):
     """The observation layout (index ranges) of ``env_id``."""
     _check_id(env_id)
-    return HOOK_LAYOUT if env_id in HOOK_ENV_IDS else BLOCK_LAYOUT
+    return _LAYOUTS[_BY_ID[env_id].family]
 
 
 def make_env(env_id: str, envs_params: EnvsParams | None = None, **kwargs: Any) -> gym.Env:
@@ -99,18 +136,18 @@ def make_env(env_id: str, envs_params: EnvsParams | None = None, **kwargs: Any) 
 
 
 def _check_id(env_id: str) -> None:
-    if env_id not in _ENVS:
+    if env_id not in _BY_ID:
         raise ValueError(f"unknown env id {env_id!r}; allowed: {', '.join(ENV_IDS)}")
 
 
 def _register() -> None:
-    for env_id, (entry_point, field) in _ENVS.items():
-        if env_id in gym.registry:
+    for task in TASKS:
+        if task.env_id in gym.registry:
             continue
         gym.register(
-            id=env_id,
-            entry_point=entry_point,
-            max_episode_steps=getattr(_DEFAULTS, field).max_episode_steps,
+            id=task.env_id,
+            entry_point=task.entry_point,
+            max_episode_steps=getattr(_DEFAULTS, task.params_field).max_episode_steps,
         )
 
 

@@ -1,7 +1,9 @@
-"""One ReSkill trial as an RLlib PPO configuration: two agents, two modules, per-level settings.
+"""PPO trials as RLlib configurations: the ReSkill hierarchy (two agents, two modules, per-level
+settings) and a flat PPO on the bare task.
 
-``build_ppo_config`` is the single place where params become RLlib settings; the sweep
-(``pipeline.rl.sweep``) runs it per method and seed.
+``build_ppo_config`` (the hierarchy methods, ``pipeline.rl.methods.reskill``) and
+``build_flat_ppo_config`` (``pipeline.rl.methods.ppo``) are where params become RLlib settings;
+both share one policy module, learner and set of loss settings per level.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
 from pipeline.rl.learner import MINIBATCH_SIZE, NUM_EPOCHS, VALUE_LR, TwoRatePPOLearner
 from pipeline.rl.methods import get_method
 from pipeline.rl.modules import GaussianPolicyModule
+from pipeline.rl.task_env import FlatTaskEnv
 
 
 class ReSkillPPO(PPO):
@@ -69,12 +72,15 @@ def _loss_settings(level) -> dict[str, Any]:
     }
 
 
-def env_config(params, task: str, method: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+def env_config(params, task: str, uses_prior: bool, uses_residual: bool, seed: int,
+               skills_blob: dict) -> dict[str, Any]:
+    """The ``ReSkillEnv`` config of one trial."""
     rl = params.rl
     return {
         "task": rl.tasks[task].env,
         "envs_params": params.envs.model_dump(),
-        "method": method,
+        "uses_prior": uses_prior,
+        "uses_residual": uses_residual,
         "skills": skills_blob,
         "high_action_limit": rl.high_action_limit,
         "normalize_observations": rl.normalize_observations,
@@ -94,10 +100,12 @@ def rllib_batch_size(task_steps: int, horizon: int, uses_residual: bool) -> int:
     return task_steps + decisions if uses_residual else decisions
 
 
-def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dict) -> PPOConfig:
-    """The PPO configuration of one trial (task x method x seed)."""
+def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict) -> PPOConfig:
+    """The PPO configuration of one hierarchy trial (task x method x seed); ``method`` is a
+    ``ReSkillMethod`` or its name."""
     rl = params.rl
-    uses_residual = get_method(method).uses_residual
+    method = get_method(method) if isinstance(method, str) else method
+    uses_residual = method.uses_residual
     horizon = int(skills_blob["config"]["horizon"])
     batch = rllib_batch_size(rl.task_steps_per_iteration, horizon, uses_residual)
     agents = [HIGH, RESIDUAL] if uses_residual else [HIGH]
@@ -108,7 +116,7 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
         # would squash g into [-1, 1] and rescale it, distorting the prior's N(0, I) base space.
         .environment(
             ReSkillEnv,
-            env_config=env_config(params, task, method, seed, skills_blob),
+            env_config=method.env_config(params, task, seed, skills_blob),
             normalize_actions=False,
             clip_actions=False,
         )
@@ -147,3 +155,26 @@ def build_ppo_config(params, task: str, method: str, seed: int, skills_blob: dic
 
 def _agent_is_module(agent_id, episode, **kwargs):
     return agent_id
+
+
+def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int) -> PPOConfig:
+    """PPO on the bare task (``FlatTaskEnv``) with one level's settings (``rl.ppo``): the same
+    module, learner and loss settings as a level of the hierarchy, one action per task step."""
+    rl = params.rl
+    batch = rl.task_steps_per_iteration
+    return (
+        PPOConfig(algo_class=ReSkillPPO)
+        .environment(FlatTaskEnv, env_config=flat_env_config, normalize_actions=False,
+                     clip_actions=True)
+        .env_runners(num_env_runners=rl.num_env_runners,
+                     num_envs_per_env_runner=rl.num_envs_per_env_runner,
+                     rollout_fragment_length="auto")
+        .rl_module(rl_module_spec=module_spec(level))
+        .training(train_batch_size_per_learner=batch,
+                  minibatch_size=min(level.minibatch_size, batch), num_epochs=level.num_epochs,
+                  **_loss_settings(level))
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
+        .callbacks(make_callbacks(None, success_window=100))
+        .debugging(seed=seed)
+        .reporting(metrics_num_episodes_for_smoothing=100)
+    )

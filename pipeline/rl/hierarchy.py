@@ -16,8 +16,8 @@ Without a residual (``reskill_no_residual``) there is only ``high``, and one of 
 whole decoded skill (H task steps).
 
 Every returned agent's info carries ``is_success`` (the task's own flag after this call). RLlib's
-own step count also includes the high level's decision steps, so the env counts real task steps
-itself; ``take_task_steps`` hands them to the callbacks once per ``sample()``.
+own step count also includes the high level's decision steps; the task inside is wrapped in
+``pipeline.rl.task_env.TaskStepCounter``, which counts real task steps as for flat methods.
 """
 
 from __future__ import annotations
@@ -28,16 +28,17 @@ import gymnasium as gym
 import numpy as np
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
-from pipeline.config import EnvsParams
-from pipeline.rl.methods import get_method
 from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.rl.task_env import make_task
 
 HIGH = "high"
 RESIDUAL = "residual"
 
 
 class ReSkillEnv(MultiAgentEnv):
-    """``env_config`` keys: ``task`` (env id), ``envs_params`` (dict or None), ``method``,
+    """``env_config`` keys: ``task`` (env id), ``envs_params`` (dict or None), ``uses_prior``
+    (z = f^-1(g, s); else z = g), ``uses_residual`` (a residual agent corrects every decoded
+    action; else one high-level step runs the whole skill),
     ``skills`` (``FrozenSkills.to_config()``), ``high_action_limit``, ``normalize_observations``
     (the levels see the state normalised by the skill model's statistics), ``time_aware`` (they
     also see the share of the episode left), ``seed``,
@@ -45,14 +46,9 @@ class ReSkillEnv(MultiAgentEnv):
 
     def __init__(self, env_config: dict[str, Any]):
         super().__init__()
-        import pipeline.envs  # registers the task ids in this (worker) process
-
-        self.method = get_method(env_config["method"])
-        envs_params = env_config.get("envs_params")
-        if envs_params is not None:  # travels as a plain dict; validated again here
-            envs_params = EnvsParams.model_validate(envs_params)
-        render = {"render_mode": env_config["render_mode"]} if env_config.get("render_mode") else {}
-        self.task = pipeline.envs.make_env(env_config["task"], envs_params, **render)
+        self.uses_prior = bool(env_config["uses_prior"])
+        self.uses_residual = bool(env_config["uses_residual"])
+        self.task = make_task(env_config)
         self.skills = FrozenSkills.from_config(env_config["skills"])
         self.high_action_limit = float(env_config["high_action_limit"])
         self.normalize = bool(env_config.get("normalize_observations", False))
@@ -61,13 +57,12 @@ class ReSkillEnv(MultiAgentEnv):
         self.t = 0
         self._seed = env_config.get("seed")
         self.w = float(env_config.get("residual_weight", 0.0))
-        self._untaken_task_steps = 0
 
         obs_dim = int(self.task.observation_space.shape[0]) + int(self.time_aware)
         act_dim = int(self.task.action_space.shape[0])
         latent = self.skills.latent_dim
         limit = self.high_action_limit
-        self.agents = self.possible_agents = [HIGH] + ([RESIDUAL] if self.method.uses_residual else [])
+        self.agents = self.possible_agents = [HIGH] + ([RESIDUAL] if self.uses_residual else [])
         self.observation_spaces = {
             HIGH: gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
             RESIDUAL: gym.spaces.Box(-np.inf, np.inf, (obs_dim + latent + act_dim,), np.float32),
@@ -83,11 +78,6 @@ class ReSkillEnv(MultiAgentEnv):
 
     def set_residual_weight(self, w: float) -> None:
         self.w = float(w)
-
-    def take_task_steps(self) -> int:
-        """Task env steps executed since the last call (``pipeline.rl.callbacks``)."""
-        steps, self._untaken_task_steps = self._untaken_task_steps, 0
-        return steps
 
     # -- episode ------------------------------------------------------------------------------
 
@@ -106,14 +96,14 @@ class ReSkillEnv(MultiAgentEnv):
     def step(self, action_dict):
         if HIGH in action_dict:
             self._choose_skill(np.asarray(action_dict[HIGH], dtype=np.float32))
-            if self.method.uses_residual:
+            if self.uses_residual:
                 return self._ask_residual(success=False)
             return self._run_whole_skill()
         return self._apply_residual(np.asarray(action_dict[RESIDUAL], dtype=np.float32))
 
     def _choose_skill(self, g: np.ndarray) -> None:
         g = np.clip(g, -self.high_action_limit, self.high_action_limit)
-        self.z = self.skills.prior_inverse(g, self.state) if self.method.uses_prior else g
+        self.z = self.skills.prior_inverse(g, self.state) if self.uses_prior else g
         self.skill_step = 0
 
     def _task_step(self, action: np.ndarray) -> tuple[float, bool, bool]:
@@ -121,7 +111,6 @@ class ReSkillEnv(MultiAgentEnv):
         self.state = self.state.astype(np.float32)
         self.skill_step += 1
         self.t += 1
-        self._untaken_task_steps += 1
         return float(reward), bool(terminated or truncated), bool(info["is_success"])
 
     def _policy_state(self) -> np.ndarray:

@@ -2,10 +2,11 @@
 
 Outputs (paths relative to the repo root):
 
-- ``runs/rl/<task>/``: the Tune sweep (trial dirs, checkpoints) and ``fingerprint.json``;
-  persisted by DVC so that an interrupted sweep resumes from its checkpoints. When the
-  parameters or the skill model change, the old sweep no longer matches its fingerprint and is
-  removed before a new one starts.
+- ``runs/rl/<task>/trials/<method>/seed-<n>/``: one folder per trial (its fingerprint, last
+  checkpoint, result and GIF; ``pipeline.rl.sweep``), persisted by DVC: an interrupted sweep
+  resumes each trial from its checkpoint, finished trials whose parameters did not change are
+  not run again (adding a method or a seed runs only the new trials), a trial whose parameters
+  or skill model changed is trained again.
 - ``results/<task>.json``: every evaluation (method, seed, env_steps, wall_s, the deterministic
   and stochastic success rates and per-episode outcomes; ``pipeline.rl.results``).
 - ``results/videos/<task>/<method>.gif``: one evaluated episode per method.
@@ -15,8 +16,6 @@ Outputs (paths relative to the repo root):
 
 from __future__ import annotations
 
-import hashlib
-import json
 import shutil
 from pathlib import Path
 
@@ -49,17 +48,6 @@ def check_inputs(params: Params, task: str) -> Path:
     return model
 
 
-def _fingerprint(params: Params, task: str, model: Path) -> str:
-    content = {
-        "seed": params.run.seed,
-        "rl": params.rl.model_dump(mode="json"),
-        "env": params.envs.model_dump(mode="json"),
-        "task": task,
-        "skill_model_sha256": hashlib.sha256(model.read_bytes()).hexdigest(),
-    }
-    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
-
-
 def summarize(records: list[dict], methods: list[str]) -> dict:
     """Final success per method (``pipeline.rl.results.final_summary``)."""
     from pipeline.rl.results import final_summary
@@ -72,12 +60,12 @@ def run_rl_stage(params: Params, task: str) -> dict:
 
     model = check_inputs(params, task)
     run_dir = REPO_ROOT / "runs" / "rl" / task
-    fingerprint = _fingerprint(params, task, model)
-    stamp = run_dir / "fingerprint.json"
-    if run_dir.exists() and (not stamp.exists() or json.loads(stamp.read_text()) != fingerprint):
-        print(f"rl@{task}: parameters or skill model changed; starting the sweep over")
-        shutil.rmtree(run_dir)
-    write_json_atomic(stamp, fingerprint)
+    # The layout before per-trial folders: one Tune experiment and one fingerprint per task.
+    for old_layout in (run_dir / "sweep", run_dir / "fingerprint.json"):
+        if old_layout.is_dir():
+            shutil.rmtree(old_layout)
+        elif old_layout.exists():
+            old_layout.unlink()
 
     records = run_sweep(params, task, model, run_dir, REPO_ROOT / "results" / f"{task}.json",
                         REPO_ROOT / "results" / "videos" / task)

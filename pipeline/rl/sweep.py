@@ -1,17 +1,27 @@
-"""The sweep of one task: methods x seeds as Tune trials, each an RLlib PPO run of the hierarchy.
+"""The sweep of one task: methods x seeds as Tune trials, each a run of one method's algorithm.
 
-Each trial is a Tune function trainable (``train_trial``) that builds the algorithm, trains until
-its budget of task env steps is spent, evaluates the deterministic policy every
-``rl.checkpoint_every`` iterations and saves a checkpoint with it. An interrupted sweep resumes
-from its checkpoints (``Tuner.restore``). Trials ask for 1 + ``num_env_runners`` CPUs, so an
-embedded 2-core cluster runs two trials at a time instead of leaving them PENDING.
+Every trial (method x seed) has its own folder, ``runs/rl/<task>/trials/<method>/seed-<n>/``,
+and its own fingerprint: the parameters its training depends on (the shared ones: budget,
+evaluation, envs, the task's skill model, ...; and the method's own, ``Method.trial_params``).
+A trial whose folder holds a finished result with the same fingerprint is not run again, so
+adding a method or a seed to a finished sweep runs only the new trials, and changing one
+method's params re-runs only that method's. A folder whose fingerprint differs is cleared.
+
+Each trial is a Tune function trainable (``train_trial``): it builds its method's algorithm,
+trains until its budget of task env steps is spent, evaluates every ``rl.checkpoint_every``
+iterations and then saves a checkpoint into its folder (written beside and renamed into place,
+so a kill never leaves half a checkpoint); a trial that starts (again) with a checkpoint in its
+folder resumes from it, whether Tune retried it after a failure or the stage was rerun. Tune
+only schedules: trials ask for 1 + ``num_env_runners`` CPUs, so an embedded 2-core cluster runs
+two at a time.
 
 MLflow logging happens on the driver (``pipeline.rl.tracking``): one writer to the store, runs
-keyed by env steps.
+keyed by the trial's folder and fingerprint, metrics by env steps.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import tempfile
@@ -22,15 +32,21 @@ from ray import tune
 
 from pipeline.config import Params
 from pipeline.data.shards import write_json_atomic
-from pipeline.rl.algorithm import build_ppo_config, env_config
 from pipeline.rl.callbacks import SUCCESS, TASK_STEPS
 from pipeline.rl.evaluate import evaluate
 from pipeline.rl.learner import LEVEL_STATISTICS
+from pipeline.rl.methods import METHODS, get_method, register
 
 EVAL_KEY = "eval_success_rate"
 STOCHASTIC_EVAL_KEY = "eval_stochastic_success_rate"
 VIDEO_NAME = "episode.gif"
 STATE_FILE = "trial_state.json"
+TRIAL_FILE = "trial.json"
+RESULT_FILE = "result.json"
+CHECKPOINT_DIR = "checkpoint"
+SHARED_EXCLUDED = ("methods", "seeds", "tasks")
+"""``rl`` keys that are not part of every trial's fingerprint (the grid itself; the task's own
+entry is added separately)."""
 
 
 def _flat_metrics(result: dict, agents: list[str], previous_steps: float) -> dict[str, float]:
@@ -47,7 +63,8 @@ def _flat_metrics(result: dict, agents: list[str], previous_steps: float) -> dic
     }
     returns = runners.get("agent_episode_returns_mean", {})
     for agent in agents:
-        metrics[f"{agent}/return_mean"] = float(returns.get(agent, float("nan")))
+        metrics[f"{agent}/return_mean"] = float(
+            returns.get(agent, runners.get("episode_return_mean", float("nan"))))
         for key in ("policy_loss", "vf_loss", "vf_loss_unclipped", "vf_explained_var", "entropy",
                     "mean_kl_loss", "curr_kl_coeff", *LEVEL_STATISTICS):
             if key in learners.get(agent, {}):
@@ -55,21 +72,108 @@ def _flat_metrics(result: dict, agents: list[str], previous_steps: float) -> dic
     return metrics
 
 
-def train_trial(trial: dict[str, Any], skills_blob: dict) -> None:
-    """Tune function trainable: one task x method x seed run."""
-    params = Params.model_validate(trial["params"])
-    rl, task, method, seed = params.rl, trial["task"], trial["method"], trial["seed"]
-    algo = build_ppo_config(params, task, method, seed, skills_blob).build_algo()
-    agents = sorted(algo.config.policies)
-    state = {"iteration": 0, "evaluations": []}
-    checkpoint = tune.get_checkpoint()
-    if checkpoint is not None:
-        with checkpoint.as_directory() as path:
-            algo.restore_from_path(Path(path) / "algorithm")
-            state = json.loads((Path(path) / STATE_FILE).read_text())
+# -- fingerprints --------------------------------------------------------------------------------
 
-    eval_config = env_config(params, task, method, rl.evaluation.seed, skills_blob)
-    steps = 0.0
+
+def shared_trial_params(params: Params, task: str, skills_sha256: str) -> dict[str, Any]:
+    """What every trial of ``task`` depends on, whatever its method."""
+    owned = {section for method in METHODS.values() for section in method.owned_sections}
+    rl = params.rl.model_dump(mode="json")
+    return {
+        "run.seed": params.run.seed,
+        "envs": params.envs.model_dump(mode="json"),
+        "task": task,
+        "rl.tasks": rl["tasks"][task],
+        "rl": {k: v for k, v in rl.items() if k not in owned and k not in SHARED_EXCLUDED},
+        "skill_model_sha256": skills_sha256,
+    }
+
+
+def trial_fingerprint(shared: dict[str, Any], params: Params, method: str, seed: int) -> str:
+    content = {"shared": shared, "method": method, "seed": seed,
+               "method_params": get_method(method).trial_params(params)}
+    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
+
+
+def trial_dir(run_dir: Path, method: str, seed: int) -> Path:
+    return Path(run_dir) / "trials" / method / f"seed-{seed}"
+
+
+def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str) -> list[dict]:
+    """Every trial of the grid (``rl.methods`` x ``rl.seeds``) with its folder, fingerprint and
+    whether it is already finished; clears the folders of trials whose fingerprint changed."""
+    shared = shared_trial_params(params, task, skills_sha256)
+    trials = []
+    for method in params.rl.methods:
+        for seed in params.rl.seeds:
+            folder = trial_dir(run_dir, method, seed)
+            fingerprint = trial_fingerprint(shared, params, method, seed)
+            stamp = folder / TRIAL_FILE
+            if folder.exists() and (not stamp.exists()
+                                    or json.loads(stamp.read_text())["fingerprint"] != fingerprint):
+                print(f"rl@{task}: {method} seed {seed}: parameters or skill model changed; "
+                      "training it again")
+                shutil.rmtree(folder)
+            trials.append({"task": task, "method": method, "seed": seed, "dir": str(folder),
+                           "fingerprint": fingerprint,
+                           "finished": (folder / RESULT_FILE).exists()})
+    return trials
+
+
+# -- one trial -------------------------------------------------------------------------------
+
+
+def _save_checkpoint(folder: Path, algo, state: dict) -> None:
+    """Write the checkpoint beside the current one, then swap it in (a kill leaves one whole)."""
+    target = folder / CHECKPOINT_DIR
+    staging = Path(tempfile.mkdtemp(prefix=".checkpoint-", dir=folder))
+    algo.save_to_path(staging / "algorithm")
+    (staging / STATE_FILE).write_text(json.dumps(state))
+    old = folder / ".checkpoint-old"
+    if target.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        target.rename(old)
+    staging.rename(target)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _restore(folder: Path, algo) -> dict | None:
+    checkpoint = folder / CHECKPOINT_DIR
+    if not (checkpoint / STATE_FILE).exists():
+        old = folder / ".checkpoint-old"  # killed between the two renames
+        if not (old / STATE_FILE).exists():
+            return None
+        old.rename(checkpoint)
+    algo.restore_from_path(checkpoint / "algorithm")
+    return json.loads((checkpoint / STATE_FILE).read_text())
+
+
+def trial_name(method: str, seed: int) -> str:
+    return f"{method}/seed-{seed}"
+
+
+def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, skills_blob: dict,
+                methods: dict) -> None:
+    """Tune function trainable: one task x method x seed run (``config["trial"]``, a key of
+    ``trials``), in its own folder."""
+    trial = trials[config["trial"]]
+    for method in methods.values():  # a method registered in the driver only (e.g. by a test)
+        if method.name not in METHODS:
+            register(method)
+    params = Params.model_validate(params)
+    rl, task, seed = params.rl, trial["task"], trial["seed"]
+    method = methods[trial["method"]]
+    folder = Path(trial["dir"])
+    folder.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(folder / TRIAL_FILE, {k: trial[k] for k in ("task", "method", "seed",
+                                                                  "fingerprint")})
+    algo = method.build_config(params, task, seed, skills_blob).build_algo()
+    modules = method.modules(algo)
+    agents = sorted(modules)
+    state = _restore(folder, algo) or {"iteration": 0, "evaluations": []}
+
+    eval_config = method.env_config(params, task, rl.evaluation.seed, skills_blob)
+    steps = state["evaluations"][-1]["env_steps"] if state["evaluations"] else 0.0
     while True:
         metrics = _flat_metrics(algo.train(), agents, steps)
         # training wall time (sampling + learning, evaluations excluded), kept in the checkpoint
@@ -80,18 +184,17 @@ def train_trial(trial: dict[str, Any], skills_blob: dict) -> None:
         if not (finished or state["iteration"] % rl.checkpoint_every == 0):
             tune.report(metrics)
             continue
-        with tempfile.TemporaryDirectory() as tmp:
-            modules = {agent: algo.get_module(agent) for agent in agents}
-            video = Path(tmp) / VIDEO_NAME if finished and rl.evaluation.video else None
-            outcome = evaluate(eval_config, modules, rl.evaluation.episodes, rl.evaluation.seed,
-                               gate=metrics["residual_weight"], video_path=video)
-            metrics[EVAL_KEY] = outcome["success_rate"]
-            metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
-            state["evaluations"].append({"env_steps": metrics["env_steps"],
-                                         "wall_s": state["wall_s"], **outcome})
-            algo.save_to_path(Path(tmp) / "algorithm")
-            (Path(tmp) / STATE_FILE).write_text(json.dumps(state))
-            tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
+        video = folder / VIDEO_NAME if finished and rl.evaluation.video else None
+        outcome = evaluate(method, eval_config, method.modules(algo), rl.evaluation.episodes,
+                           rl.evaluation.seed, gate=metrics["residual_weight"], video_path=video)
+        metrics[EVAL_KEY] = outcome["success_rate"]
+        metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
+        state["evaluations"].append({"env_steps": metrics["env_steps"],
+                                     "wall_s": state["wall_s"], **outcome})
+        _save_checkpoint(folder, algo, state)
+        if finished:
+            write_json_atomic(folder / RESULT_FILE, state)
+        tune.report(metrics)
         if finished:
             break
     algo.stop()
@@ -102,76 +205,71 @@ def trial_resources(params: Params) -> tune.PlacementGroupFactory:
     return tune.PlacementGroupFactory([{"CPU": 1}] + [{"CPU": 1}] * params.rl.num_env_runners)
 
 
-def collect_results(result_grid, out_json: Path, videos_dir: Path) -> list[dict]:
-    """Every evaluation of every trial -> ``results/<task>.json``; the final GIF per method."""
-    records, videos = [], {}
-    for result in result_grid:
-        trial = result.config
-        if result.checkpoint is None:
-            continue
-        with result.checkpoint.as_directory() as path:
-            state = json.loads((Path(path) / STATE_FILE).read_text())
-            video = Path(path) / VIDEO_NAME
-            if video.exists() and trial["method"] not in videos:
-                videos_dir.mkdir(parents=True, exist_ok=True)
-                target = videos_dir / f"{trial['method']}.gif"
-                shutil.copy(video, target)
-                videos[trial["method"]] = target
+# -- the sweep -------------------------------------------------------------------------------
+
+
+def collect_results(trials: list[dict], out_json: Path, videos_dir: Path) -> list[dict]:
+    """Every evaluation of every trial of the grid -> ``results/<task>.json``; per method the
+    final GIF of its lowest seed."""
+    records = []
+    for trial in sorted(trials, key=lambda t: (t["method"], t["seed"])):
+        folder = Path(trial["dir"])
+        state = json.loads((folder / RESULT_FILE).read_text())
         for evaluation in state["evaluations"]:
             records.append({"method": trial["method"], "seed": trial["seed"], **evaluation})
+        video = folder / VIDEO_NAME
+        target = videos_dir / f"{trial['method']}.gif"
+        if video.exists() and not target.exists():
+            videos_dir.mkdir(parents=True, exist_ok=True)
+            shutil.copy(video, target)
     records.sort(key=lambda r: (r["method"], r["seed"], r["env_steps"]))
     write_json_atomic(out_json, records)
     return records
 
 
-def sweep_param_space(params: Params, task: str) -> dict[str, Any]:
-    return {
-        "params": params.model_dump(mode="json"),
-        "task": task,
-        "method": tune.grid_search(list(params.rl.methods)),
-        "seed": tune.grid_search(list(params.rl.seeds)),
-    }
-
-
-
 def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, results_json: Path,
               videos_dir: Path, verbose: int = 1) -> list[dict]:
-    """Run (or resume) the sweep of ``task`` and write its evaluation records; returns them."""
-    import hashlib
-
-    from ray.tune import CheckpointConfig, FailureConfig, RunConfig, TuneConfig, Tuner
+    """Run the unfinished trials of ``task``'s sweep (resuming each from its checkpoint) and
+    write the evaluation records of the whole grid; returns them."""
+    from ray.tune import FailureConfig, RunConfig, TuneConfig, Tuner
 
     from pipeline.rl.skill_policy import FrozenSkills
     from pipeline.rl.tracking import MLflowTrialLogger
     from pipeline.runtime import init_ray
 
-    init_ray(params.run.num_cpus)
-    skills_sha = hashlib.sha256(Path(skills_file).read_bytes()).hexdigest()
-    blob = FrozenSkills.from_file(skills_file).to_config()
-    trainable = tune.with_resources(
-        tune.with_parameters(train_trial, skills_blob=blob), trial_resources(params)
-    )
     run_dir = Path(run_dir).resolve()
-    sweep_dir = run_dir / "sweep"
-    logger = MLflowTrialLogger(f"rl-{task}", tags={"skill_model_sha256": skills_sha,
-                                                   "skill_model": str(skills_file)})
-    if Tuner.can_restore(sweep_dir):
-        tuner = Tuner.restore(str(sweep_dir), trainable, resume_unfinished=True, resume_errored=True)
-    else:
+    skills_sha = hashlib.sha256(Path(skills_file).read_bytes()).hexdigest()
+    trials = plan_trials(params, task, run_dir, skills_sha)
+    pending = [t for t in trials if not t["finished"]]
+    print(f"rl@{task}: {len(trials) - len(pending)} of {len(trials)} trials finished; "
+          f"running {len(pending)}")
+    if pending:
+        init_ray(params.run.num_cpus)
+        blob = FrozenSkills.from_file(skills_file).to_config()
+        methods = {name: get_method(name) for name in params.rl.methods}
+        by_name = {trial_name(t["method"], t["seed"]): t for t in pending}
+        trainable = tune.with_resources(
+            tune.with_parameters(train_trial, trials=by_name, params=params.model_dump(mode="json"),
+                                 skills_blob=blob, methods=methods),
+            trial_resources(params),
+        )
+        logger = MLflowTrialLogger(f"rl-{task}", by_name, params,
+                                   tags={"skill_model_sha256": skills_sha,
+                                         "skill_model": str(skills_file)})
+        shutil.rmtree(run_dir / "tune", ignore_errors=True)  # scheduling scratch of a past run
         tuner = Tuner(
             trainable,
-            param_space=sweep_param_space(params, task),
+            param_space={"trial": tune.grid_search(list(by_name))},
             tune_config=TuneConfig(reuse_actors=False),
             run_config=RunConfig(
-                name="sweep",
+                name="tune",
                 storage_path=str(run_dir),
                 callbacks=[logger],
-                checkpoint_config=CheckpointConfig(num_to_keep=2),
                 failure_config=FailureConfig(max_failures=1),
                 verbose=verbose,
             ),
         )
-    grid = tuner.fit()
-    if grid.errors:
-        raise RuntimeError(f"{len(grid.errors)} trial(s) of rl@{task} failed: {grid.errors[0]}")
-    return collect_results(grid, results_json, videos_dir)
+        grid = tuner.fit()
+        if grid.errors:
+            raise RuntimeError(f"{len(grid.errors)} trial(s) of rl@{task} failed: {grid.errors[0]}")
+    return collect_results(trials, results_json, videos_dir)

@@ -3,8 +3,9 @@
 A Tune callback rather than logging inside the trials: the driver is the only writer to the
 store (sqlite does not like concurrent writers), it sees every trial wherever it runs, and
 metrics are logged with ``step`` = task env steps, so runs of different batch sizes or methods
-line up in the MLflow UI. A resumed sweep finds each trial's run by its ``trial_id`` tag and
-continues it.
+line up in the MLflow UI. Each run is keyed by its trial's ``trial_key`` tag (method, seed
+and fingerprint, ``pipeline.rl.sweep``): a trial resumed by a later run of the stage continues
+its run, and a trial re-run with other parameters gets a new one.
 """
 
 from __future__ import annotations
@@ -25,8 +26,13 @@ def _flatten(prefix: str, value, out: dict) -> None:
 
 
 class MLflowTrialLogger(tune.Callback):
-    def __init__(self, experiment: str, tags: dict[str, str]):
+    """``trials``: the sweep's trial specs by Tune's ``config["trial"]`` key; ``params``: the
+    stage's params (logged flattened on every new run)."""
+
+    def __init__(self, experiment: str, trials: dict[str, dict], params, tags: dict[str, str]):
         self.experiment = experiment
+        self.trials = trials
+        self.params = params.model_dump(mode="json")
         self.tags = tags
         self.run_ids: dict[str, str] = {}
 
@@ -39,20 +45,20 @@ class MLflowTrialLogger(tune.Callback):
     def _run_for(self, trial) -> str:
         if trial.trial_id in self.run_ids:
             return self.run_ids[trial.trial_id]
+        spec = self.trials[trial.config["trial"]]
+        key = f"{spec['method']}/seed-{spec['seed']}/{spec['fingerprint'][:16]}"
         found = self.client.search_runs(
-            [self.experiment_id], filter_string=f"tags.trial_id = '{trial.trial_id}'",
-            max_results=1,
+            [self.experiment_id], filter_string=f"tags.trial_key = '{key}'", max_results=1,
         )
         if found:
             run_id = found[0].info.run_id
         else:
-            config = trial.config
-            tags = dict(self.tags, trial_id=trial.trial_id, method=config["method"],
-                        seed=str(config["seed"]), task=config["task"])
-            name = f"{config['task']}-{config['method']}-seed{config['seed']}"
+            tags = dict(self.tags, trial_key=key, fingerprint=spec["fingerprint"],
+                        method=spec["method"], seed=str(spec["seed"]), task=spec["task"])
+            name = f"{spec['task']}-{spec['method']}-seed{spec['seed']}"
             run_id = self.client.create_run(self.experiment_id, run_name=name, tags=tags).info.run_id
             flat: dict = {}
-            _flatten("", config["params"], flat)
+            _flatten("", self.params, flat)
             keep = {k: v for k, v in flat.items() if k.split(".")[0] in ("run", "rl", "skills", "envs")}
             params = [mlflow_param(k, v) for k, v in sorted(keep.items())]
             for start in range(0, len(params), 100):  # MLflow's batch limit

@@ -1,0 +1,13 @@
+"""The methods a sweep compares, by name: plugins (``pipeline.rl.methods.base.Method``).
+
+Built in: ``reskill``, ``reskill_no_prior``, ``reskill_no_residual`` (``.reskill``) and the flat
+baseline ``ppo`` (``.ppo``). Another method is a ``Method`` subclass ``register``-ed before the
+params are loaded (README, "Adding a method").
+"""
+
+from pipeline.rl.methods.base import METHODS, Method, get_method, register, unregister
+# The built-ins register themselves on import, in this order (the order of error messages).
+from pipeline.rl.methods import reskill as _reskill  # noqa: E402, F401, I001
+from pipeline.rl.methods import ppo as _ppo  # noqa: E402, F401
+
+__all__ = ["METHODS", "Method", "get_method", "register", "unregister"]

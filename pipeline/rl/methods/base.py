@@ -1,0 +1,98 @@
+"""What a method is to the sweep, the evaluation and the report: the ``Method`` plugin.
+
+A method owns its trial: the RLlib algorithm config it trains (from params, task, seed and the
+task's skill model), the env that config runs (the ReSkill hierarchy or the bare task), the
+modules it is evaluated with and how they act, and the parameters its trials depend on. The
+sweep (``pipeline.rl.sweep``), evaluation (``pipeline.rl.evaluate``), MLflow tracking and the
+report know methods only through this class and the registry below.
+
+Importing a method module must stay light (no Ray, no torch at import): ``pipeline.config``
+validates ``rl.methods`` against the registry.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+
+class Method(ABC):
+    """One entry of ``rl.methods``. Subclass, set ``name`` and ``summary``, implement the
+    abstract methods, and ``register`` an instance (README, "Adding a method")."""
+
+    name: str
+    """The name in ``rl.methods``, the MLflow tag ``method`` and the report."""
+    summary: str
+    """One line for the README and the report."""
+    owned_sections: tuple[str, ...] = ()
+    """Keys of ``rl`` that belong to this method (its own params section, e.g. ``("ppo",)``):
+    they are left out of every other method's trial fingerprint, so changing them re-runs only
+    the methods that read them."""
+
+    @abstractmethod
+    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+        """The ``env_config`` of the env this method trains and is evaluated on."""
+
+    @abstractmethod
+    def make_env(self, env_config: dict[str, Any]):
+        """That env (a ``gymnasium.Env`` or an RLlib ``MultiAgentEnv``), built from
+        ``env_config``; evaluation also sets ``residual_weight`` and ``render_mode`` in it."""
+
+    @abstractmethod
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        """The RLlib ``AlgorithmConfig`` of one trial (task x seed) of this method. Its env must
+        count task steps with ``pipeline.rl.task_env.TaskStepCounter`` and its callbacks must
+        be ``pipeline.rl.callbacks.make_callbacks`` (budgets and curves use their counts)."""
+
+    @abstractmethod
+    def trial_params(self, params) -> dict[str, Any]:
+        """The parameters of ``rl`` this method's trials depend on beyond the shared ones
+        (budget, evaluation, ...): JSON-able, part of each trial's fingerprint."""
+
+    def modules(self, algo) -> dict[str, Any]:
+        """The trained RLModules by agent id, as the evaluation episodes look them up (a flat
+        method: its single module under ``pipeline.rl.evaluate.SINGLE_AGENT``)."""
+        return {module_id: algo.get_module(module_id) for module_id in sorted(algo.config.policies)}
+
+    def act(self, module, obs, stochastic: bool):
+        """One action of ``module`` for one observation through RLlib's action-distribution API:
+        a sample of its inference distribution, or ``to_deterministic()`` of it."""
+        import torch
+        from ray.rllib.core.columns import Columns
+
+        with torch.no_grad():
+            batch = {Columns.OBS: torch.as_tensor(obs[None], dtype=torch.float32)}
+            out = module.forward_inference(batch)
+            dist = module.get_inference_action_dist_cls().from_logits(
+                out[Columns.ACTION_DIST_INPUTS])
+            if not stochastic:
+                dist = dist.to_deterministic()
+            return dist.sample()[0].numpy()
+
+
+METHODS: dict[str, Method] = {}
+"""The registry, by name: the built-ins (``pipeline.rl.methods``) and any ``register``-ed."""
+
+
+def register(method: Method) -> Method:
+    """Add ``method`` to the registry (its name must be new); returns it."""
+    if not isinstance(method, Method):
+        raise TypeError(f"register() takes a Method instance, got {type(method).__name__}")
+    if not getattr(method, "name", None):
+        raise ValueError(f"{type(method).__name__} has no name")
+    if method.name in METHODS and METHODS[method.name] is not method:
+        raise ValueError(f"a method named {method.name!r} is already registered")
+    METHODS[method.name] = method
+    return method
+
+
+def unregister(name: str) -> None:
+    """Remove a registered method (tests that register toy methods clean up with it)."""
+    METHODS.pop(name, None)
+
+
+def get_method(name: str) -> Method:
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"unknown method {name!r}; allowed: {', '.join(METHODS)}") from None

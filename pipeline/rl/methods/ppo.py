@@ -1,0 +1,47 @@
+"""``ppo``: RLlib's PPO on the bare task, one action per step (the paper's flat PPO baseline).
+
+The same PPO learner and policy network as one level of the hierarchy (separate policy and
+value MLPs, two learning rates, per-module minibatches and GAE: ``pipeline.rl.learner``), the
+same inputs (normalised by the task's skill model statistics when ``rl.normalize_observations``,
+time-aware when ``rl.time_aware``), the same task-step budget and sparse reward; no skills.
+Its params: ``rl.ppo`` (a ``PPOLevelParams`` section, SpinningUp's settings by default).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pipeline.rl.methods.base import Method, register
+
+
+class FlatPPO(Method):
+    name = "ppo"
+    summary = "flat PPO on the bare task (no skills)"
+    owned_sections = ("ppo",)
+
+    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+        from pipeline.rl.task_env import flat_env_config
+
+        return flat_env_config(params, task, seed, skills_blob)
+
+    def make_env(self, env_config: dict[str, Any]):
+        from pipeline.rl.task_env import FlatTaskEnv
+
+        return FlatTaskEnv(env_config)
+
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        from pipeline.rl.algorithm import build_flat_ppo_config
+
+        return build_flat_ppo_config(params, params.rl.ppo,
+                                     self.env_config(params, task, seed, skills_blob), seed)
+
+    def trial_params(self, params) -> dict[str, Any]:
+        return {"ppo": params.rl.ppo.model_dump(mode="json")}
+
+    def modules(self, algo) -> dict[str, Any]:
+        from pipeline.rl.evaluate import SINGLE_AGENT
+
+        return {SINGLE_AGENT: algo.get_module()}
+
+
+PPO = register(FlatPPO())

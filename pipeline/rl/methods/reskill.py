@@ -1,0 +1,60 @@
+"""ReSkill and its two ablations: the hierarchy of ``pipeline.rl.hierarchy`` trained with PPO.
+
+- ``reskill``: the high level acts in the flow's base space (g ~ pi_HL(g | s), z = f^-1(g, s));
+  the residual corrects each decoded action, gated in by w.
+- ``reskill_no_prior``: the high level outputs the skill z directly (the paper's "no skill prior"
+  ablation); residual as in ``reskill``.
+- ``reskill_no_residual``: skills from the prior as in ``reskill``, executed as decoded.
+
+Their params: ``rl.high`` (the high level's PPO), ``rl.residual`` and ``rl.gate`` (only for
+the two with a residual) and ``rl.high_action_limit``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pipeline.rl.methods.base import Method, register
+
+
+class ReSkillMethod(Method):
+    owned_sections = ("high", "residual", "gate", "high_action_limit")
+
+    def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str):
+        self.name = name
+        self.uses_prior = uses_prior
+        """High-level actions are mapped through the skill prior's inverse (else they are z)."""
+        self.uses_residual = uses_residual
+        """A residual PPO agent corrects every decoded action."""
+        self.summary = summary
+
+    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+        from pipeline.rl.algorithm import env_config
+
+        return env_config(params, task, self.uses_prior, self.uses_residual, seed, skills_blob)
+
+    def make_env(self, env_config: dict[str, Any]):
+        from pipeline.rl.hierarchy import ReSkillEnv
+
+        return ReSkillEnv(env_config)
+
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        from pipeline.rl.algorithm import build_ppo_config
+
+        return build_ppo_config(params, task, self, seed, skills_blob)
+
+    def trial_params(self, params) -> dict[str, Any]:
+        rl = params.rl
+        own = {"high": rl.high.model_dump(mode="json"), "high_action_limit": rl.high_action_limit,
+               "uses_prior": self.uses_prior, "uses_residual": self.uses_residual}
+        if self.uses_residual:
+            own |= {"residual": rl.residual.model_dump(mode="json"),
+                    "gate": rl.gate.model_dump(mode="json")}
+        return own
+
+
+RESKILL = register(ReSkillMethod("reskill", True, True, "skill prior + residual (the paper's method)"))
+NO_PRIOR = register(ReSkillMethod("reskill_no_prior", False, True,
+                                  "high level outputs z directly; residual"))
+NO_RESIDUAL = register(ReSkillMethod("reskill_no_residual", True, False,
+                                     "skill prior, decoded actions as they are"))

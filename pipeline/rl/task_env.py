@@ -1,0 +1,143 @@
+"""The downstream task as every method's env sees it: task steps counted, inputs normalised.
+
+``TaskStepCounter`` is the one place where task (physics) env steps are counted, for flat and
+hierarchical methods alike: ``ReSkillEnv`` wraps its task in it, and a flat method's env is
+``flat_task_env`` (the same wrapper around the task, and the same observation normalisation as
+the hierarchy's levels). RLlib's own step count differs per method (the hierarchy's high-level
+decisions are env steps too), so the budgets and curves use these counts
+(``pipeline.rl.callbacks``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterator
+
+import gymnasium as gym
+import numpy as np
+
+from pipeline.config import EnvsParams
+
+
+class TaskStepCounter(gym.Wrapper):
+    """Counts the task steps taken; ``take_task_steps`` hands over the count since its last call."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._untaken = 0
+
+    def step(self, action):
+        self._untaken += 1
+        return self.env.step(action)
+
+    def take_task_steps(self) -> int:
+        steps, self._untaken = self._untaken, 0
+        return steps
+
+
+class NormalizedObservation(gym.ObservationWrapper):
+    """(obs - mean) / std with fixed statistics (the skill model's, of the collection data)."""
+
+    def __init__(self, env: gym.Env, mean: np.ndarray, std: np.ndarray):
+        super().__init__(env)
+        self.mean = np.asarray(mean, dtype=np.float32)
+        self.std = np.asarray(std, dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, env.observation_space.shape,
+                                                np.float32)
+
+    def observation(self, observation):
+        return ((np.asarray(observation, dtype=np.float32) - self.mean) / self.std).astype(np.float32)
+
+
+def make_task(env_config: dict[str, Any]) -> TaskStepCounter:
+    """The bare task of ``env_config`` (``task``, ``envs_params``, ``render_mode``), counted."""
+    import pipeline.envs  # registers the task ids in this (worker) process
+
+    envs_params = env_config.get("envs_params")
+    if envs_params is not None:  # travels as a plain dict; validated again here
+        envs_params = EnvsParams.model_validate(envs_params)
+    render = {"render_mode": env_config["render_mode"]} if env_config.get("render_mode") else {}
+    return TaskStepCounter(pipeline.envs.make_env(env_config["task"], envs_params, **render))
+
+
+class TimeLeft(gym.ObservationWrapper):
+    """Appends the share of the episode left, 1 - t / T (``rl.time_aware``), as ``ReSkillEnv``."""
+
+    def __init__(self, env: gym.Env, time_limit: int):
+        super().__init__(env)
+        self.time_limit = int(time_limit)
+        self.t = 0
+        low, high = env.observation_space.low, env.observation_space.high
+        self.observation_space = gym.spaces.Box(np.append(low, -np.inf).astype(np.float32),
+                                                np.append(high, np.inf).astype(np.float32),
+                                                dtype=np.float32)
+
+    def reset(self, **kwargs):
+        self.t = 0
+        return super().reset(**kwargs)
+
+    def step(self, action):
+        self.t += 1
+        return super().step(action)
+
+    def observation(self, observation):
+        return np.append(observation, np.float32(1.0 - self.t / self.time_limit)).astype(np.float32)
+
+
+def flat_env_config(params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+    """The ``FlatTaskEnv`` config of one trial of a flat method on ``task``: the input
+    normalisation uses the statistics of the task's skill model (its collection data)."""
+    rl = params.rl
+    normalization = skills_blob["normalization"]
+    return {
+        "task": rl.tasks[task].env,
+        "envs_params": params.envs.model_dump(),
+        "normalize_observations": rl.normalize_observations,
+        "obs_mean": [float(x) for x in normalization["mean"]],
+        "obs_std": [float(x) for x in normalization["std"]],
+        "time_aware": rl.time_aware,
+        "seed": seed,
+    }
+
+
+class FlatTaskEnv(gym.Wrapper):
+    """A flat method's env: the counted task, normalised when ``normalize_observations`` (with
+    ``obs_mean`` / ``obs_std``, the task's skill model statistics, as the hierarchy's levels
+    see it) and time-aware when ``time_aware``.
+
+    ``env_config`` keys: those of ``make_task`` and ``flat_env_config``; ``seed`` is the first
+    reset's seed when none is given. Extra keys (``residual_weight``) are ignored.
+    """
+
+    def __init__(self, env_config: dict[str, Any]):
+        env: gym.Env = make_task(env_config)
+        if env_config.get("normalize_observations", False):
+            env = NormalizedObservation(env, env_config["obs_mean"], env_config["obs_std"])
+        if env_config.get("time_aware", False):
+            env = TimeLeft(env, env.spec.max_episode_steps if env.spec else
+                           env.unwrapped.spec.max_episode_steps)
+        super().__init__(env)
+        self._seed = env_config.get("seed")
+
+    def reset(self, *, seed=None, options=None):
+        seed, self._seed = (self._seed if seed is None else seed), None
+        return self.env.reset(seed=seed, options=options)
+
+
+def task_step_counters(env: Any) -> Iterator[TaskStepCounter]:
+    """Every ``TaskStepCounter`` inside ``env``: a vector env's sub-envs, a wrapper chain, or a
+    ``ReSkillEnv`` (its ``task``)."""
+    if env is None:
+        return
+    if isinstance(env, TaskStepCounter):
+        yield env
+        return
+    subs = getattr(env, "envs", None)
+    if subs:
+        for sub in subs:
+            yield from task_step_counters(sub)
+        return
+    for attribute in ("task", "env"):
+        inner = getattr(env, attribute, None)
+        if inner is not None and inner is not env:
+            yield from task_step_counters(inner)
+            return

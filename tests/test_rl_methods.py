@@ -1,0 +1,242 @@
+"""Methods as plugins: the flat PPO baseline, a toy method registered from this file alone, and
+per-trial invalidation of a sweep (adding a seed or a method runs only the new trials; changing
+one method's params re-runs only that method).
+
+The sweeps are real: Tune trials of real RLlib algorithms on the real MuJoCo task, an untrained
+(seeded) skill model file, a real MLflow store in the test's temp dir; only the scale is small.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.config import Params, PPOLevelParams, load_params
+from pipeline.rl.methods import METHODS, Method, get_method, register, unregister
+from pipeline.rl.methods.ppo import FlatPPO
+from pipeline.rl.task_env import FlatTaskEnv, flat_env_config, task_step_counters
+
+TASK = "slippery_push"
+
+
+@pytest.fixture(scope="module")
+def skills_file(tmp_path_factory) -> Path:
+    from pipeline.skills.model import SkillModel, model_config
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("skills") / "skill_model.pt"
+    SkillModel(model_config(load_params().skills, 28, 4)).save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def skills_blob(skills_file):
+    from pipeline.rl.skill_policy import FrozenSkills
+
+    return FrozenSkills.from_file(skills_file).to_config()
+
+
+def tiny(params: Params, methods: list[str], seeds: list[int], **rl_changes) -> Params:
+    """Two iterations of 200 task steps per trial, one evaluation of one episode at the end."""
+    raw = params.model_dump(mode="json")
+    rl = raw["rl"]
+    rl.update(methods=methods, seeds=seeds, env_steps=400, task_steps_per_iteration=200,
+              checkpoint_every=10, num_envs_per_env_runner=1)
+    rl["evaluation"].update(episodes=1, video=False)
+    for level in ("high", "residual", "ppo"):
+        rl[level].update(minibatch_size=50, num_epochs=1)
+    rl["high"]["minibatch_size"] = 10
+    for key, value in rl_changes.items():
+        section, _, field = key.partition(".")
+        if field:
+            rl[section][field] = value
+        else:
+            rl[section] = value
+    return Params.model_validate(raw)
+
+
+def run_tiny_sweep(params: Params, skills_file: Path, out: Path) -> list[dict]:
+    from pipeline.rl.sweep import run_sweep
+
+    return run_sweep(params, TASK, skills_file, out / "run", out / "results.json", out / "videos",
+                     verbose=0)
+
+
+@pytest.fixture
+def mlflow_store(tmp_path, monkeypatch):
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    return uri
+
+
+def mlflow_runs(uri: str) -> list:
+    import mlflow
+
+    client = mlflow.MlflowClient(tracking_uri=uri)
+    experiment = client.get_experiment_by_name(f"rl-{TASK}")
+    return client.search_runs([experiment.experiment_id]) if experiment else []
+
+
+# -- the flat PPO baseline ----------------------------------------------------------------------
+
+
+def test_flat_env_counts_task_steps_and_normalises_as_the_hierarchy(skills_blob):
+    params = load_params()
+    config = flat_env_config(params, TASK, 0, skills_blob)
+    env = FlatTaskEnv(config)
+    raw = FlatTaskEnv(dict(config, normalize_observations=False))
+    obs, _ = env.reset(seed=5)
+    raw_obs, _ = raw.reset(seed=5)
+    mean, std = np.array(config["obs_mean"]), np.array(config["obs_std"])
+    np.testing.assert_allclose(obs, (raw_obs - mean) / std, rtol=1e-5, atol=1e-5)
+    (counter,) = task_step_counters(env)
+    for _ in range(7):
+        env.step(env.action_space.sample())
+    assert counter.take_task_steps() == 7 and counter.take_task_steps() == 0
+    timed = FlatTaskEnv(dict(config, time_aware=True))
+    first, _ = timed.reset(seed=0)
+    assert first.shape == (obs.shape[0] + 1,) and first[-1] == 1.0
+
+
+def test_flat_ppo_trains_on_the_bare_task_and_counts_its_steps(skills_blob):
+    from pipeline.rl.callbacks import TASK_STEPS
+    from pipeline.rl.evaluate import SINGLE_AGENT, evaluate
+    from pipeline.runtime import init_ray
+
+    init_ray(1)
+    params = tiny(load_params(), ["ppo"], [0])
+    method = get_method("ppo")
+    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        result = algo.train()
+        runners = result["env_runners"]
+        # flat: one RLlib env step per task step, counted by the same wrapper as the hierarchy's
+        assert runners[TASK_STEPS] == runners["num_env_steps_sampled_lifetime"] >= 200
+        assert "residual_weight" not in result  # no gate
+        modules = method.modules(algo)
+        assert set(modules) == {SINGLE_AGENT}
+        outcome = evaluate(method, method.env_config(params, TASK, 10**6, skills_blob), modules,
+                           episodes=2, seed=10**6, gate=0.0)
+        assert len(outcome["successes"]) == len(outcome["stochastic_successes"]) == 2
+        # deterministic = the distribution's mode: the same action twice
+        obs = np.zeros(modules[SINGLE_AGENT].observation_space.shape, np.float32)
+        a = method.act(modules[SINGLE_AGENT], obs, stochastic=False)
+        np.testing.assert_array_equal(a, method.act(modules[SINGLE_AGENT], obs, stochastic=False))
+        assert not np.array_equal(method.act(modules[SINGLE_AGENT], obs, stochastic=True),
+                                  method.act(modules[SINGLE_AGENT], obs, stochastic=True))
+    finally:
+        algo.stop()
+
+
+# -- a method from this file alone --------------------------------------------------------------
+
+
+class TinyFlatPPO(Method):
+    """A toy method: flat PPO with an 8-unit policy and its own (code-only) settings."""
+
+    name = "toy_tiny_ppo"
+    summary = "flat PPO with 8 hidden units (a test's toy)"
+
+    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+        return flat_env_config(params, task, seed, skills_blob)
+
+    def make_env(self, env_config: dict[str, Any]):
+        return FlatTaskEnv(env_config)
+
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        from pipeline.rl.algorithm import build_flat_ppo_config
+
+        level = PPOLevelParams(hidden=[8], minibatch_size=50, num_epochs=1)
+        return build_flat_ppo_config(params, level, self.env_config(params, task, seed, skills_blob),
+                                     seed)
+
+    def trial_params(self, params) -> dict[str, Any]:
+        return {"hidden": [8]}
+
+    def modules(self, algo):
+        return FlatPPO().modules(algo)
+
+
+@pytest.fixture
+def toy_method():
+    import ray.cloudpickle
+
+    # Tune ships the method to its trial's worker; that process cannot import this test file.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    method = register(TinyFlatPPO())
+    yield method
+    unregister(method.name)
+    ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+
+def test_a_method_registered_from_a_test_file_runs_through_the_sweep(
+        toy_method, skills_file, tmp_path, mlflow_store):
+    assert toy_method.name in METHODS
+    params = tiny(load_params(), [toy_method.name], [0])
+    records = run_tiny_sweep(params, skills_file, tmp_path)
+    assert [(r["method"], r["seed"]) for r in records] == [(toy_method.name, 0)]
+    assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
+    (run,) = mlflow_runs(mlflow_store)
+    assert run.data.tags["method"] == toy_method.name and run.info.status == "FINISHED"
+    assert "eval_success_rate" in run.data.metrics
+
+
+def test_an_unregistered_method_is_refused_by_name():
+    raw = load_params().model_dump(mode="json")
+    raw["rl"]["methods"] = ["toy_tiny_ppo"]
+    with pytest.raises(ValueError, match="rl.methods = 'toy_tiny_ppo': unknown method"):
+        Params.model_validate(raw)
+
+
+# -- per-trial invalidation ---------------------------------------------------------------------
+
+
+def _trial_files(tmp_path: Path, method: str, seed: int) -> dict[str, float]:
+    """mtime of every file in a trial's folder: untouched trials keep all of them."""
+    folder = tmp_path / "run" / "trials" / method / f"seed-{seed}"
+    return {str(p.relative_to(folder)): p.stat().st_mtime_ns for p in folder.rglob("*") if p.is_file()}
+
+
+def test_sweep_runs_only_new_or_changed_trials(skills_file, tmp_path, mlflow_store):
+    base = load_params()
+    first = tiny(base, ["reskill_no_residual"], [0])
+    run_tiny_sweep(first, skills_file, tmp_path)
+    kept = _trial_files(tmp_path, "reskill_no_residual", 0)
+    assert "result.json" in kept and "checkpoint/trial_state.json" in kept
+
+    # a seed and a method more: only the three new trials run
+    grown = tiny(base, ["reskill_no_residual", "ppo"], [0, 1])
+    records = run_tiny_sweep(grown, skills_file, tmp_path)
+    assert {(r["method"], r["seed"]) for r in records} == {
+        (m, s) for m in ("reskill_no_residual", "ppo") for s in (0, 1)}
+    assert _trial_files(tmp_path, "reskill_no_residual", 0) == kept
+    runs = mlflow_runs(mlflow_store)
+    assert sorted((r.data.tags["method"], r.data.tags["seed"]) for r in runs) == [
+        ("ppo", "0"), ("ppo", "1"), ("reskill_no_residual", "0"), ("reskill_no_residual", "1")]
+    hierarchy_runs = {r.info.run_id for r in runs if r.data.tags["method"] != "ppo"}
+    ppo_before = {s: _trial_files(tmp_path, "ppo", s) for s in (0, 1)}
+    hierarchy_before = {s: _trial_files(tmp_path, "reskill_no_residual", s) for s in (0, 1)}
+
+    # the flat baseline's own params changed: only its trials run again, each in a new run
+    changed = tiny(base, ["reskill_no_residual", "ppo"], [0, 1], **{"ppo.lr": 1e-3})
+    run_tiny_sweep(changed, skills_file, tmp_path)
+    for seed in (0, 1):
+        assert _trial_files(tmp_path, "reskill_no_residual", seed) == hierarchy_before[seed]
+        assert _trial_files(tmp_path, "ppo", seed) != ppo_before[seed]
+    runs = mlflow_runs(mlflow_store)
+    assert {r.info.run_id for r in runs if r.data.tags["method"] != "ppo"} == hierarchy_runs
+    assert sum(r.data.tags["method"] == "ppo" for r in runs) == 4  # old and new, per seed
+
+    # nothing changed: nothing runs
+    everything = {(m, s): _trial_files(tmp_path, m, s)
+                  for m in ("reskill_no_residual", "ppo") for s in (0, 1)}
+    records_again = run_tiny_sweep(changed, skills_file, tmp_path)
+    assert {k: _trial_files(tmp_path, *k) for k in everything} == everything
+    assert len(records_again) == 4
+    assert json.loads((tmp_path / "results.json").read_text()) == records_again
