@@ -134,7 +134,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
     pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}
     complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
-  methods: [reskill, reskill_no_prior, reskill_no_residual]   # pipeline/rl/methods/ (also: ppo)
+  methods: [reskill, reskill_no_prior, reskill_no_residual, ppo]   # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
@@ -184,6 +184,19 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     hidden: [64, 64]
     log_std_init: -2.5  # std 0.08; -1.0 (std 0.37) wrecked the skills once w opened (README)
     mean_init_scale: 0.01
+  sac:                  # method `sac`: flat SAC on the bare task (SAC paper's settings), no skills
+    actor_lr: 3.0e-4    # RLlib's default 3e-5
+    critic_lr: 3.0e-4
+    alpha_lr: 3.0e-4
+    gamma: 0.99
+    tau: 5.0e-3
+    initial_alpha: 1.0
+    batch_size: 256
+    hidden: [256, 256]
+    buffer_size: 1000000
+    learning_starts: 1500
+    updates_per_step: 0.1  # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
+                           # env steps/s here, STACK.md: too slow for the default budget)
   ppo:                  # method `ppo`: flat PPO on the bare task (SpinningUp's settings), no skills
     lr: 3.0e-4
     vf_lr: 1.0e-3

@@ -29,6 +29,9 @@ rl:
   residual:
     minibatch_size: 100
     num_epochs: 2
+  ppo:
+    minibatch_size: 100
+    num_epochs: 2
   evaluation:
     episodes: 2
 report:

@@ -371,6 +371,27 @@ class PPOLevelParams(Section):
     """Scale of the policy's last layer at init (small = mean starts near zero)."""
 
 
+class SACParams(Section):
+    """The flat SAC baseline (method ``sac``); RLlib's SAC on the new API stack."""
+
+    actor_lr: PositiveFloat = 3e-4
+    """SAC paper (Haarnoja et al. 2018) 3e-4 for all three; RLlib's default actor lr: 3e-5."""
+    critic_lr: PositiveFloat = 3e-4
+    alpha_lr: PositiveFloat = 3e-4
+    gamma: UnitFloat = 0.99
+    tau: PositiveFloat = 5e-3
+    initial_alpha: PositiveFloat = 1.0
+    batch_size: PositiveInt = 256
+    hidden: list[PositiveInt] = Field(default=[256, 256], min_length=1)
+    """ReLU MLPs of the policy and both Q-functions."""
+    buffer_size: PositiveInt = 1_000_000
+    learning_starts: NonNegativeInt = 1_500
+    """Env steps sampled before the first update (RLlib's default)."""
+    updates_per_step: PositiveFloat = 0.1
+    """SAC updates per env step (RLlib's ``training_intensity`` = batch_size x this). 1 is the
+    SAC paper's; at ~10-16 env steps/s on 2 cores it would not fit the default budget."""
+
+
 class GateParams(Section):
     """The residual gate w = 1 / (1 + exp(-growth (steps - centre))) over global task steps."""
 
@@ -410,7 +431,7 @@ class RLParams(Section):
     """The RL tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task. ``block_collect`` is the
     sanity check: the skills' own collection env, where the agent must match the controllers."""
     methods: list[str] = Field(
-        default=["reskill", "reskill_no_prior", "reskill_no_residual"], min_length=1
+        default=["reskill", "reskill_no_prior", "reskill_no_residual", "ppo"], min_length=1
     )
     """Names of registered methods (``pipeline.rl.methods``: ``reskill``, ``reskill_no_prior``,
     ``reskill_no_residual``, ``ppo``, and any ``register``-ed); each (method, seed) is a trial."""
@@ -443,6 +464,8 @@ class RLParams(Section):
     """The high level's PPO (methods ``reskill*``)."""
     residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
     """The residual's PPO (``reskill``, ``reskill_no_prior``)."""
+    sac: SACParams = SACParams()
+    """The flat SAC baseline (method ``sac``)."""
     ppo: PPOLevelParams = PPOLevelParams(log_std_init=-0.5)
     """The flat PPO baseline (method ``ppo``): SpinningUp's settings, log-std -0.5 as the
     reference code's Gaussian policies."""

@@ -92,8 +92,10 @@ def test_runs_are_in_the_copys_mlflow_store(smoke_repo):
     assert {run.data.tags["method"] for run in runs} == methods
     assert all("eval_success_rate" in run.data.metrics and "skill_model_sha256" in run.data.tags
                for run in runs)
-    assert all({"eval_stochastic_success_rate", "high.vf_explained_var_before_update",
-                "high.advantage_std"} <= set(run.data.metrics) for run in runs)
+    for run in runs:  # per module: the hierarchy's levels, a flat method's single module
+        module = "default_policy" if run.data.tags["method"] == "ppo" else "high"
+        assert {"eval_stochastic_success_rate", f"{module}.vf_explained_var_before_update",
+                f"{module}.advantage_std"} <= set(run.data.metrics)
 
 
 def test_dvc_lock_records_the_smoke_parameters(smoke_repo):

@@ -134,6 +134,35 @@ def test_flat_ppo_trains_on_the_bare_task_and_counts_its_steps(skills_blob):
         algo.stop()
 
 
+def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills_blob):
+    from pipeline.rl.callbacks import TASK_STEPS
+    from pipeline.rl.evaluate import SINGLE_AGENT
+    from pipeline.runtime import init_ray
+
+    init_ray(1)
+    sac = {"batch_size": 32, "hidden": [16], "learning_starts": 100, "updates_per_step": 0.25}
+    params = tiny(load_params(), ["sac"], [0], sac=dict(load_params().rl.sac.model_dump(), **sac))
+    method = get_method("sac")
+    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        result = algo.train()
+        runners = result["env_runners"]
+        # an iteration is task_steps_per_iteration task steps, as for PPO
+        assert 200 <= runners[TASK_STEPS] == runners["num_env_steps_sampled_lifetime"] < 300
+        assert result["learners"]["default_policy"]["num_module_steps_trained"] > 0
+        module = method.modules(algo)[SINGLE_AGENT]
+        obs = np.zeros(module.observation_space.shape, np.float32)
+        with torch.no_grad():
+            out = module.forward_inference({"obs": torch.as_tensor(obs[None])})
+        mean = out["action_dist_inputs"][0, :4]
+        np.testing.assert_allclose(method.act(module, obs, stochastic=False),
+                                   torch.tanh(mean).numpy(), rtol=1e-6)
+        sampled = method.act(module, obs, stochastic=True)
+        assert sampled.shape == (4,) and np.all(np.abs(sampled) <= 1.0)
+    finally:
+        algo.stop()
+
+
 # -- a method from this file alone --------------------------------------------------------------
 
 

@@ -13,6 +13,7 @@ import tempfile
 from typing import Any
 
 from ray.rllib.algorithms.ppo import PPO, PPOConfig
+from ray.rllib.algorithms.sac import SAC
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
@@ -38,6 +39,12 @@ class ReSkillPPO(PPO):
         if self._storage:
             return super()._setup_logdir()
         self._logdir = tempfile.mkdtemp(prefix="reskill-rllib-")
+
+
+class ReSkillSAC(SAC):
+    """RLlib's SAC, with its log dir in the system temp dir (as ``ReSkillPPO``)."""
+
+    _setup_logdir = ReSkillPPO._setup_logdir
 
 
 def module_spec(level) -> RLModuleSpec:

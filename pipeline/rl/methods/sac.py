@@ -1,0 +1,91 @@
+"""``sac``: RLlib's SAC (new API stack) on the bare task, one action per step (the paper's flat SAC
+baseline).
+
+The env is the flat methods' ``FlatTaskEnv`` (task steps counted, inputs normalised as for
+every method); RLlib's default SAC module (twin Q, squashed Gaussian policy, learned
+temperature). Its params: ``rl.sac``. One SAC update per env step runs at ~10-16 env steps/s
+on a 2-core machine (STACK.md), so ``rl.sac.updates_per_step`` sets RLlib's
+``training_intensity`` (replayed / sampled steps = batch size x updates per step): the budget
+in task steps stays that of every other method, the number of updates is what it buys.
+
+Deterministic actions are the squashed mean, tanh(mu): RLlib's ``to_deterministic()`` of the
+squashed Gaussian returns the pre-tanh mean, which the env would then clip (STACK.md).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pipeline.rl.methods.base import Method, register
+
+
+class FlatSAC(Method):
+    name = "sac"
+    summary = "flat SAC on the bare task (no skills)"
+    owned_sections = ("sac",)
+
+    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+        from pipeline.rl.task_env import flat_env_config
+
+        return flat_env_config(params, task, seed, skills_blob)
+
+    def make_env(self, env_config: dict[str, Any]):
+        from pipeline.rl.task_env import FlatTaskEnv
+
+        return FlatTaskEnv(env_config)
+
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        from ray.rllib.algorithms.sac import SACConfig
+
+        from pipeline.rl.algorithm import ReSkillSAC
+        from pipeline.rl.callbacks import make_callbacks
+        from pipeline.rl.task_env import FlatTaskEnv
+
+        rl, p = params.rl, params.rl.sac
+        hidden = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
+                  "head_fcnet_hiddens": [], "head_fcnet_activation": None}
+        return (
+            SACConfig(algo_class=ReSkillSAC)
+            .environment(FlatTaskEnv, env_config=self.env_config(params, task, seed, skills_blob),
+                         normalize_actions=False, clip_actions=False)
+            .env_runners(num_env_runners=rl.num_env_runners,
+                         num_envs_per_env_runner=rl.num_envs_per_env_runner,
+                         rollout_fragment_length=1)
+            .rl_module(model_config=hidden)
+            .training(
+                actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
+                tau=p.tau, initial_alpha=p.initial_alpha, target_entropy="auto", n_step=1,
+                train_batch_size_per_learner=p.batch_size,
+                training_intensity=p.batch_size * p.updates_per_step,
+                num_steps_sampled_before_learning_starts=p.learning_starts,
+                replay_buffer_config={"type": "EpisodeReplayBuffer", "capacity": p.buffer_size},
+            )
+            # An iteration is rl.task_steps_per_iteration task steps, as for every method (the
+            # sweep checkpoints and evaluates every rl.checkpoint_every iterations).
+            .reporting(min_sample_timesteps_per_iteration=rl.task_steps_per_iteration,
+                       min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
+            .callbacks(make_callbacks(None, success_window=100))
+            .debugging(seed=seed)
+        )
+
+    def trial_params(self, params) -> dict[str, Any]:
+        return {"sac": params.rl.sac.model_dump(mode="json")}
+
+    def modules(self, algo) -> dict[str, Any]:
+        from pipeline.rl.evaluate import SINGLE_AGENT
+
+        return {SINGLE_AGENT: algo.get_module()}
+
+    def act(self, module, obs, stochastic: bool):
+        if stochastic:
+            return super().act(module, obs, stochastic)
+        import torch
+        from ray.rllib.core.columns import Columns
+
+        with torch.no_grad():
+            out = module.forward_inference({Columns.OBS: torch.as_tensor(obs[None], dtype=torch.float32)})
+            mean, _ = out[Columns.ACTION_DIST_INPUTS].chunk(2, dim=-1)
+            return torch.tanh(mean)[0].numpy()  # the task's actions are in [-1, 1]
+
+
+SAC = register(FlatSAC())
