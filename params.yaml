@@ -136,6 +136,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
   methods: [reskill, reskill_no_prior, reskill_no_residual, ppo]   # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
+  method_seeds: {}      # a method's own seeds instead, e.g. {sac: [0]} for a slow baseline
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)

@@ -436,6 +436,9 @@ class RLParams(Section):
     """Names of registered methods (``pipeline.rl.methods``: ``reskill``, ``reskill_no_prior``,
     ``reskill_no_residual``, ``ppo``, and any ``register``-ed); each (method, seed) is a trial."""
     seeds: list[NonNegativeInt] = Field(default=[0, 1, 2], min_length=1)
+    method_seeds: dict[str, list[NonNegativeInt]] = {}
+    """Seeds of a method instead of ``seeds`` (e.g. ``{sac: [0]}`` for a baseline too slow for
+    every seed at this scale); the report gives each method's number of seeds."""
     env_steps: PositiveInt = 60_000
     """Task env steps per trial (the reference: ~24M)."""
     task_steps_per_iteration: PositiveInt = 2_000
@@ -462,6 +465,10 @@ class RLParams(Section):
     gate: GateParams = GateParams()
     high: PPOLevelParams = PPOLevelParams(lr=1e-3, minibatch_size=64, num_epochs=30)
     """The high level's PPO (methods ``reskill*``)."""
+
+    def seeds_of(self, method: str) -> list[int]:
+        """The seeds ``method`` runs with: ``method_seeds[method]``, else ``seeds``."""
+        return list(self.method_seeds.get(method, self.seeds))
     residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
     """The residual's PPO (``reskill``, ``reskill_no_prior``)."""
     sac: SACParams = SACParams()
@@ -529,6 +536,12 @@ class Params(Section):
             if method not in METHODS:
                 problems.append(("rl.methods", method,
                                  f"unknown method; allowed: {', '.join(METHODS)}"))
+        for method, seeds in self.rl.method_seeds.items():
+            if method not in self.rl.methods:
+                problems.append((f"rl.method_seeds.{method}", seeds,
+                                 f"not in rl.methods ({', '.join(self.rl.methods)})"))
+            elif not seeds:
+                problems.append((f"rl.method_seeds.{method}", seeds, "needs at least one seed"))
         if problems:
             # one problem per line: the messages themselves contain "; allowed: ..."
             raise ValueError("\n".join(f"{k} = {v!r}: {why}" for k, v, why in problems))

@@ -46,10 +46,11 @@ def test_smoke_pipeline_writes_every_stage_output(smoke_repo):
 
 def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
     params = load_params(smoke_repo / "params.yaml")  # the copy's: scale smoke + its overlay
-    methods, seeds = set(params.rl.methods), set(params.rl.seeds)
+    methods = set(params.rl.methods)
+    trials = {(m, s) for m in methods for s in params.rl.seeds_of(m)}
     for task in params.rl.tasks:
         records = json.loads((smoke_repo / "results" / f"{task}.json").read_text())
-        assert {(r["method"], r["seed"]) for r in records} == {(m, s) for m in methods for s in seeds}
+        assert {(r["method"], r["seed"]) for r in records} == trials
         assert all(0.0 <= r["success_rate"] <= 1.0 and r["env_steps"] > 0 for r in records)
         episodes = params.rl.evaluation.episodes
         assert all(len(r["successes"]) == len(r["stochastic_successes"]) == episodes and
@@ -60,7 +61,7 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
             for mode in ("deterministic", "stochastic"):
                 low, high = metrics[method][mode]["ci95"]
                 assert low <= metrics[method][mode]["mean"] <= high
-                assert metrics[method][mode]["episodes"] == episodes * len(seeds)
+                assert metrics[method][mode]["episodes"] == episodes * len(params.rl.seeds_of(method))
         assert {v.stem for v in (smoke_repo / "results" / "videos" / task).glob("*.gif")} == methods
         assert (smoke_repo / "reports" / f"{task}.png").stat().st_size > 0
     summary = (smoke_repo / "reports" / "summary.md").read_text()

@@ -164,7 +164,7 @@ def test_rl_smoke_sweep_on_two_node_cluster_lands_in_mlflow(smoke_skills_repo, c
     run([sys.executable, "-m", "stages.rl", "--task", RL_TASK], repo, timeout=480, env=join)
 
     params = load_params(repo / "params.yaml")
-    expected = {(m, s) for m in params.rl.methods for s in params.rl.seeds}
+    expected = {(m, s) for m in params.rl.methods for s in params.rl.seeds_of(m)}
     records = json.loads((repo / "results" / f"{RL_TASK}.json").read_text())
     assert {(r["method"], r["seed"]) for r in records} == expected
 

@@ -226,6 +226,18 @@ def test_an_unregistered_method_is_refused_by_name():
 # -- per-trial invalidation ---------------------------------------------------------------------
 
 
+def test_plan_has_each_methods_own_seeds_and_rejects_seeds_of_absent_methods(tmp_path):
+    from pipeline.rl.sweep import plan_trials
+
+    params = tiny(load_params(), ["reskill", "ppo"], [0, 1, 2], method_seeds={"ppo": [4]})
+    trials = plan_trials(params, TASK, tmp_path, skills_sha256="0" * 64)
+    assert [(t["method"], t["seed"]) for t in trials] == [
+        ("reskill", 0), ("reskill", 1), ("reskill", 2), ("ppo", 4)]
+    assert len({t["fingerprint"] for t in trials}) == 4 and not any(t["finished"] for t in trials)
+    with pytest.raises(ValueError, match=r"rl.method_seeds.sac = \[0\]: not in rl.methods"):
+        tiny(load_params(), ["reskill"], [0], method_seeds={"sac": [0]})
+
+
 def _trial_files(tmp_path: Path, method: str, seed: int) -> dict[str, float]:
     """mtime of every file in a trial's folder: untouched trials keep all of them."""
     folder = tmp_path / "run" / "trials" / method / f"seed-{seed}"

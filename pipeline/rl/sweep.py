@@ -44,7 +44,7 @@ STATE_FILE = "trial_state.json"
 TRIAL_FILE = "trial.json"
 RESULT_FILE = "result.json"
 CHECKPOINT_DIR = "checkpoint"
-SHARED_EXCLUDED = ("methods", "seeds", "tasks")
+SHARED_EXCLUDED = ("methods", "seeds", "method_seeds", "tasks")
 """``rl`` keys that are not part of every trial's fingerprint (the grid itself; the task's own
 entry is added separately)."""
 
@@ -100,12 +100,12 @@ def trial_dir(run_dir: Path, method: str, seed: int) -> Path:
 
 
 def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str) -> list[dict]:
-    """Every trial of the grid (``rl.methods`` x ``rl.seeds``) with its folder, fingerprint and
+    """Every trial of the grid (each of ``rl.methods`` x its seeds) with its folder, fingerprint and
     whether it is already finished; clears the folders of trials whose fingerprint changed."""
     shared = shared_trial_params(params, task, skills_sha256)
     trials = []
     for method in params.rl.methods:
-        for seed in params.rl.seeds:
+        for seed in params.rl.seeds_of(method):
             folder = trial_dir(run_dir, method, seed)
             fingerprint = trial_fingerprint(shared, params, method, seed)
             stamp = folder / TRIAL_FILE
