@@ -66,6 +66,34 @@ stages:
             x: epoch
             y: val_recon_mse
 
+  # bc@<dataset>: behaviour cloning on the data set (the bc_finetune baseline's start), on the
+  # inputs the flat methods see: normalised with the data set's skill model statistics.
+  bc:
+    foreach: ${collect.datasets}
+    do:
+      cmd: python -m stages.bc --dataset ${key} --no-progress
+      deps:
+        - stages/bc.py
+        - pipeline/config.py
+        - pipeline/rl/bc.py
+        - pipeline/rl/modules.py
+        - pipeline/skills
+        - pipeline/data
+        - data/trajectories/${key}
+        - models/skills/${key}/skill_model.pt
+      params:
+        - scale
+        - run.seed
+        - bc
+        - params/${scale}.yaml:
+      outs:
+        - models/bc/${key}/policy.pt
+        - models/bc/${key}/history.json:
+            cache: false
+      metrics:
+        - models/bc/${key}/metrics.json:
+            cache: false
+
   # rl@<task>: Tune sweep of rl.methods x rl.seeds, one RLlib run per trial (the hierarchy with the
   # frozen skill model, or a flat baseline); one MLflow run per trial (experiment rl-<task>). The
   # sweep folder is persisted (and not cached): an interrupted sweep resumes from its checkpoints,
@@ -83,6 +111,7 @@ stages:
         - pipeline/data/shards.py
         - pipeline/envs
         - models/skills/${item.skills}/skill_model.pt
+        - models/bc/${item.skills}/policy.pt
       params:
         - scale
         - run.seed

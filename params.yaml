@@ -127,6 +127,13 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
     points: 500         # per group
     states: 3           # single states whose prior samples get their own colour
 
+bc:                     # BC policy per data set for bc_finetune (pipeline/rl/bc.py; dvc stage bc@<name>)
+  hidden: [64, 64]      # the policy's mean MLP (tanh); = rl.bc_finetune.hidden
+  epochs: 20
+  lr: 1.0e-3
+  batch_size: 256
+  val_fraction: 0.1     # share of trajectories held out; the best validation epoch is kept
+
 rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc stage rl@<task>)
   tasks:                # rl@<name>: downstream env + the data set whose skill model it uses
     block_collect: {env: ReSkill/BlockCollect-v0, skills: block}   # sanity check: the skills' own env
@@ -134,9 +141,10 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
     pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}
     complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
-  methods: [reskill, reskill_no_prior, reskill_no_residual, ppo]   # pipeline/rl/methods/
+  methods: [reskill, reskill_no_prior, reskill_no_residual, ppo, sac, bc_finetune]  # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
-  method_seeds: {}      # a method's own seeds instead, e.g. {sac: [0]} for a slow baseline
+  method_seeds:         # a method's own seeds instead of `seeds`
+    sac: [0]            # ~12 min per 60k-step trial here: one seed at the default scale
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
@@ -198,6 +206,22 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     learning_starts: 1500
     updates_per_step: 0.1  # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
                            # env steps/s here, STACK.md: too slow for the default budget)
+  bc_finetune:          # method `bc_finetune`: PPO from the BC policy of the task's data set
+    lr: 3.0e-4
+    vf_lr: 1.0e-3
+    clip_param: 0.2
+    gamma: 0.99
+    gae_lambda: 0.97
+    entropy_coeff: 0.0
+    vf_loss_coeff: 1.0
+    vf_clip_param: null
+    kl_coeff: 0.0
+    kl_target: 0.01
+    minibatch_size: 250
+    num_epochs: 10
+    hidden: [64, 64]    # = bc.hidden (the BC policy is fine-tuned)
+    log_std_init: -1.0  # std 0.37: explore around the cloned policy
+    mean_init_scale: 1.0  # unused: the mean network starts from the BC weights
   ppo:                  # method `ppo`: flat PPO on the bare task (SpinningUp's settings), no skills
     lr: 3.0e-4
     vf_lr: 1.0e-3

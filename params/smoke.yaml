@@ -18,6 +18,8 @@ skills:
   figure:
     method: pca
     points: 200
+bc:
+  epochs: 2
 rl:
   seeds: [0]
   env_steps: 600
@@ -32,6 +34,13 @@ rl:
   ppo:
     minibatch_size: 100
     num_epochs: 2
+  bc_finetune:
+    minibatch_size: 100
+    num_epochs: 2
+  sac:
+    batch_size: 32
+    hidden: [32, 32]
+    learning_starts: 100
   evaluation:
     episodes: 2
 report:

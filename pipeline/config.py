@@ -328,6 +328,22 @@ class SkillsParams(Section):
 
 
 # ---------------------------------------------------------------------------------------------
+# bc: behaviour cloning on a collection data set, for the bc_finetune baseline (pipeline/rl/bc.py)
+# ---------------------------------------------------------------------------------------------
+
+
+class BCParams(Section):
+    hidden: list[PositiveInt] = Field(default=[64, 64], min_length=1)
+    """Tanh MLP of the policy's mean; must equal ``rl.bc_finetune.hidden`` (it is fine-tuned)."""
+    epochs: PositiveInt = 20
+    lr: PositiveFloat = 1e-3
+    """Adam."""
+    batch_size: PositiveInt = 256
+    val_fraction: Annotated[float, Field(gt=0, lt=1)] = 0.1
+    """Share of trajectories held out for the validation MSE (the best epoch is kept)."""
+
+
+# ---------------------------------------------------------------------------------------------
 # rl: the hierarchical ReSkill agent on RLlib (pipeline/rl)
 # ---------------------------------------------------------------------------------------------
 
@@ -431,12 +447,13 @@ class RLParams(Section):
     """The RL tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task. ``block_collect`` is the
     sanity check: the skills' own collection env, where the agent must match the controllers."""
     methods: list[str] = Field(
-        default=["reskill", "reskill_no_prior", "reskill_no_residual", "ppo"], min_length=1
+        default=["reskill", "reskill_no_prior", "reskill_no_residual", "ppo", "sac", "bc_finetune"],
+        min_length=1,
     )
     """Names of registered methods (``pipeline.rl.methods``: ``reskill``, ``reskill_no_prior``,
     ``reskill_no_residual``, ``ppo``, and any ``register``-ed); each (method, seed) is a trial."""
     seeds: list[NonNegativeInt] = Field(default=[0, 1, 2], min_length=1)
-    method_seeds: dict[str, list[NonNegativeInt]] = {}
+    method_seeds: dict[str, list[NonNegativeInt]] = {"sac": [0]}
     """Seeds of a method instead of ``seeds`` (e.g. ``{sac: [0]}`` for a baseline too slow for
     every seed at this scale); the report gives each method's number of seeds."""
     env_steps: PositiveInt = 60_000
@@ -473,6 +490,9 @@ class RLParams(Section):
     """The residual's PPO (``reskill``, ``reskill_no_prior``)."""
     sac: SACParams = SACParams()
     """The flat SAC baseline (method ``sac``)."""
+    bc_finetune: PPOLevelParams = PPOLevelParams(log_std_init=-1.0)
+    """PPO of the ``bc_finetune`` baseline (its hidden sizes are ``bc.hidden``'s); log-std -1
+    (std 0.37): exploration around the cloned policy rather than from scratch."""
     ppo: PPOLevelParams = PPOLevelParams(log_std_init=-0.5)
     """The flat PPO baseline (method ``ppo``): SpinningUp's settings, log-std -0.5 as the
     reference code's Gaussian policies."""
@@ -501,6 +521,7 @@ class Params(Section):
     noise: NoiseParams = NoiseParams()
     collect: CollectParams = CollectParams()
     skills: SkillsParams = SkillsParams()
+    bc: BCParams = BCParams()
     rl: RLParams = RLParams()
     report: ReportParams = ReportParams()
 
@@ -536,6 +557,10 @@ class Params(Section):
             if method not in METHODS:
                 problems.append(("rl.methods", method,
                                  f"unknown method; allowed: {', '.join(METHODS)}"))
+        if list(self.rl.bc_finetune.hidden) != list(self.bc.hidden):
+            problems.append(("rl.bc_finetune.hidden", self.rl.bc_finetune.hidden,
+                             f"must equal bc.hidden ({self.bc.hidden}): PPO fine-tunes the BC "
+                             "policy"))
         for method, seeds in self.rl.method_seeds.items():
             if method not in self.rl.methods:
                 problems.append((f"rl.method_seeds.{method}", seeds,

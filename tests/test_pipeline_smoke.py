@@ -93,10 +93,14 @@ def test_runs_are_in_the_copys_mlflow_store(smoke_repo):
     assert {run.data.tags["method"] for run in runs} == methods
     assert all("eval_success_rate" in run.data.metrics and "skill_model_sha256" in run.data.tags
                for run in runs)
-    for run in runs:  # per module: the hierarchy's levels, a flat method's single module
-        module = "default_policy" if run.data.tags["method"] == "ppo" else "high"
-        assert {"eval_stochastic_success_rate", f"{module}.vf_explained_var_before_update",
-                f"{module}.advantage_std"} <= set(run.data.metrics)
+    ppo_module = {"reskill": "high", "reskill_no_prior": "high", "reskill_no_residual": "high",
+                  "ppo": "default_policy", "bc_finetune": "default_policy"}
+    for run in runs:  # each PPO module's critic statistics: the high level, a flat policy
+        assert "eval_stochastic_success_rate" in run.data.metrics
+        module = ppo_module.get(run.data.tags["method"])
+        if module is not None:
+            assert {f"{module}.vf_explained_var_before_update",
+                    f"{module}.advantage_std"} <= set(run.data.metrics)
 
 
 def test_dvc_lock_records_the_smoke_parameters(smoke_repo):

@@ -163,6 +163,52 @@ def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills
         algo.stop()
 
 
+def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
+    import pipeline.rl.methods.bc_finetune as bc_finetune
+    from pipeline.rl.bc import load_policy, run_bc_stage
+    from pipeline.rl.evaluate import SINGLE_AGENT
+    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.runtime import init_ray
+    from pipeline.skills import synthetic
+    from pipeline.skills.model import SkillModel, model_config
+
+    from pipeline.skills import windows as W
+
+    data = synthetic.write_dataset(tmp_path / "data", episodes=120, seed=1)
+    torch.manual_seed(0)
+    model = SkillModel(model_config(load_params().skills, synthetic.OBS_DIM, 4))
+    mean, std = W.normalization_stats(W.load_trajectories(data))  # as a trained model has them
+    model.normalizer.mean.copy_(torch.from_numpy(mean))
+    model.normalizer.std.copy_(torch.from_numpy(std))
+    skills_file = model.save(tmp_path / "skill_model.pt")
+    raw = load_params().model_dump(mode="json")
+    raw["bc"].update(epochs=30, lr=3e-3)
+    params = tiny(Params.model_validate(raw), ["bc_finetune"], [0])
+    metrics = run_bc_stage(params, "block", data, skills_file, tmp_path / "bc" / "block",
+                           progress=False)
+    # the synthetic actions depend on the state: cloning beats predicting the mean action
+    assert metrics["val_mse"] < 0.7 * metrics["val_mean_action_mse"]
+    policy = load_policy(tmp_path / "bc" / "block" / "policy.pt")
+    assert policy["fit"]["val_mse"] == metrics["val_mse"]
+
+    monkeypatch.setattr(bc_finetune, "BC_ROOT", tmp_path / "bc")
+    init_ray(1)
+    method = get_method("bc_finetune")
+    blob = FrozenSkills.from_file(skills_file).to_config()
+    algo = method.build_config(params, TASK, 0, blob).build_algo()
+    try:
+        start = method.modules(algo)[SINGLE_AGENT].pi.state_dict()
+        for name, value in policy["state_dict"].items():
+            torch.testing.assert_close(start[name], value)
+        assert algo.train()["env_runners"]["task_env_steps_lifetime"] >= 200
+    finally:
+        algo.stop()
+
+    (tmp_path / "bc" / "block" / "policy.pt").write_bytes(b"not a policy")
+    with pytest.raises(ValueError, match="policy.pt: not a readable BC policy file"):
+        method.build_config(params, TASK, 0, blob)
+
+
 # -- a method from this file alone --------------------------------------------------------------
 
 
@@ -185,7 +231,7 @@ class TinyFlatPPO(Method):
         return build_flat_ppo_config(params, level, self.env_config(params, task, seed, skills_blob),
                                      seed)
 
-    def trial_params(self, params) -> dict[str, Any]:
+    def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"hidden": [8]}
 
     def modules(self, algo):

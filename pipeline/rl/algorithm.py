@@ -47,14 +47,16 @@ class ReSkillSAC(SAC):
     _setup_logdir = ReSkillPPO._setup_logdir
 
 
-def module_spec(level) -> RLModuleSpec:
-    """The RLModule of one level (``rl.high`` or ``rl.residual``)."""
+def module_spec(level, init_policy: dict | None = None) -> RLModuleSpec:
+    """The RLModule of one level (``rl.high``, ``rl.residual``, a flat method's section);
+    ``init_policy``: weights of its mean network to start from."""
     return RLModuleSpec(
         module_class=GaussianPolicyModule,
         model_config={
             "hidden": list(level.hidden),
             "log_std_init": level.log_std_init,
             "mean_init_scale": level.mean_init_scale,
+            "init_policy": init_policy,
         },
     )
 
@@ -164,9 +166,11 @@ def _agent_is_module(agent_id, episode, **kwargs):
     return agent_id
 
 
-def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int) -> PPOConfig:
+def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int,
+                          init_policy: dict | None = None) -> PPOConfig:
     """PPO on the bare task (``FlatTaskEnv``) with one level's settings (``rl.ppo``): the same
-    module, learner and loss settings as a level of the hierarchy, one action per task step."""
+    module, learner and loss settings as a level of the hierarchy, one action per task step;
+    ``init_policy``: the mean network's starting weights (``bc_finetune``)."""
     rl = params.rl
     batch = rl.task_steps_per_iteration
     return (
@@ -176,7 +180,7 @@ def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int) -> PP
         .env_runners(num_env_runners=rl.num_env_runners,
                      num_envs_per_env_runner=rl.num_envs_per_env_runner,
                      rollout_fragment_length="auto")
-        .rl_module(rl_module_spec=module_spec(level))
+        .rl_module(rl_module_spec=module_spec(level, init_policy))
         .training(train_batch_size_per_learner=batch,
                   minibatch_size=min(level.minibatch_size, batch), num_epochs=level.num_epochs,
                   **_loss_settings(level))

@@ -12,6 +12,8 @@ module, which shares one trunk (``vf_share_layers``).
 - ``mean_init_scale``: the last policy layer's weights are scaled by this at init; a small value
   starts the mean near zero, which the residual needs so that it does not distort the decoded
   skills before it has learned anything.
+- ``init_policy`` (optional): a state dict for the mean network ``pi`` to start from (the BC
+  policy of ``bc_finetune``, ``pipeline.rl.bc``).
 
 RLlib's ``TorchRLModule`` puts the module in eval mode and back around every inference and
 exploration forward pass: two recursive walks over the submodules at every env step. Only
@@ -55,6 +57,8 @@ class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
             last = self.pi[-1]
             last.weight.mul_(self.model_config["mean_init_scale"])
             last.bias.zero_()
+        if self.model_config.get("init_policy") is not None:
+            self.pi.load_state_dict(self.model_config["init_policy"])
         self.log_std = nn.Parameter(torch.full((act_dim,), float(self.model_config["log_std_init"])))
         # Built on env runners too (inference-only): weight syncs send the whole state dict.
         self.vf = mlp(obs_dim, hidden, 1)

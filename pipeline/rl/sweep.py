@@ -91,7 +91,7 @@ def shared_trial_params(params: Params, task: str, skills_sha256: str) -> dict[s
 
 def trial_fingerprint(shared: dict[str, Any], params: Params, method: str, seed: int) -> str:
     content = {"shared": shared, "method": method, "seed": seed,
-               "method_params": get_method(method).trial_params(params)}
+               "method_params": get_method(method).trial_params(params, shared["task"])}
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
 

@@ -45,9 +45,10 @@ class Method(ABC):
         be ``pipeline.rl.callbacks.make_callbacks`` (budgets and curves use their counts)."""
 
     @abstractmethod
-    def trial_params(self, params) -> dict[str, Any]:
-        """The parameters of ``rl`` this method's trials depend on beyond the shared ones
-        (budget, evaluation, ...): JSON-able, part of each trial's fingerprint."""
+    def trial_params(self, params, task: str) -> dict[str, Any]:
+        """What this method's trials on ``task`` depend on beyond the shared settings (budget,
+        evaluation, envs, the task's skill model, ...): its params, and the hash of any input
+        file of its own; JSON-able, part of each trial's fingerprint."""
 
     def modules(self, algo) -> dict[str, Any]:
         """The trained RLModules by agent id, as the evaluation episodes look them up (a flat

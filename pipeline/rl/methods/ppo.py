@@ -35,7 +35,7 @@ class FlatPPO(Method):
         return build_flat_ppo_config(params, params.rl.ppo,
                                      self.env_config(params, task, seed, skills_blob), seed)
 
-    def trial_params(self, params) -> dict[str, Any]:
+    def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"ppo": params.rl.ppo.model_dump(mode="json")}
 
     def modules(self, algo) -> dict[str, Any]:

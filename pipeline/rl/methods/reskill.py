@@ -43,7 +43,7 @@ class ReSkillMethod(Method):
 
         return build_ppo_config(params, task, self, seed, skills_blob)
 
-    def trial_params(self, params) -> dict[str, Any]:
+    def trial_params(self, params, task: str) -> dict[str, Any]:
         rl = params.rl
         own = {"high": rl.high.model_dump(mode="json"), "high_action_limit": rl.high_action_limit,
                "uses_prior": self.uses_prior, "uses_residual": self.uses_residual}

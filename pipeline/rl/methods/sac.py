@@ -68,7 +68,7 @@ class FlatSAC(Method):
             .debugging(seed=seed)
         )
 
-    def trial_params(self, params) -> dict[str, Any]:
+    def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"sac": params.rl.sac.model_dump(mode="json")}
 
     def modules(self, algo) -> dict[str, Any]:

@@ -1,0 +1,61 @@
+"""``bc_finetune``: behaviour cloning on the task's collection data set, then PPO on the bare task
+(the paper's "BC + fine-tuning" baseline: "supervised learning on state-action pairs, then RL
+fine-tuning"; the architecture and the fine-tuning algorithm are ours).
+
+The BC policy (``bc@<dataset>``, ``pipeline.rl.bc``; params ``bc``) is the mean network of the
+flat PPO policy, so fine-tuning starts from it: the PPO module's mean network is loaded with the
+BC weights, its log-std is ``rl.bc_finetune.log_std_init`` and its value network starts fresh.
+PPO settings: ``rl.bc_finetune`` (as ``rl.ppo``; ``hidden`` must equal ``bc.hidden``). The
+trial's fingerprint holds the policy file's hash: a refitted BC policy re-runs this method only.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+from pipeline.config import REPO_ROOT
+from pipeline.rl.methods.base import register
+from pipeline.rl.methods.ppo import FlatPPO
+
+
+BC_ROOT = REPO_ROOT / "models" / "bc"
+"""Where ``bc@<dataset>`` writes ``<dataset>/policy.pt``."""
+
+
+def bc_policy_path(params, task: str) -> Path:
+    return BC_ROOT / params.rl.tasks[task].skills / "policy.pt"
+
+
+class BCFinetune(FlatPPO):
+    name = "bc_finetune"
+    summary = "behaviour cloning on the task's data set, then flat PPO"
+    owned_sections = ("bc_finetune",)
+
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        from pipeline.rl.algorithm import build_flat_ppo_config
+        from pipeline.rl.bc import load_policy
+
+        path = bc_policy_path(params, task)
+        if not path.exists():
+            raise FileNotFoundError(f"{path} is missing; run `dvc repro bc@"
+                                    f"{params.rl.tasks[task].skills}`")
+        policy = load_policy(path)
+        expected = skills_blob["normalization"]
+        if policy["normalization"] != expected:
+            raise ValueError(f"{path} was fitted on inputs normalised "
+                             f"otherwise than the task's skill model's; run `dvc repro bc@"
+                             f"{params.rl.tasks[task].skills}`")
+        return build_flat_ppo_config(params, params.rl.bc_finetune,
+                                     self.env_config(params, task, seed, skills_blob), seed,
+                                     init_policy=policy["state_dict"])
+
+    def trial_params(self, params, task: str) -> dict[str, Any]:
+        path = bc_policy_path(params, task)
+        sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
+        return {"bc_finetune": params.rl.bc_finetune.model_dump(mode="json"),
+                "bc_policy_sha256": sha}
+
+
+BC_FINETUNE = register(BCFinetune())
