@@ -9,6 +9,8 @@ stages:
       deps:
         - stages/collect.py
         - pipeline/config.py
+      - pipeline/sections.py
+        - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/collect.py
         - pipeline/noise.py
@@ -43,6 +45,8 @@ stages:
       deps:
         - stages/skills.py
         - pipeline/config.py
+      - pipeline/sections.py
+        - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/skills
         - pipeline/data
@@ -75,6 +79,8 @@ stages:
       deps:
         - stages/bc.py
         - pipeline/config.py
+      - pipeline/sections.py
+        - pipeline/sections.py
         - pipeline/rl/bc.py
         - pipeline/rl/modules.py
         - pipeline/skills
@@ -105,6 +111,8 @@ stages:
       deps:
         - stages/rl.py
         - pipeline/config.py
+      - pipeline/sections.py
+        - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/rl
         - pipeline/skills
@@ -136,6 +144,7 @@ stages:
     deps:
       - stages/report.py
       - pipeline/config.py
+      - pipeline/sections.py
       - pipeline/runtime.py
       - pipeline/data/shards.py
       - pipeline/report

@@ -13,6 +13,10 @@ networks with a separate value net), all on the same env (``pipeline.rl.task_env
   RLlib's; the ratio against it is the cost of the hierarchy alone.
 - ``ReSkill hierarchy``: the decoder at every step, the flow's inverse every H steps, one more
   RLlib step per skill for the high level's decision and a second module to train.
+- ``sac method``: the flat SAC baseline (``pipeline.rl.methods.sac``) at ``rl.sac``'s
+  ``updates_per_step``, reported beside the others (not a ratio target: its cost is its
+  updates). Its first iteration includes ``rl.sac.learning_starts`` steps without updates,
+  hence the warm-up iteration.
 
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
 alike. The skill model is freshly initialised: its cost does not depend on training. Before the
@@ -51,7 +55,8 @@ from pipeline.skills.model import SkillModel, model_config
 RESULTS = Path(__file__).resolve().parent / "results" / "rl_throughput.json"
 
 
-RLLIB_PPO, PPO_METHOD, HIERARCHY = "RLlib PPO", "ppo method", "ReSkill hierarchy"
+RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD = ("RLlib PPO", "ppo method", "ReSkill hierarchy",
+                                                 "sac method")
 
 
 def rllib_ppo(params, env_config: dict, envs_per_runner: int, seed: int):
@@ -120,6 +125,7 @@ def main() -> None:
         RLLIB_PPO: (rllib_ppo(params, flat_config, envs, args.seed), task_steps),
         PPO_METHOD: (library("ppo"), task_steps),
         HIERARCHY: (library("reskill"), task_steps),
+        SAC_METHOD: (library("sac"), task_steps),
     }
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}

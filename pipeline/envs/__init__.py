@@ -59,7 +59,7 @@ from typing import Any, Literal
 
 import gymnasium as gym
 
-from pipeline.config import EnvsParams
+from pipeline.envs.params import EnvsParams
 from pipeline.envs.layout import BLOCK_LAYOUT, BLOCK_OBS_DIM, HOOK_LAYOUT, HOOK_OBS_DIM
 
 

@@ -25,7 +25,7 @@ from gymnasium import spaces
 from gymnasium_robotics.envs.fetch.fetch_env import DEFAULT_CAMERA_CONFIG, MujocoFetchEnv
 from gymnasium_robotics.utils import rotations
 
-from pipeline.config import EnvTaskParams
+from pipeline.envs.params import EnvTaskParams
 from pipeline.envs import scene
 from pipeline.envs.mujoco_compat import FixedJointUtilsMixin
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from pipeline.config import (
+from pipeline.envs.params import (
     BlockCollectParams,
     PyramidStackParams,
     SlipperyPushParams,

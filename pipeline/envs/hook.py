@@ -12,7 +12,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from pipeline.config import ComplexHookParams, HookCollectParams
+from pipeline.envs.params import ComplexHookParams, HookCollectParams
 from pipeline.envs import objects, scene
 from pipeline.envs.base import ReSkillFetchEnv
 from pipeline.envs.layout import HOOK_LAYOUT

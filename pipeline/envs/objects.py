@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from pipeline.config import ComplexHookParams
+from pipeline.envs.params import ComplexHookParams
 
 SET_NAMES = ("train", "held_out")
 # Where bumps go (world xy, m): the strip the object is dragged through, between the goal
