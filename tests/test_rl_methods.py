@@ -47,7 +47,8 @@ def tiny(params: Params, methods: list[str], seeds: list[int], **rl_changes) -> 
     raw = params.model_dump(mode="json")
     rl = raw["rl"]
     rl.update(methods=methods, seeds=seeds, env_steps=400, task_steps_per_iteration=200,
-              checkpoint_every=10, num_envs_per_env_runner=1)
+              checkpoint_every=10, num_envs_per_env_runner=1,
+              method_seeds={m: s for m, s in rl["method_seeds"].items() if m in methods})
     rl["evaluation"].update(episodes=1, video=False)
     for level in ("high", "residual", "ppo"):
         rl[level].update(minibatch_size=50, num_epochs=1)
@@ -327,3 +328,58 @@ def test_sweep_runs_only_new_or_changed_trials(skills_file, tmp_path, mlflow_sto
     assert {k: _trial_files(tmp_path, *k) for k in everything} == everything
     assert len(records_again) == 4
     assert json.loads((tmp_path / "results.json").read_text()) == records_again
+
+
+# -- a killed sweep resumes ---------------------------------------------------------------------
+
+SWEEP_SCRIPT = """
+import sys
+from pathlib import Path
+from pipeline.config import Params
+from pipeline.rl.sweep import run_sweep
+out, skills = Path(sys.argv[1]), Path(sys.argv[2])
+params = Params.model_validate_json((out / "params.json").read_text())
+run_sweep(params, "slippery_push", skills, out / "run", out / "results.json", out / "videos", verbose=0)
+"""
+
+
+def test_a_killed_sweep_resumes_each_trial_from_its_checkpoint(skills_file, tmp_path, mlflow_store):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from pipeline.rl.sweep import run_sweep
+
+    params = tiny(load_params(), ["reskill_no_residual"], [0], env_steps=2400, checkpoint_every=2)
+    (tmp_path / "params.json").write_text(params.model_dump_json())
+    script = tmp_path / "sweep.py"
+    script.write_text(SWEEP_SCRIPT)
+    state = tmp_path / "run" / "trials" / "reskill_no_residual" / "seed-0" / "checkpoint" / \
+        "trial_state.json"
+    process = subprocess.Popen([sys.executable, str(script), str(tmp_path), str(skills_file)],
+                               start_new_session=True, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while not state.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert state.exists(), "no checkpoint before the deadline"
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)  # the stage and everything it started
+        process.wait()
+    killed_at = json.loads(state.read_text())["iteration"]
+    assert not (state.parent.parent / "result.json").exists()
+
+    records = run_tiny_sweep(params, skills_file, tmp_path)
+    evaluations = [r["env_steps"] for r in records]
+    # one evaluation per checkpoint, none repeated: the resumed trial went on from its checkpoint
+    assert evaluations == sorted(set(evaluations)) and evaluations[-1] >= 2400
+    assert len(evaluations) == len(range(2, 13, 2)) and killed_at >= 2
+    (run,) = mlflow_runs(mlflow_store)  # the resumed trial continued its run
+    import mlflow
+
+    history = [m.step for m in mlflow.MlflowClient(tracking_uri=mlflow_store)
+               .get_metric_history(run.info.run_id, "env_steps")]
+    assert history == sorted(set(history)), "the metric history repeats steps after the resume"
+    assert run.info.status == "FINISHED"

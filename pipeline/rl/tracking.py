@@ -5,7 +5,9 @@ store (sqlite does not like concurrent writers), it sees every trial wherever it
 metrics are logged with ``step`` = task env steps, so runs of different batch sizes or methods
 line up in the MLflow UI. Each run is keyed by its trial's ``trial_key`` tag (method, seed
 and fingerprint, ``pipeline.rl.sweep``): a trial resumed by a later run of the stage continues
-its run, and a trial re-run with other parameters gets a new one.
+its run, and a trial re-run with other parameters gets a new one. A resumed trial repeats the
+iterations after its last checkpoint; their results are not logged again (steps up to the
+run's last logged step are skipped), so a metric's history has neither gaps nor repeats.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ class MLflowTrialLogger(tune.Callback):
         self.params = params.model_dump(mode="json")
         self.tags = tags
         self.run_ids: dict[str, str] = {}
+        self.last_step: dict[str, int] = {}
 
     def setup(self, **info):
         import mlflow
@@ -52,6 +55,8 @@ class MLflowTrialLogger(tune.Callback):
         )
         if found:
             run_id = found[0].info.run_id
+            logged = self.client.get_metric_history(run_id, "env_steps")
+            self.last_step[trial.trial_id] = max((m.step for m in logged), default=-1)
         else:
             tags = dict(self.tags, trial_key=key, fingerprint=spec["fingerprint"],
                         method=spec["method"], seed=str(spec["seed"]), task=spec["task"])
@@ -73,13 +78,17 @@ class MLflowTrialLogger(tune.Callback):
         from mlflow.entities import Metric
 
         step = int(result.get("env_steps", 0))
+        run_id = self._run_for(trial)
+        if step <= self.last_step.get(trial.trial_id, -1):
+            return  # a resumed trial redoing iterations after its checkpoint: logged already
+        self.last_step[trial.trial_id] = step
         timestamp = int(result.get("timestamp", 0) * 1000)
         metrics = [
             Metric(key.replace("/", "."), float(value), timestamp, step)
             for key, value in result.items()
             if _is_metric(key, value)
         ]
-        self.client.log_batch(self._run_for(trial), metrics=metrics)
+        self.client.log_batch(run_id, metrics=metrics)
 
     def on_trial_complete(self, iteration, trials, trial, **info):
         self.client.set_terminated(self._run_for(trial), status="FINISHED")
