@@ -186,8 +186,8 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
-    kl_coeff: 0.0
-    kl_target: 0.01
+    kl_coeff: 0.2       # RLlib's adaptive KL penalty kept for the residual: with it off SlipperyPush
+    kl_target: 0.01     # `reskill` fell from 0.34 to 0.21 (3 seeds, not separated; docs/learning.md)
     minibatch_size: 250
     num_epochs: 10
     hidden: [64, 64]

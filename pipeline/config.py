@@ -262,7 +262,8 @@ class PPOLevelParams(Section):
     kl_coeff: NonNegativeFloat = 0.0
     """Initial weight of RLlib's adaptive KL penalty (0 = none: the clipped objective alone, as
     the reference code, whose KL early stop at 0.3 rarely fires; RLlib's default 0.2 with
-    ``kl_target`` 0.01 held the high level's policy near its start, docs/learning.md)."""
+    ``kl_target`` 0.01 held the high level's policy near its start, docs/learning.md). The
+    residual keeps 0.2: without it SlipperyPush did not improve (docs/learning.md)."""
     kl_target: PositiveFloat = 0.01
     """KL the adaptive penalty steers towards (unused when ``kl_coeff`` is 0)."""
     minibatch_size: PositiveInt = 250
@@ -375,7 +376,7 @@ class RLParams(Section):
     def seeds_of(self, method: str) -> list[int]:
         """The seeds ``method`` runs with: ``method_seeds[method]``, else ``seeds``."""
         return list(self.method_seeds.get(method, self.seeds))
-    residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
+    residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01, kl_coeff=0.2)
     """The residual's PPO (``reskill``, ``reskill_no_prior``)."""
     sac: SACParams = SACParams()
     """The flat SAC baseline (method ``sac``)."""
