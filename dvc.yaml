@@ -9,7 +9,6 @@ stages:
       deps:
         - stages/collect.py
         - pipeline/config.py
-      - pipeline/sections.py
         - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/collect.py
@@ -45,7 +44,6 @@ stages:
       deps:
         - stages/skills.py
         - pipeline/config.py
-      - pipeline/sections.py
         - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/skills
@@ -79,7 +77,6 @@ stages:
       deps:
         - stages/bc.py
         - pipeline/config.py
-      - pipeline/sections.py
         - pipeline/sections.py
         - pipeline/rl/bc.py
         - pipeline/rl/modules.py
@@ -111,7 +108,6 @@ stages:
       deps:
         - stages/rl.py
         - pipeline/config.py
-      - pipeline/sections.py
         - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/rl
