@@ -170,8 +170,8 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
-    kl_coeff: 0.0       # RLlib's adaptive KL penalty, off: clip only (reference: KL stop at 0.3, rarely
-    kl_target: 0.01     # fires; SpinningUp: stop at 0.015); RLlib's 0.2 was slower (docs/learning.md)
+    kl_coeff: 0.2       # RLlib's adaptive KL penalty (SpinningUp: early stop at KL 0.015); off, the
+    kl_target: 0.01     # high level's policy collapsed in a 1M-step run (docs/learning.md)
     minibatch_size: 64  # ~200 decisions per iteration at H = 10
     num_epochs: 30      # passes over this level's own batch per iteration (SpinningUp: up to 80 steps)
     hidden: [64, 64]    # tanh MLPs
@@ -186,8 +186,8 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
-    kl_coeff: 0.2       # RLlib's adaptive KL penalty kept for the residual: with it off SlipperyPush
-    kl_target: 0.01     # `reskill` fell from 0.34 to 0.21 (3 seeds, not separated; docs/learning.md)
+    kl_coeff: 0.2       # off (with the high level's), SlipperyPush `reskill` fell from 0.34 to 0.21
+    kl_target: 0.01     # (3 seeds, not separated; docs/learning.md)
     minibatch_size: 250
     num_epochs: 10
     hidden: [64, 64]
@@ -215,7 +215,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
     vf_clip_param: null
-    kl_coeff: 0.0
+    kl_coeff: 0.2
     kl_target: 0.01
     minibatch_size: 250
     num_epochs: 10
@@ -231,7 +231,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     entropy_coeff: 0.0
     vf_loss_coeff: 1.0
     vf_clip_param: null
-    kl_coeff: 0.0
+    kl_coeff: 0.2
     kl_target: 0.01
     minibatch_size: 250
     num_epochs: 10

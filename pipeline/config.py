@@ -259,11 +259,11 @@ class PPOLevelParams(Section):
     """RLlib clamps the *squared* value error at this (a sample further off than its square root
     gives the critic no gradient); null = no clamp, as SpinningUp and the reference code. RLlib's
     default 10 kept the critics from ever fitting success returns."""
-    kl_coeff: NonNegativeFloat = 0.0
+    kl_coeff: NonNegativeFloat = 0.2
     """Initial weight of RLlib's adaptive KL penalty (0 = none: the clipped objective alone, as
-    the reference code, whose KL early stop at 0.3 rarely fires; RLlib's default 0.2 with
-    ``kl_target`` 0.01 held the high level's policy near its start, docs/learning.md). The
-    residual keeps 0.2: without it SlipperyPush did not improve (docs/learning.md)."""
+    the reference code, whose KL early stop at 0.3 rarely fires). Without it the high level
+    learned faster at 60k steps on BlockCollect, and its policy collapsed (entropy 5.7 -> -8,
+    KL 10-30 per iteration) in a 1M-step SlipperyPush run (docs/learning.md)."""
     kl_target: PositiveFloat = 0.01
     """KL the adaptive penalty steers towards (unused when ``kl_coeff`` is 0)."""
     minibatch_size: PositiveInt = 250
@@ -376,7 +376,7 @@ class RLParams(Section):
     def seeds_of(self, method: str) -> list[int]:
         """The seeds ``method`` runs with: ``method_seeds[method]``, else ``seeds``."""
         return list(self.method_seeds.get(method, self.seeds))
-    residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01, kl_coeff=0.2)
+    residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
     """The residual's PPO (``reskill``, ``reskill_no_prior``)."""
     sac: SACParams = SACParams()
     """The flat SAC baseline (method ``sac``)."""

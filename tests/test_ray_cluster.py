@@ -143,13 +143,14 @@ TRIAL_ACTOR_CLASS = "ImplicitFunc"  # the actor class of a Tune function trainab
 
 @pytest.fixture
 def smoke_skills_repo(tmp_path) -> Path:
-    """A copy of the checkout at the smoke scale with its block skill model trained (on an
-    embedded cluster, before the two nodes start), ready for ``rl@slippery_push``."""
+    """A copy of the checkout at the smoke scale with its block skill model and BC policy trained
+    (on an embedded cluster, before the two nodes start), ready for ``rl@slippery_push``."""
     repo = copy_checkout(tmp_path / "repo")
     python = sys.executable
     run([python, "-m", "pipeline.config", "set-scale", "smoke"], repo, timeout=60)
     run([python, "-m", "stages.collect", "--dataset", "block", "--no-progress"], repo, timeout=180)
     run([python, "-m", "stages.skills", "--dataset", "block", "--no-progress"], repo, timeout=300)
+    run([python, "-m", "stages.bc", "--dataset", "block", "--no-progress"], repo, timeout=300)
     return repo
 
 

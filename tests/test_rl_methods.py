@@ -383,3 +383,15 @@ def test_a_killed_sweep_resumes_each_trial_from_its_checkpoint(skills_file, tmp_
                .get_metric_history(run.info.run_id, "env_steps")]
     assert history == sorted(set(history)), "the metric history repeats steps after the resume"
     assert run.info.status == "FINISHED"
+
+
+def test_the_rl_stage_names_a_missing_bc_policy_before_any_work(skills_file, tmp_path, monkeypatch):
+    import pipeline.rl.methods.bc_finetune as bc_finetune
+    import pipeline.rl.stage as stage
+
+    monkeypatch.setattr(stage, "skill_model_path", lambda params, task: skills_file)
+    monkeypatch.setattr(bc_finetune, "BC_ROOT", tmp_path / "bc")
+    params = tiny(load_params(), ["reskill", "bc_finetune"], [0])
+    with pytest.raises(stage.RLStageError, match=r"needs .*bc/block/policy.pt; run `dvc repro bc@block`"):
+        stage.check_inputs(params, TASK)
+    assert stage.check_inputs(tiny(load_params(), ["reskill"], [0]), TASK) == skills_file

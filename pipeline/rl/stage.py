@@ -45,6 +45,13 @@ def check_inputs(params: Params, task: str) -> Path:
     if not model.exists():
         raise RLStageError(f"rl.tasks.{task}.skills = {params.rl.tasks[task].skills!r}: no skill "
                            f"model at {model}; run `dvc repro skills@{params.rl.tasks[task].skills}`")
+    from pipeline.rl.methods import get_method
+
+    for method in params.rl.methods:
+        for path, command in get_method(method).required_files(params, task):
+            if not path.exists():
+                raise RLStageError(f"rl.methods has {method!r}, which needs {path}; run "
+                                   f"`{command}`")
     return model
 
 

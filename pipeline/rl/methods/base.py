@@ -13,6 +13,7 @@ validates ``rl.methods`` against the registry.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from pathlib import Path
 from typing import Any
 
 
@@ -49,6 +50,11 @@ class Method(ABC):
         """What this method's trials on ``task`` depend on beyond the shared settings (budget,
         evaluation, envs, the task's skill model, ...): its params, and the hash of any input
         file of its own; JSON-able, part of each trial's fingerprint."""
+
+    def required_files(self, params, task: str) -> list[tuple[Path, str]]:
+        """Input files a trial on ``task`` needs beyond the task's skill model, each with the
+        command that makes it; the RL stage checks them before Ray starts."""
+        return []
 
     def modules(self, algo) -> dict[str, Any]:
         """The trained RLModules by agent id, as the evaluation episodes look them up (a flat

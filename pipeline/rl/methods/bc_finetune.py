@@ -51,6 +51,9 @@ class BCFinetune(FlatPPO):
                                      self.env_config(params, task, seed, skills_blob), seed,
                                      init_policy=policy["state_dict"])
 
+    def required_files(self, params, task: str) -> list[tuple[Path, str]]:
+        return [(bc_policy_path(params, task), f"dvc repro bc@{params.rl.tasks[task].skills}")]
+
     def trial_params(self, params, task: str) -> dict[str, Any]:
         path = bc_policy_path(params, task)
         sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.exists() else None
