@@ -395,3 +395,28 @@ def test_the_rl_stage_names_a_missing_bc_policy_before_any_work(skills_file, tmp
     with pytest.raises(stage.RLStageError, match=r"needs .*bc/block/policy.pt; run `dvc repro bc@block`"):
         stage.check_inputs(params, TASK)
     assert stage.check_inputs(tiny(load_params(), ["reskill"], [0]), TASK) == skills_file
+
+
+def test_flat_sub_envs_and_trial_seeds_start_from_distinct_states(skills_blob):
+    """As the hierarchy's runner: RLlib's seed + index scheme would make neighbouring trial seeds
+    of a flat method share sub-env episode streams."""
+    from pipeline.rl.env_runner import FlatEnvRunner
+
+    params = load_params()
+    envs = params.rl.num_envs_per_env_runner
+    assert envs > 1
+    config = get_method("ppo").build_config(params, "block_collect", 0, skills_blob)
+
+    def starts(seed: int) -> list[bytes]:
+        runner = FlatEnvRunner(config=config.copy(copy_frozen=False).debugging(seed=seed))
+        try:
+            episodes = runner.sample(num_timesteps=2 * envs * 50 + envs, explore=True)
+        finally:
+            runner.stop()
+        return [e.get_observations(0).tobytes() for e in episodes if e.t_started == 0]
+
+    first = {seed: starts(seed) for seed in (0, 1)}
+    assert len(first[0]) >= 2 * envs
+    everything = first[0] + first[1]
+    assert len(set(everything)) == len(everything)
+    assert first[0] == starts(0)  # and the same seed repeats them

@@ -18,7 +18,7 @@ from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
 from pipeline.rl.callbacks import make_callbacks
-from pipeline.rl.env_runner import ReSkillEnvRunner
+from pipeline.rl.env_runner import FlatEnvRunner, ReSkillEnvRunner
 from pipeline.rl.gate import residual_weight
 from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
 from pipeline.rl.learner import MINIBATCH_SIZE, NUM_EPOCHS, VALUE_LR, TwoRatePPOLearner
@@ -177,7 +177,7 @@ def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int,
         PPOConfig(algo_class=ReSkillPPO)
         .environment(FlatTaskEnv, env_config=flat_env_config, normalize_actions=False,
                      clip_actions=True)
-        .env_runners(num_env_runners=rl.num_env_runners,
+        .env_runners(env_runner_cls=FlatEnvRunner, num_env_runners=rl.num_env_runners,
                      num_envs_per_env_runner=rl.num_envs_per_env_runner,
                      rollout_fragment_length="auto")
         .rl_module(rl_module_spec=module_spec(level, init_policy))

@@ -1,4 +1,5 @@
-"""RLlib's multi-agent env runner, with distinct sub-env seeds and per-sample bookkeeping.
+"""RLlib's env runners with distinct sub-env seeds; the multi-agent one also with per-sample
+bookkeeping. ``ReSkillEnvRunner`` runs the hierarchy, ``FlatEnvRunner`` the flat methods.
 
 Seeds. RLlib seeds sub-env i of env runner w with ``seed + w + i``, so with several envs per
 runner the trials of neighbouring seeds (seed 0's sub-env 1 is seed 1's sub-env 0) and
@@ -25,6 +26,7 @@ from collections import Counter
 
 import numpy as np
 from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
+from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
 from ray.rllib.utils.metrics import (
     NUM_AGENT_STEPS_SAMPLED,
     NUM_AGENT_STEPS_SAMPLED_LIFETIME,
@@ -37,7 +39,7 @@ from ray.rllib.utils.metrics import (
 )
 
 
-def sub_env_seeds(runner: MultiAgentEnvRunner) -> list[int]:
+def sub_env_seeds(runner) -> list[int]:
     """The first-reset seed of each of ``runner``'s sub-envs."""
     entropy = [runner.config.seed, runner.worker_index or 0, int(runner.config.in_evaluation)]
     return [int(s) for s in np.random.SeedSequence(entropy).generate_state(runner.num_envs)]
@@ -95,3 +97,13 @@ class ReSkillEnvRunner(MultiAgentEnvRunner):
             log((NUM_MODULE_STEPS_SAMPLED_LIFETIME, module_id), n, reduce="lifetime_sum")
         if self._prometheus_steps:
             super()._log_env_steps(self._metrics_num_env_steps_sampled, self._prometheus_steps)
+
+
+class FlatEnvRunner(SingleAgentEnvRunner):
+    """RLlib's single-agent env runner with the sub-env seeds of ``sub_env_seeds`` (the flat
+    methods' trials of neighbouring seeds would otherwise share episode streams)."""
+
+    def _try_env_reset(self, *, seed=None, options=None):
+        if seed is not None:  # RLlib's seed + worker index, on the initial reset only
+            seed = sub_env_seeds(self)
+        return super()._try_env_reset(seed=seed, options=options)

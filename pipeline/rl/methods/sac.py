@@ -39,6 +39,7 @@ class FlatSAC(Method):
 
         from pipeline.rl.algorithm import ReSkillSAC
         from pipeline.rl.callbacks import make_callbacks
+        from pipeline.rl.env_runner import FlatEnvRunner
         from pipeline.rl.task_env import FlatTaskEnv
 
         rl, p = params.rl, params.rl.sac
@@ -48,7 +49,7 @@ class FlatSAC(Method):
             SACConfig(algo_class=ReSkillSAC)
             .environment(FlatTaskEnv, env_config=self.env_config(params, task, seed, skills_blob),
                          normalize_actions=False, clip_actions=False)
-            .env_runners(num_env_runners=rl.num_env_runners,
+            .env_runners(env_runner_cls=FlatEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
                          rollout_fragment_length=1)
             .rl_module(model_config=hidden)
