@@ -21,16 +21,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import BaseModel, Field, ValidationError, model_validator
 
-from pipeline.envs.params import (  # noqa: F401  (re-exported: pipeline.config.EnvsParams etc.)
-    BlockCollectParams,
-    ComplexHookParams,
-    EnvsParams,
-    EnvTaskParams,
-    HookCollectParams,
-    PyramidStackParams,
-    SlipperyPushParams,
-    TableCleanupParams,
-)
+from pipeline.envs.params import EnvsParams
 from pipeline.sections import (  # noqa: F401  (re-exported)
     NonNegativeFloat,
     NonNegativeInt,
@@ -60,7 +51,7 @@ class RunParams(Section):
 # envs: task parameters of the six environments, next to the envs (pipeline/envs/params.py)
 # ---------------------------------------------------------------------------------------------
 
-# The classes live in pipeline/envs/params.py; imported above (and re-exported from here).
+# EnvsParams and the task classes it composes live in pipeline/envs/params.py, next to the envs.
 
 
 # ---------------------------------------------------------------------------------------------

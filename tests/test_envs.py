@@ -14,12 +14,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import pipeline.envs as E
-from pipeline.config import (
-    ComplexHookParams,
-    EnvsParams,
-    SlipperyPushParams,
-    load_params,
-)
+from pipeline.config import load_params
+from pipeline.envs.params import ComplexHookParams, EnvsParams, SlipperyPushParams
 from pipeline.envs import objects
 from pipeline.envs.layout import BLOCK_LAYOUT, HOOK_LAYOUT
 

@@ -18,8 +18,8 @@ import pytest
 import torch
 
 from pipeline.config import Params, PPOLevelParams, load_params
-from pipeline.rl.methods import METHODS, Method, get_method, register, unregister
-from pipeline.rl.methods.ppo import FlatPPO
+from pipeline.rl.methods import METHODS, get_method, register, unregister
+from pipeline.rl.methods.flat import FlatTaskMethod
 from pipeline.rl.task_env import FlatTaskEnv, flat_env_config, task_step_counters
 
 TASK = "slippery_push"
@@ -213,17 +213,11 @@ def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
 # -- a method from this file alone --------------------------------------------------------------
 
 
-class TinyFlatPPO(Method):
+class TinyFlatPPO(FlatTaskMethod):
     """A toy method: flat PPO with an 8-unit policy and its own (code-only) settings."""
 
     name = "toy_tiny_ppo"
     summary = "flat PPO with 8 hidden units (a test's toy)"
-
-    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        return flat_env_config(params, task, seed, skills_blob)
-
-    def make_env(self, env_config: dict[str, Any]):
-        return FlatTaskEnv(env_config)
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from pipeline.rl.algorithm import build_flat_ppo_config
@@ -234,9 +228,6 @@ class TinyFlatPPO(Method):
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"hidden": [8]}
-
-    def modules(self, algo):
-        return FlatPPO().modules(algo)
 
 
 @pytest.fixture

@@ -65,7 +65,7 @@ def make_callbacks(gate, success_window: int) -> type:
 
         def on_episode_end(self, *, episode, metrics_logger=None, **kwargs):
             infos = episode.get_infos(-1)  # multi-agent: per agent; single-agent: the info
-            last = infos.get(HIGH, {}) if HIGH in infos or "is_success" not in infos else infos
+            last = infos.get(HIGH, infos)
             if metrics_logger is not None:
                 metrics_logger.log_value(
                     SUCCESS, float(last.get("is_success", False)), reduce="mean",

@@ -16,23 +16,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from pipeline.rl.methods.base import Method, register
+from pipeline.rl.methods.base import register
+from pipeline.rl.methods.flat import FlatTaskMethod
 
 
-class FlatSAC(Method):
+class FlatSAC(FlatTaskMethod):
     name = "sac"
     summary = "flat SAC on the bare task (no skills)"
     owned_sections = ("sac",)
-
-    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        from pipeline.rl.task_env import flat_env_config
-
-        return flat_env_config(params, task, seed, skills_blob)
-
-    def make_env(self, env_config: dict[str, Any]):
-        from pipeline.rl.task_env import FlatTaskEnv
-
-        return FlatTaskEnv(env_config)
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from ray.rllib.algorithms.sac import SACConfig
@@ -72,10 +63,6 @@ class FlatSAC(Method):
     def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"sac": params.rl.sac.model_dump(mode="json")}
 
-    def modules(self, algo) -> dict[str, Any]:
-        from pipeline.rl.evaluate import SINGLE_AGENT
-
-        return {SINGLE_AGENT: algo.get_module()}
 
     def act(self, module, obs, stochastic: bool):
         if stochastic:
