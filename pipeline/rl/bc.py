@@ -29,10 +29,9 @@ STAGE_KEY = zlib.crc32(b"bc")
 
 def stage_seeds(root_seed: int, dataset: str) -> dict[str, int]:
     """Independent seeds of the BC stage of ``dataset``, derived from ``run.seed``."""
-    seq = np.random.SeedSequence(entropy=root_seed,
-                                 spawn_key=(STAGE_KEY, zlib.crc32(dataset.encode())))
-    names = ("torch", "split", "order")
-    return {n: int(c.generate_state(1, np.uint32)[0]) for n, c in zip(names, seq.spawn(len(names)))}
+    from pipeline.skills.train import derive_seeds
+
+    return derive_seeds(root_seed, STAGE_KEY, dataset, ("torch", "split", "order"))
 
 
 def fit(obs: np.ndarray, act: np.ndarray, train_rows: np.ndarray, val_rows: np.ndarray,

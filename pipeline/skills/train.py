@@ -26,12 +26,18 @@ from pipeline.skills.model import SkillModel, model_config
 STAGE_KEY = zlib.crc32(b"skills")
 
 
+def derive_seeds(root_seed: int, stage_key: int, dataset: str,
+                 names: tuple[str, ...]) -> dict[str, int]:
+    """Independent named seeds of one stage (``stage_key``) on ``dataset``, from ``run.seed``."""
+    seq = np.random.SeedSequence(entropy=root_seed,
+                                 spawn_key=(stage_key, zlib.crc32(dataset.encode())))
+    return {n: int(c.generate_state(1, np.uint32)[0]) for n, c in zip(names, seq.spawn(len(names)))}
+
+
 def stage_seeds(root_seed: int, dataset: str) -> dict[str, int]:
     """Independent seeds of the skills stage of ``dataset``, derived from ``run.seed``."""
-    seq = np.random.SeedSequence(entropy=root_seed,
-                                 spawn_key=(STAGE_KEY, zlib.crc32(dataset.encode())))
-    names = ("torch", "split", "validation", "order", "exploration", "figure")
-    return {n: int(c.generate_state(1, np.uint32)[0]) for n, c in zip(names, seq.spawn(len(names)))}
+    return derive_seeds(root_seed, STAGE_KEY, dataset,
+                        ("torch", "split", "validation", "order", "exploration", "figure"))
 
 
 @dataclass
