@@ -172,6 +172,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
     kl_coeff: 0.2       # RLlib's adaptive KL penalty (SpinningUp: early stop at KL 0.015); off, the
     kl_target: 0.01     # high level's policy collapsed in a 1M-step run (docs/learning.md)
+    kl_early_stop: null # SpinningUp: stop the policy steps of an iteration past this KL (1.5 x 0.01)
     minibatch_size: 64  # ~200 decisions per iteration at H = 10
     num_epochs: 30      # passes over this level's own batch per iteration (SpinningUp: up to 80 steps)
     hidden: [64, 64]    # tanh MLPs
@@ -188,6 +189,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
     kl_coeff: 0.2       # off (with the high level's), SlipperyPush `reskill` fell from 0.34 to 0.21
     kl_target: 0.01     # (3 seeds, not separated; docs/learning.md)
+    kl_early_stop: null
     minibatch_size: 250
     num_epochs: 10
     hidden: [64, 64]
@@ -206,6 +208,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     learning_starts: 1500
     updates_per_step: 0.1  # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
                            # env steps/s here, STACK.md: too slow for the default budget)
+    rollout_fragment_length: 25  # env steps per sub-env between update rounds (RLlib: 1, overhead-bound)
   bc_finetune:          # method `bc_finetune`: PPO from the BC policy of the task's data set
     lr: 3.0e-4
     vf_lr: 1.0e-3
@@ -217,6 +220,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     vf_clip_param: null
     kl_coeff: 0.2
     kl_target: 0.01
+    kl_early_stop: null
     minibatch_size: 250
     num_epochs: 10
     hidden: [64, 64]    # = bc.hidden (the BC policy is fine-tuned)
@@ -233,6 +237,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     vf_clip_param: null
     kl_coeff: 0.2
     kl_target: 0.01
+    kl_early_stop: null
     minibatch_size: 250
     num_epochs: 10
     hidden: [64, 64]

@@ -17,6 +17,9 @@ networks with a separate value net), all on the same env (``pipeline.rl.task_env
   ``updates_per_step``, reported beside the others (not a ratio target: its cost is its
   updates). Its first iteration includes ``rl.sac.learning_starts`` steps without updates,
   hence the warm-up iteration.
+- ``sac, fragment 1``: the same with RLlib's default ``rollout_fragment_length`` of 1 (one
+  round of updates per ``num_envs`` env steps); the ratio against it is what
+  ``rl.sac.rollout_fragment_length`` buys at the same number of updates per step.
 
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
 alike. The skill model is freshly initialised: its cost does not depend on training. Before the
@@ -57,6 +60,7 @@ RESULTS = Path(__file__).resolve().parent / "results" / "rl_throughput.json"
 
 RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD = ("RLlib PPO", "ppo method", "ReSkill hierarchy",
                                                  "sac method")
+SAC_FRAGMENT_1 = "sac, fragment 1"
 
 
 def rllib_ppo(params, env_config: dict, envs_per_runner: int, seed: int):
@@ -116,9 +120,9 @@ def main() -> None:
     blob = skills.to_config()
     costs = skill_model_costs(skills, obs_dim)
     init_ray(params.run.num_cpus)
-    def library(method: str):
+    def library(method: str, **env_runners):
         return (get_method(method).build_config(params, args.task, args.seed, blob)
-                .env_runners(num_envs_per_env_runner=envs).build_algo())
+                .env_runners(num_envs_per_env_runner=envs, **env_runners).build_algo())
 
     flat_config = get_method("ppo").env_config(params, args.task, args.seed, blob)
     algos = {
@@ -126,6 +130,7 @@ def main() -> None:
         PPO_METHOD: (library("ppo"), task_steps),
         HIERARCHY: (library("reskill"), task_steps),
         SAC_METHOD: (library("sac"), task_steps),
+        SAC_FRAGMENT_1: (library("sac", rollout_fragment_length=1), task_steps),
     }
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
@@ -148,6 +153,9 @@ def main() -> None:
         print(f"{name:>24} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
     for baseline, ratio in ratios.items():
         print(f"hierarchy / {baseline}: {ratio:.2f}x")
+    sac_ratio = medians[SAC_METHOD] / medians[SAC_FRAGMENT_1]
+    print(f"sac at rollout_fragment_length {params.rl.sac.rollout_fragment_length} / "
+          f"fragment 1: {sac_ratio:.2f}x")
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
@@ -156,6 +164,8 @@ def main() -> None:
         "envs_per_runner": envs, "steps_per_s": medians, "all": rates,
         "ratio_hierarchy_over_rllib_ppo": ratios[RLLIB_PPO],
         "ratio_hierarchy_over_ppo_method": ratios[PPO_METHOD],
+        "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
+        "ratio_sac_over_fragment_1": sac_ratio,
         "skill_model_us_per_call": costs,
     }, indent=2))
 

@@ -257,6 +257,11 @@ class PPOLevelParams(Section):
     KL 10-30 per iteration) in a 1M-step SlipperyPush run (docs/learning.md)."""
     kl_target: PositiveFloat = 0.01
     """KL the adaptive penalty steers towards (unused when ``kl_coeff`` is 0)."""
+    kl_early_stop: PositiveFloat | None = None
+    """SpinningUp's rule (the paper's PPO): this level makes no more SGD steps in an iteration
+    once its approximate KL to the sampling policy, mean(logp_old - logp) over its last
+    minibatch, passes this (SpinningUp: 1.5 x target_kl 0.01; reference code: 1.5 x 0.2).
+    null = every epoch runs (RLlib's behaviour)."""
     minibatch_size: PositiveInt = 250
     """Samples of this level per SGD step; each level makes ``num_epochs`` passes over its own
     batch (``pipeline.rl.learner``). The high level has ~1/H of the residual's samples."""
@@ -287,6 +292,10 @@ class SACParams(Section):
     updates_per_step: PositiveFloat = 0.1
     """SAC updates per env step (RLlib's ``training_intensity`` = batch_size x this). 1 is the
     SAC paper's; at ~10-16 env steps/s on 2 cores it would not fit the default budget."""
+    rollout_fragment_length: PositiveInt = 25
+    """Env steps per sub-env between two rounds of updates. RLlib's SAC default, 1, pays an
+    iteration's fixed overhead every num_envs steps (the throughput cap, benchmarks/
+    rl_throughput.py); the update-to-data ratio is set by updates_per_step either way."""
 
 
 class GateParams(Section):

@@ -435,3 +435,41 @@ def test_time_aware_levels_see_the_share_of_the_episode_left(skills_blob):
     assert left[0] == 1.0 and left[-1] == 0.0
     assert all(a >= b for a, b in zip(left, left[1:]))
     assert env.observation_spaces[HIGH].contains(obs[HIGH])
+
+
+@pytest.mark.parametrize("kl_early_stop", [None, 1e-9])
+def test_kl_early_stop_ends_a_levels_policy_updates_and_keeps_its_critic_learning(
+        skills_blob, kl_early_stop):
+    """SpinningUp's rule: past the KL limit no more policy steps this iteration; the value
+    network still makes every epoch's steps."""
+    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.runtime import init_ray, shutdown_ray
+
+    init_ray(1)
+    params = load_params()
+    rl = params.rl.model_copy(update={
+        "task_steps_per_iteration": 300,
+        "high": params.rl.high.model_copy(update={
+            "minibatch_size": 8, "num_epochs": 4, "kl_coeff": 0.0, "kl_early_stop": kl_early_stop}),
+        "residual": params.rl.residual.model_copy(update={"minibatch_size": 100, "num_epochs": 1}),
+    })
+    algo = build_ppo_config(params.model_copy(update={"rl": rl}), "slippery_push",
+                            "reskill_no_residual", 0, skills_blob).build_algo()
+    try:
+        module = algo.learner_group._learner.module[HIGH]
+        value_before = [p.detach().clone() for p in module.vf.parameters()]
+        result = algo.train()
+        decisions = result["env_runners"]["num_env_steps_sampled"]
+        steps = result["learners"][HIGH]["policy_sgd_steps"]
+        all_steps = 4 * max(1, decisions // 8)
+        if kl_early_stop is None:
+            assert steps == all_steps
+        else:  # the first step is at KL 0; a limit of ~0 stops the policy right after it
+            assert 1 <= steps < all_steps / 2
+        assert np.isfinite(result["learners"][HIGH]["approx_kl"])
+        moved = sum(float((p.detach() - q).abs().sum())
+                    for p, q in zip(module.vf.parameters(), value_before))
+        assert moved > 0.0
+    finally:
+        algo.stop()
+        shutdown_ray()

@@ -21,7 +21,8 @@ from pipeline.rl.callbacks import make_callbacks
 from pipeline.rl.env_runner import FlatEnvRunner, ReSkillEnvRunner
 from pipeline.rl.gate import residual_weight
 from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-from pipeline.rl.learner import MINIBATCH_SIZE, NUM_EPOCHS, VALUE_LR, TwoRatePPOLearner
+from pipeline.rl.learner import (KL_EARLY_STOP, MINIBATCH_SIZE, NUM_EPOCHS, VALUE_LR,
+                                 TwoRatePPOLearner)
 from pipeline.rl.methods import get_method
 from pipeline.rl.modules import GaussianPolicyModule
 from pipeline.rl.task_env import FlatTaskEnv
@@ -64,7 +65,7 @@ def module_spec(level, init_policy: dict | None = None) -> RLModuleSpec:
 def learner_settings(level) -> dict[str, Any]:
     """``learner_config_dict`` of one level for ``TwoRatePPOLearner``."""
     return {VALUE_LR: level.vf_lr, MINIBATCH_SIZE: level.minibatch_size,
-            NUM_EPOCHS: level.num_epochs}
+            NUM_EPOCHS: level.num_epochs, KL_EARLY_STOP: level.kl_early_stop}
 
 
 def _loss_settings(level) -> dict[str, Any]:

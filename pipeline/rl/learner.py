@@ -20,6 +20,14 @@ instead of 10, and the learner did twice the work. ``PerModuleMiniBatchIterator`
 module's ``learner_config_dict["num_epochs"]`` (``rl.<level>.num_epochs``): the high level has ~H
 times fewer samples per iteration, so it can afford (and needs) more passes over them.
 
+KL early stop per module. SpinningUp's PPO (the paper's) stops an iteration's policy updates once
+the policy's approximate KL to the sampling policy passes 1.5 x its target; RLlib has only an
+adaptive KL penalty. With ``learner_config_dict["kl_early_stop"]`` (``rl.<level>.kl_early_stop``)
+set, a module whose minibatch KL, mean(logp_old - logp), passes it gets no more policy gradient in
+this iteration; its value network keeps training for the remaining epochs (SpinningUp trains the
+value function for all of its steps). Every module logs ``approx_kl`` (the last minibatch's) and
+``policy_sgd_steps`` per iteration.
+
 GAE per module. RLlib's PPO learner builds one ``GeneralAdvantageEstimation`` connector from the
 algorithm's shared ``gamma`` / ``lambda_``; per-module overrides reach the loss but not GAE, so
 the residual's discounting silently followed the high level's. ``PerModuleGAE`` runs RLlib's
@@ -32,12 +40,15 @@ import numpy as np
 import torch
 from ray.rllib.algorithms.ppo.torch.ppo_torch_learner import PPOTorchLearner
 from ray.rllib.connectors.learner import GeneralAdvantageEstimation
+from ray.rllib.core.columns import Columns
+from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.policy.sample_batch import MultiAgentBatch
 from ray.rllib.utils.minibatch_utils import MiniBatchIteratorBase
 
 VALUE_LR = "vf_lr"
 MINIBATCH_SIZE = "minibatch_size"
 NUM_EPOCHS = "num_epochs"
+KL_EARLY_STOP = "kl_early_stop"
 LEVEL_STATISTICS = ("value_target_mean", "value_target_max", "advantage_mean", "advantage_std",
                     "vf_explained_var_before_update")
 """Per-level statistics the GAE connector logs (``learners/<level>/<name>``, MLflow too)."""
@@ -129,6 +140,7 @@ class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
 class TwoRatePPOLearner(PPOTorchLearner):
     def build(self) -> None:
         super().build()
+        self._kl_stopped: set = set()  # modules past their kl_early_stop in this update
         if self._learner_connector is None or not self.config.add_default_connectors_to_learner_pipeline:
             return
         settings = {
@@ -140,6 +152,41 @@ class TwoRatePPOLearner(PPOTorchLearner):
         self._learner_connector.append(
             PerModuleGAE(gamma=self.config.gamma, lambda_=self.config.lambda_, settings=settings)
         )
+
+    def compute_loss_for_module(self, *, module_id, config, batch, fwd_out):
+        loss = super().compute_loss_for_module(module_id=module_id, config=config, batch=batch,
+                                               fwd_out=fwd_out)
+        module = self.module[module_id].unwrapped()
+        with torch.no_grad():
+            dist = module.get_train_action_dist_cls().from_logits(fwd_out[Columns.ACTION_DIST_INPUTS])
+            approx_kl = float((batch[Columns.ACTION_LOGP] - dist.logp(batch[Columns.ACTIONS])).mean())
+        self.metrics.log_value((module_id, "approx_kl"), approx_kl, window=1)
+        limit = config.learner_config_dict.get(KL_EARLY_STOP)
+        if limit is not None and (module_id in self._kl_stopped or approx_kl > limit):
+            # Past the limit: from this minibatch on, only the value network learns.
+            self._kl_stopped.add(module_id)
+            return config.vf_loss_coeff * self._value_loss(module, config, batch, fwd_out)
+        self.metrics.log_value((module_id, "policy_sgd_steps"), 1, reduce="sum",
+                               clear_on_reduce=True)
+        return loss
+
+    @staticmethod
+    def _value_loss(module, config, batch, fwd_out):
+        """The value term of RLlib's PPO loss (``ppo_torch_learner``), on its own."""
+        values = module.compute_values(batch, embeddings=fwd_out.get(Columns.EMBEDDINGS))
+        error = torch.pow(values - batch[Postprocessing.VALUE_TARGETS], 2.0)
+        if config.vf_clip_param is not None:
+            error = torch.clamp(error, 0, config.vf_clip_param)
+        if Columns.LOSS_MASK in batch:
+            mask = batch[Columns.LOSS_MASK]
+            return error[mask].sum() / mask.sum()
+        return error.mean()
+
+    def compute_gradients(self, loss_per_module, **kwargs):
+        # A KL-stopped module's policy parameters get no gradient (None); RLlib's
+        # apply_gradients expects tensors, and Adam skips a parameter without one.
+        grads = super().compute_gradients(loss_per_module, **kwargs)
+        return {pid: grad for pid, grad in grads.items() if grad is not None}
 
     def configure_optimizers_for_module(self, module_id, config=None):
         module = self._module[module_id]
@@ -163,7 +210,8 @@ class TwoRatePPOLearner(PPOTorchLearner):
                 minibatch_size=minibatch_size, shuffle_batch_per_epoch=shuffle_batch_per_epoch,
                 **kwargs,
             )
-        # As the base class does, minus the cycling iterator.
+        # As the base class does, minus the cycling iterator. A new update: KL stops reset.
+        self._kl_stopped = set()
         batch = self._make_batch_if_necessary(training_data=training_data)
         for module_id in list(batch.policy_batches):
             if not self.should_module_be_updated(module_id, batch):

@@ -42,7 +42,7 @@ class FlatSAC(FlatTaskMethod):
                          normalize_actions=False, clip_actions=False)
             .env_runners(env_runner_cls=FlatEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
-                         rollout_fragment_length=1)
+                         rollout_fragment_length=p.rollout_fragment_length)
             .rl_module(model_config=hidden)
             .training(
                 actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
