@@ -25,7 +25,7 @@ from pipeline.config import Params, load_params
 from pipeline.rl.methods import METHODS
 
 STATISTICS = ("vf_explained_var_before_update", "value_target_mean", "advantage_std",
-              "mean_kl_loss", "entropy")
+              "mean_kl_loss", "approx_kl", "policy_sgd_steps", "entropy")
 
 
 def override(params: dict, assignment: str) -> None:
