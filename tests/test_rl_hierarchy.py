@@ -461,11 +461,12 @@ def test_kl_early_stop_ends_a_levels_policy_updates_and_keeps_its_critic_learnin
         result = algo.train()
         decisions = result["env_runners"]["num_env_steps_sampled"]
         steps = result["learners"][HIGH]["policy_sgd_steps"]
-        all_steps = 4 * max(1, decisions // 8)
+        per_epoch = max(1, decisions // 8)
         if kl_early_stop is None:
-            assert steps == all_steps
-        else:  # the first step is at KL 0; a limit of ~0 stops the policy right after it
-            assert 1 <= steps < all_steps / 2
+            assert steps == 4 * per_epoch
+        else:  # a limit of ~0 stops the policy at the end of the first epoch whose KL is > 0
+            assert result["learners"][HIGH]["approx_kl"] > kl_early_stop
+            assert steps % per_epoch == 0 and steps < 4 * per_epoch
         assert np.isfinite(result["learners"][HIGH]["approx_kl"])
         moved = sum(float((p.detach() - q).abs().sum())
                     for p, q in zip(module.vf.parameters(), value_before))

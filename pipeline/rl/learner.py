@@ -21,12 +21,13 @@ module's ``learner_config_dict["num_epochs"]`` (``rl.<level>.num_epochs``): the 
 times fewer samples per iteration, so it can afford (and needs) more passes over them.
 
 KL early stop per module. SpinningUp's PPO (the paper's) stops an iteration's policy updates once
-the policy's approximate KL to the sampling policy passes 1.5 x its target; RLlib has only an
-adaptive KL penalty. With ``learner_config_dict["kl_early_stop"]`` (``rl.<level>.kl_early_stop``)
-set, a module whose minibatch KL, mean(logp_old - logp), passes it gets no more policy gradient in
-this iteration; its value network keeps training for the remaining epochs (SpinningUp trains the
-value function for all of its steps). Every module logs ``approx_kl`` (the last minibatch's) and
-``policy_sgd_steps`` per iteration.
+the policy's approximate KL to the sampling policy, on the whole batch, passes 1.5 x its target;
+RLlib has only an adaptive KL penalty. With ``learner_config_dict["kl_early_stop"]``
+(``rl.<level>.kl_early_stop``) set, a module whose approximate KL, mean(logp_old - logp) over its
+minibatches of the last epoch (its whole batch: one minibatch of 64 decisions is too noisy to
+stop on), passes it gets no more policy gradient in this iteration; its value network keeps
+training for the remaining epochs (SpinningUp trains the value function for all of its steps).
+Every module logs ``approx_kl`` (the last epoch's) and ``policy_sgd_steps`` per iteration.
 
 GAE per module. RLlib's PPO learner builds one ``GeneralAdvantageEstimation`` connector from the
 algorithm's shared ``gamma`` / ``lambda_``; per-module overrides reach the loss but not GAE, so
@@ -108,13 +109,14 @@ class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
     """
 
     def __init__(self, batch: MultiAgentBatch, *, num_epochs: dict, minibatch_sizes: dict,
-                 shuffle_batch_per_epoch: bool):
+                 shuffle_batch_per_epoch: bool, on_epoch_end=lambda: None):
         super().__init__(batch, num_epochs=max(num_epochs.values()),
                          minibatch_size=max(minibatch_sizes.values()))
         self._batch = batch
         self._epochs = num_epochs
         self._sizes = minibatch_sizes
         self._shuffle = shuffle_batch_per_epoch
+        self._on_epoch_end = on_epoch_end
 
     def _split(self, module_id, module_batch) -> list:
         n = max(1, len(module_batch) // self._sizes[module_id])
@@ -135,12 +137,13 @@ class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
                     {mid: p[step] for mid, p in parts.items() if step < len(p)},
                     len(self._batch),
                 )
+            self._on_epoch_end()  # runs once the epoch's last update is done
 
 
 class TwoRatePPOLearner(PPOTorchLearner):
     def build(self) -> None:
         super().build()
-        self._kl_stopped: set = set()  # modules past their kl_early_stop in this update
+        self._reset_kl_early_stop()
         if self._learner_connector is None or not self.config.add_default_connectors_to_learner_pipeline:
             return
         settings = {
@@ -159,16 +162,32 @@ class TwoRatePPOLearner(PPOTorchLearner):
         module = self.module[module_id].unwrapped()
         with torch.no_grad():
             dist = module.get_train_action_dist_cls().from_logits(fwd_out[Columns.ACTION_DIST_INPUTS])
-            approx_kl = float((batch[Columns.ACTION_LOGP] - dist.logp(batch[Columns.ACTIONS])).mean())
-        self.metrics.log_value((module_id, "approx_kl"), approx_kl, window=1)
-        limit = config.learner_config_dict.get(KL_EARLY_STOP)
-        if limit is not None and (module_id in self._kl_stopped or approx_kl > limit):
-            # Past the limit: from this minibatch on, only the value network learns.
-            self._kl_stopped.add(module_id)
+            log_ratio = batch[Columns.ACTION_LOGP] - dist.logp(batch[Columns.ACTIONS])
+        kl = self._epoch_kl.setdefault(module_id, [0.0, 0])
+        kl[0], kl[1] = kl[0] + float(log_ratio.sum()), kl[1] + len(log_ratio)
+        if module_id in self._kl_stopped:
+            # Past the limit: for the rest of this update only the value network learns.
             return config.vf_loss_coeff * self._value_loss(module, config, batch, fwd_out)
-        self.metrics.log_value((module_id, "policy_sgd_steps"), 1, reduce="sum",
-                               clear_on_reduce=True)
+        self._policy_steps[module_id] = self._policy_steps.get(module_id, 0) + 1
+        self.metrics.log_value((module_id, "policy_sgd_steps"), self._policy_steps[module_id],
+                               window=1)
         return loss
+
+    def _end_epoch(self) -> None:
+        """Called by the iterator between two epochs: stop the modules past their KL limit."""
+        for module_id, (total, count) in self._epoch_kl.items():
+            approx_kl = total / max(count, 1)
+            self.metrics.log_value((module_id, "approx_kl"), approx_kl, window=1)
+            limit = self.config.get_config_for_module(module_id).learner_config_dict.get(
+                KL_EARLY_STOP)
+            if limit is not None and approx_kl > limit:
+                self._kl_stopped.add(module_id)
+        self._epoch_kl = {}
+
+    def _reset_kl_early_stop(self) -> None:
+        self._kl_stopped: set = set()  # modules past their kl_early_stop in this update
+        self._epoch_kl: dict = {}  # module -> [sum of logp_old - logp, samples] this epoch
+        self._policy_steps: dict = {}
 
     @staticmethod
     def _value_loss(module, config, batch, fwd_out):
@@ -211,7 +230,7 @@ class TwoRatePPOLearner(PPOTorchLearner):
                 **kwargs,
             )
         # As the base class does, minus the cycling iterator. A new update: KL stops reset.
-        self._kl_stopped = set()
+        self._reset_kl_early_stop()
         batch = self._make_batch_if_necessary(training_data=training_data)
         for module_id in list(batch.policy_batches):
             if not self.should_module_be_updated(module_id, batch):
@@ -226,4 +245,5 @@ class TwoRatePPOLearner(PPOTorchLearner):
         return PerModuleMiniBatchIterator(
             batch, num_epochs=epochs, minibatch_sizes=sizes,
             shuffle_batch_per_epoch=shuffle_batch_per_epoch and max(epochs.values()) > 1,
+            on_epoch_end=self._end_epoch,
         )
