@@ -209,6 +209,21 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     updates_per_step: 0.1  # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
                            # env steps/s here, STACK.md: too slow for the default budget)
     rollout_fragment_length: 25  # env steps per sub-env between update rounds (RLlib: 1, overhead-bound)
+  reskill_sac:          # method `reskill_sac`: both levels SAC (pipeline/rl/methods/reskill_sac.py)
+    actor_lr: 3.0e-4
+    critic_lr: 3.0e-4
+    alpha_lr: 3.0e-4
+    gamma: 0.99         # per decision (high), per task step (residual)
+    tau: 5.0e-3
+    batch_size: 256     # transitions per level per update
+    hidden: [256, 256]
+    buffer_size: 1000000
+    learning_starts: 1500
+    updates_per_decision: 1.0  # each update trains both levels
+    target_divergence: 5.0     # KL(pi_HL || prior) the temperature steers to (SPiRL kitchen: 5)
+    high_initial_alpha: 0.1    # SPiRL: 0.1
+    residual_target_entropy: null  # null = -action_dim (RLlib)
+    residual_initial_alpha: 1.0
   bc_finetune:          # method `bc_finetune`: PPO from the BC policy of the task's data set
     lr: 3.0e-4
     vf_lr: 1.0e-3

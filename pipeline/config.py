@@ -298,6 +298,39 @@ class SACParams(Section):
     rl_throughput.py); the update-to-data ratio is set by updates_per_step either way."""
 
 
+class ReSkillSACParams(Section):
+    """Off-policy ReSkill (method ``reskill_sac``): both levels trained by RLlib's SAC in one
+    Algorithm; the high level regularised towards the skill prior (``pipeline.rl.sac_modules``)."""
+
+    actor_lr: PositiveFloat = 3e-4
+    """SAC paper 3e-4 (actor, critics and temperature); RLlib's default actor lr: 3e-5."""
+    critic_lr: PositiveFloat = 3e-4
+    alpha_lr: PositiveFloat = 3e-4
+    gamma: UnitFloat = 0.99
+    """Per RLlib step of a level: per decision for the high level (it sees the H rewards summed),
+    per task step for the residual."""
+    tau: PositiveFloat = 5e-3
+    batch_size: PositiveInt = 256
+    """Transitions per level per update."""
+    hidden: list[PositiveInt] = Field(default=[256, 256], min_length=1)
+    """ReLU MLPs of each level's policy and both Q-functions."""
+    buffer_size: PositiveInt = 1_000_000
+    """RLlib env steps kept in the replay buffer (both levels' transitions)."""
+    learning_starts: NonNegativeInt = 1_500
+    """RLlib env steps sampled before the first update."""
+    updates_per_decision: PositiveFloat = 1.0
+    """SAC updates per high-level decision (each update trains both levels on one batch each;
+    RLlib's ``training_intensity`` = batch_size x this / (H + 1))."""
+    target_divergence: PositiveFloat = 5.0
+    """KL(pi_HL(g | s) || N(0, I)) the high level's learned temperature steers towards (nats;
+    SPiRL's target divergence on its kitchen tasks: 5)."""
+    high_initial_alpha: PositiveFloat = 0.1
+    """Initial weight of the high level's KL term (SPiRL: 0.1)."""
+    residual_target_entropy: float | None = None
+    """The residual's SAC target entropy; null = RLlib's -action_dim."""
+    residual_initial_alpha: PositiveFloat = 1.0
+
+
 class GateParams(Section):
     """The residual gate w = 1 / (1 + exp(-growth (steps - centre))) over global task steps."""
 
@@ -380,6 +413,8 @@ class RLParams(Section):
     """The residual's PPO (``reskill``, ``reskill_no_prior``)."""
     sac: SACParams = SACParams()
     """The flat SAC baseline (method ``sac``)."""
+    reskill_sac: ReSkillSACParams = ReSkillSACParams()
+    """Off-policy ReSkill (method ``reskill_sac``)."""
     bc_finetune: PPOLevelParams = PPOLevelParams(log_std_init=-1.0)
     """PPO of the ``bc_finetune`` baseline (its hidden sizes are ``bc.hidden``'s); log-std -1
     (std 0.37): exploration around the cloned policy rather than from scratch."""

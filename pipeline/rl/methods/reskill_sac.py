@@ -1,0 +1,107 @@
+"""``reskill_sac``: the ReSkill hierarchy with both levels trained off-policy by RLlib's SAC.
+
+The env is ``reskill``'s (``pipeline.rl.hierarchy.ReSkillEnv``: the high level picks g every H
+steps, z = f^-1(g, s), the residual corrects each decoded action, gated in by w). Both levels are
+SAC modules in one RLlib SAC Algorithm (``pipeline.rl.sac_modules``): RLlib cannot train one
+module with SAC and another with PPO in one Algorithm (STACK.md), so the residual is SAC too.
+The high level's transitions are (s, g, the H rewards summed, s after H steps); its soft value
+is regularised by KL(pi(g | s) || N(0, I)), which through the bijective flow is the KL to the
+skill prior p(z | s), with a learned temperature steering it to ``target_divergence``
+(SPiRL's KL-regularised SAC). ``updates_per_decision`` sets how often each decision is
+replayed. Its params: ``rl.reskill_sac`` (and ``rl.gate``, ``rl.high_action_limit`` as
+``reskill``).
+
+Sampling is in whole episodes (``batch_mode="complete_episodes"``, one episode per sub-env per
+round): RLlib 2.60's multi-agent episode buffer fails on fragments that cut a high-level
+decision off its summed rewards (STACK.md).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pipeline.rl.methods.base import register
+from pipeline.rl.methods.reskill import ReSkillMethod
+
+
+class ReSkillSACMethod(ReSkillMethod):
+    owned_sections = ("reskill_sac",)
+
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        from ray.rllib.algorithms.sac import SACConfig
+        from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+        from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+        import pipeline.envs
+        from pipeline.rl.algorithm import ReSkillSAC, rllib_batch_size
+        from pipeline.rl.callbacks import make_callbacks
+        from pipeline.rl.env_runner import ReSkillEnvRunner
+        from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
+        from pipeline.rl.sac_modules import PRIOR_LIMIT, HierarchySACModule
+
+        rl, p = params.rl, params.rl.reskill_sac
+        horizon = int(skills_blob["config"]["horizon"])
+        task_steps = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
+        episode = rllib_batch_size(task_steps, horizon, uses_residual=True)
+        network = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
+                   "head_fcnet_hiddens": [], "head_fcnet_activation": None,
+                   "twin_q": True}
+        modules = {
+            HIGH: RLModuleSpec(module_class=HierarchySACModule,
+                               model_config={**network, PRIOR_LIMIT: rl.high_action_limit}),
+            RESIDUAL: RLModuleSpec(module_class=HierarchySACModule, model_config=network),
+        }
+        config = (
+            SACConfig(algo_class=ReSkillSAC)
+            # RLlib maps each level's u in [-1, 1] to its action bounds (g = limit * u).
+            .environment(ReSkillEnv, env_config=self.env_config(params, task, seed, skills_blob),
+                         normalize_actions=True, clip_actions=False)
+            .env_runners(env_runner_cls=ReSkillEnvRunner, num_env_runners=rl.num_env_runners,
+                         num_envs_per_env_runner=rl.num_envs_per_env_runner,
+                         batch_mode="complete_episodes", rollout_fragment_length=episode)
+            .multi_agent(policies={HIGH, RESIDUAL}, policy_mapping_fn=_agent_is_module)
+            .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
+            .training(
+                actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
+                tau=p.tau, n_step=1, train_batch_size_per_learner=p.batch_size,
+                # replayed / sampled RLlib env steps: one decision per H + 1 of them
+                training_intensity=p.batch_size * p.updates_per_decision / (horizon + 1),
+                num_steps_sampled_before_learning_starts=p.learning_starts,
+                replay_buffer_config={"type": "MultiAgentEpisodeReplayBuffer",
+                                      "capacity": p.buffer_size},
+            )
+            .reporting(min_sample_timesteps_per_iteration=rllib_batch_size(
+                           rl.task_steps_per_iteration, horizon, uses_residual=True),
+                       min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
+            .callbacks(make_callbacks(rl.gate, success_window=100))
+            .debugging(seed=seed)
+        )
+        config.algorithm_config_overrides_per_module = {
+            HIGH: {"target_entropy": -p.target_divergence, "initial_alpha": p.high_initial_alpha},
+            RESIDUAL: {"target_entropy": ("auto" if p.residual_target_entropy is None
+                                          else p.residual_target_entropy),
+                       "initial_alpha": p.residual_initial_alpha},
+        }
+        return config
+
+    def trial_params(self, params, task: str) -> dict[str, Any]:
+        rl = params.rl
+        return {"reskill_sac": rl.reskill_sac.model_dump(mode="json"),
+                "gate": rl.gate.model_dump(mode="json"),
+                "high_action_limit": rl.high_action_limit}
+
+    def act(self, module, obs, stochastic: bool):
+        # The module acts in u in [-1, 1]; the env takes the level's own bounds (RLlib's
+        # env runners unsquash the same way with normalize_actions).
+        u = super().act(module, obs, stochastic)
+        low, high = module.action_space.low, module.action_space.high
+        return low + (u + 1.0) * 0.5 * (high - low)
+
+
+def _agent_is_module(agent_id, episode, **kwargs):
+    return agent_id
+
+
+RESKILL_SAC = register(ReSkillSACMethod(
+    "reskill_sac", uses_prior=True, uses_residual=True,
+    summary="skill prior + residual, both levels off-policy (SAC, KL to the prior)"))

@@ -1,0 +1,75 @@
+"""SAC modules of the off-policy hierarchy (method ``reskill_sac``): RLlib's default SAC module
+with a squashed Gaussian that acts deterministically at its squashed mean, and, for the high
+level, log-probabilities taken relative to the skill prior.
+
+Both levels act in RLlib's normalised action space u in [-1, 1] (``normalize_actions``): the
+env runners map u to the env's bounds, g = limit * u for the high level (``rl.high_action_limit``),
+da = u for the residual. Evaluation does the same mapping (``ReSkillSACMethod.act``).
+
+The high level's regulariser. ReSkill's prior is a bijective flow z = f^-1(g, s) with
+g ~ N(0, I): the KL of the high level's policy over g to N(0, I) is its KL over z to the skill
+prior p(z | s). SAC's soft value uses log pi(u | s); ``PriorRelativeSquashedGaussian`` reports
+log pi(u | s) - log p(u) instead, p being N(0, I) over g expressed in u (density
+N(limit u; 0, I) * limit^d). RLlib's SAC loss, unchanged, then maximises Q - alpha KL(pi || p),
+and its temperature loss with ``target_entropy = -target_divergence`` steers the KL towards
+the target (SPiRL's KL-regularised SAC, Pertsch et al. 2020).
+
+RLlib's squashed Gaussian returns the pre-tanh mean from ``to_deterministic()`` (upstream issue
+#51544, STACK.md); ``SquashedGaussian`` returns the squashed one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import DefaultSACTorchRLModule
+from ray.rllib.core.distribution.torch.torch_distribution import (
+    TorchDeterministic,
+    TorchSquashedGaussian,
+)
+
+PRIOR_LIMIT = "prior_limit"
+"""``model_config`` key of a module whose log-probs are relative to N(0, I) over limit * u."""
+
+
+class SquashedGaussian(TorchSquashedGaussian):
+    """RLlib's squashed Gaussian, deterministic at tanh(mean) (rescaled to its bounds)."""
+
+    def to_deterministic(self) -> TorchDeterministic:
+        return TorchDeterministic(loc=self._squash(self.loc))
+
+
+class PriorRelativeSquashedGaussian(SquashedGaussian):
+    """Log-probs relative to N(0, I) over g = ``limit`` * u: log pi(u) - log p(u)."""
+
+    limit: float = 1.0
+
+    def _squashed_logp(self, unsquashed: torch.Tensor) -> torch.Tensor:
+        u = self._squash(unsquashed)
+        g = self.limit * u
+        dim = u.shape[-1]
+        log_prior = (-0.5 * (g ** 2).sum(-1) - 0.5 * dim * math.log(2.0 * math.pi)
+                     + dim * math.log(self.limit))
+        return super()._squashed_logp(unsquashed) - log_prior
+
+
+def prior_relative(limit: float) -> type[PriorRelativeSquashedGaussian]:
+    """The prior-relative distribution class for the high-level action limit ``limit``."""
+    return type(f"PriorRelativeSquashedGaussian_{limit:g}", (PriorRelativeSquashedGaussian,),
+                {"limit": float(limit)})
+
+
+class HierarchySACModule(DefaultSACTorchRLModule):
+    """RLlib's default SAC module (twin Q, target networks, learned temperature) acting with
+    ``SquashedGaussian``; with ``model_config["prior_limit"]`` its training log-probs are
+    prior-relative (the high level of ``reskill_sac``)."""
+
+    def setup(self):
+        super().setup()
+        self.action_dist_cls = SquashedGaussian
+        limit = self.model_config.get(PRIOR_LIMIT)
+        self._train_dist_cls = prior_relative(limit) if limit else SquashedGaussian
+
+    def get_train_action_dist_cls(self):
+        return self._train_dist_cls

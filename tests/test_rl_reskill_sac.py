@@ -1,0 +1,89 @@
+"""Off-policy ReSkill (``reskill_sac``): the prior-relative SAC of the high level, both levels
+trained by RLlib's SAC on the hierarchy, and the method through the sweep."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.config import load_params
+from pipeline.rl.hierarchy import HIGH, RESIDUAL
+from pipeline.rl.methods import get_method
+from pipeline.rl.sac_modules import SquashedGaussian, prior_relative
+from tests.test_rl_methods import TASK, mlflow_store, run_tiny_sweep, skills_blob, skills_file, tiny  # noqa: F401
+
+
+def test_prior_relative_log_probs_average_to_the_kl_to_n01_over_g():
+    """E[log pi(u) - log p(u)] over the policy's samples is KL(pi || N(0, I)), computed here
+    independently in g = limit * tanh(x) space; a wrong Jacobian or limit would shift it."""
+    torch.manual_seed(0)
+    limit, n = 3.0, 200_000
+    loc = torch.tensor([[0.4, -1.0, 0.1, 0.8]]).expand(n, 4)
+    log_std = torch.tensor([[-1.0, -0.5, 0.0, -2.0]]).expand(n, 4)
+    dist = prior_relative(limit).from_logits(torch.cat([loc, log_std], -1))
+    _, relative = dist.sample_and_logp()
+
+    x = torch.distributions.Normal(loc, log_std.exp()).sample()
+    g = limit * torch.tanh(x)
+    log_pi_g = (torch.distributions.Normal(loc, log_std.exp()).log_prob(x)
+                - torch.log(limit * (1 - torch.tanh(x) ** 2))).sum(-1)
+    log_prior_g = torch.distributions.Normal(0.0, 1.0).log_prob(g).sum(-1)
+    kl = float((log_pi_g - log_prior_g).mean())
+    assert float(relative.mean()) == pytest.approx(kl, abs=0.02)
+    assert kl > 1.0  # far enough from the prior for the check to mean something
+
+
+def test_squashed_gaussian_is_deterministic_at_its_squashed_mean():
+    logits = torch.tensor([[2.0, -0.5, 0.0, 0.0]])
+    action = SquashedGaussian.from_logits(logits).to_deterministic().sample()
+    torch.testing.assert_close(action, torch.tanh(torch.tensor([[2.0, -0.5]])))
+
+
+def sac_params(**changes):
+    base = load_params()
+    own = dict(base.rl.reskill_sac.model_dump(), batch_size=16, hidden=[16], learning_starts=0,
+               **changes)
+    return tiny(base, ["reskill_sac"], [0], reskill_sac=own)
+
+
+def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob):  # noqa: F811
+    from pipeline.rl.callbacks import TASK_STEPS
+    from pipeline.runtime import init_ray
+
+    init_ray(1)
+    params = sac_params(updates_per_decision=1.0)
+    method = get_method("reskill_sac")
+    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        result = algo.train()
+        runners, learners = result["env_runners"], result["learners"]
+        # whole 100-step episodes, at least task_steps_per_iteration (200) task steps
+        assert runners[TASK_STEPS] == 200
+        decisions = runners["num_agent_steps_sampled"][HIGH]
+        assert decisions == 20
+        for level in (HIGH, RESIDUAL):  # one update per decision, each on a batch per level
+            assert learners[level]["num_module_steps_trained"] == 16 * decisions
+        modules = method.modules(algo)
+        assert set(modules) == {HIGH, RESIDUAL}
+        high = modules[HIGH]
+        obs = np.zeros(high.observation_space.shape, np.float32)
+        with torch.no_grad():
+            out = high.forward_inference({"obs": torch.as_tensor(obs[None])})
+        mean = out["action_dist_inputs"][0, :4]
+        limit = params.rl.high_action_limit
+        np.testing.assert_allclose(method.act(high, obs, stochastic=False),
+                                   limit * torch.tanh(mean).numpy(), rtol=1e-5, atol=1e-6)
+        sampled = method.act(high, obs, stochastic=True)
+        assert sampled.shape == (4,) and np.all(np.abs(sampled) <= limit)
+        assert math.isfinite(learners[HIGH]["alpha_value"])
+    finally:
+        algo.stop()
+
+
+def test_reskill_sac_runs_through_the_sweep(skills_file, tmp_path, mlflow_store):  # noqa: F811
+    records = run_tiny_sweep(sac_params(), skills_file, tmp_path)
+    assert [(r["method"], r["seed"]) for r in records] == [("reskill_sac", 0)]
+    assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
