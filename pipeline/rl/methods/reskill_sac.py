@@ -33,7 +33,7 @@ class ReSkillSACMethod(ReSkillMethod):
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
         import pipeline.envs
-        from pipeline.rl.algorithm import ReSkillSAC, rllib_batch_size
+        from pipeline.rl.algorithm import ReSkillSAC, agent_is_module, rllib_batch_size
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
@@ -59,7 +59,7 @@ class ReSkillSACMethod(ReSkillMethod):
             .env_runners(env_runner_cls=ReSkillEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
                          batch_mode="complete_episodes", rollout_fragment_length=episode)
-            .multi_agent(policies={HIGH, RESIDUAL}, policy_mapping_fn=_agent_is_module)
+            .multi_agent(policies={HIGH, RESIDUAL}, policy_mapping_fn=agent_is_module)
             .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
             .training(
                 actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
@@ -96,10 +96,6 @@ class ReSkillSACMethod(ReSkillMethod):
         u = super().act(module, obs, stochastic)
         low, high = module.action_space.low, module.action_space.high
         return low + (u + 1.0) * 0.5 * (high - low)
-
-
-def _agent_is_module(agent_id, episode, **kwargs):
-    return agent_id
 
 
 RESKILL_SAC = register(ReSkillSACMethod(
