@@ -328,7 +328,12 @@ class ReSkillSACParams(Section):
     """Initial weight of the high level's KL term (SPiRL: 0.1)."""
     residual_target_entropy: float | None = None
     """The residual's SAC target entropy; null = RLlib's -action_dim."""
-    residual_initial_alpha: PositiveFloat = 1.0
+    residual_initial_alpha: PositiveFloat = 0.01
+    """The residual's entropy weight at the start. RLlib's 1.0 made the entropy bonus (~3 per
+    step) outweigh the sparse reward (<= 1 per step): the residual stayed at maximal noise and,
+    as the gate opened, BlockCollect's training success fell from 0.25 to 0 (docs/offpolicy.md)."""
+    residual_log_std_init: float = -2.5
+    """The residual policy's initial pre-tanh log-std (std 0.08, as ``rl.residual``), mean ~0."""
 
 
 class GateParams(Section):

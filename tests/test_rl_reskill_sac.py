@@ -42,6 +42,23 @@ def test_squashed_gaussian_is_deterministic_at_its_squashed_mean():
     torch.testing.assert_close(action, torch.tanh(torch.tensor([[2.0, -0.5]])))
 
 
+def test_the_residual_starts_near_zero_with_its_configured_noise():
+    import gymnasium as gym
+
+    from pipeline.rl.sac_modules import LOG_STD_INIT, HierarchySACModule
+
+    torch.manual_seed(0)
+    config = {"fcnet_hiddens": [16], "fcnet_activation": "relu", "head_fcnet_hiddens": [],
+              "head_fcnet_activation": None, "twin_q": True, LOG_STD_INIT: -2.5}
+    module = HierarchySACModule(observation_space=gym.spaces.Box(-1, 1, (6,)),
+                                action_space=gym.spaces.Box(-1, 1, (4,)), model_config=config)
+    with torch.no_grad():
+        out = module.forward_inference({"obs": torch.randn(32, 6)})["action_dist_inputs"]
+    mean, log_std = out.chunk(2, dim=-1)
+    assert mean.abs().max() < 0.05
+    torch.testing.assert_close(log_std, torch.full_like(log_std, -2.5), atol=0.05, rtol=0)
+
+
 def sac_params(**changes):
     base = load_params()
     own = dict(base.rl.reskill_sac.model_dump(), batch_size=16, hidden=[16], learning_starts=0,

@@ -31,6 +31,10 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
 
 PRIOR_LIMIT = "prior_limit"
 """``model_config`` key of a module whose log-probs are relative to N(0, I) over limit * u."""
+LOG_STD_INIT = "log_std_init"
+"""``model_config`` key: start the policy at mean ~0 with this (pre-tanh) log-std, as the PPO
+residual does; RLlib's head starts at log-std ~0, a residual noise that wrecks the decoded
+skills once the gate opens."""
 
 
 class SquashedGaussian(TorchSquashedGaussian):
@@ -70,6 +74,16 @@ class HierarchySACModule(DefaultSACTorchRLModule):
         self.action_dist_cls = SquashedGaussian
         limit = self.model_config.get(PRIOR_LIMIT)
         self._train_dist_cls = prior_relative(limit) if limit else SquashedGaussian
+        if self.model_config.get(LOG_STD_INIT) is not None:
+            self._start_near_zero(float(self.model_config[LOG_STD_INIT]))
+
+    def _start_near_zero(self, log_std: float) -> None:
+        last = [m for m in self.pi.modules() if isinstance(m, torch.nn.Linear)][-1]
+        dim = last.out_features // 2  # the head's outputs: mean, then log-std
+        with torch.no_grad():
+            last.weight.mul_(0.01)
+            last.bias[:dim] = 0.0
+            last.bias[dim:] = log_std
 
     def get_train_action_dist_cls(self):
         return self._train_dist_cls

@@ -37,7 +37,7 @@ class ReSkillSACMethod(ReSkillMethod):
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-        from pipeline.rl.sac_modules import PRIOR_LIMIT, HierarchySACModule
+        from pipeline.rl.sac_modules import LOG_STD_INIT, PRIOR_LIMIT, HierarchySACModule
 
         rl, p = params.rl, params.rl.reskill_sac
         horizon = int(skills_blob["config"]["horizon"])
@@ -49,7 +49,8 @@ class ReSkillSACMethod(ReSkillMethod):
         modules = {
             HIGH: RLModuleSpec(module_class=HierarchySACModule,
                                model_config={**network, PRIOR_LIMIT: rl.high_action_limit}),
-            RESIDUAL: RLModuleSpec(module_class=HierarchySACModule, model_config=network),
+            RESIDUAL: RLModuleSpec(module_class=HierarchySACModule,
+                                   model_config={**network, LOG_STD_INIT: p.residual_log_std_init}),
         }
         config = (
             SACConfig(algo_class=ReSkillSAC)
