@@ -332,6 +332,9 @@ class ReSkillSACParams(Section):
     """The residual's entropy weight at the start. RLlib's 1.0 made the entropy bonus (~3 per
     step) outweigh the sparse reward (<= 1 per step): the residual stayed at maximal noise and,
     as the gate opened, BlockCollect's training success fell from 0.25 to 0 (docs/offpolicy.md)."""
+    residual_actor_from_weight: UnitFloat = 0.5
+    """The residual's actor and temperature start learning once the gate w reaches this (its
+    critics learn from the start: a critic burn-in, as residual policy learning); 0 = always."""
     residual_log_std_init: float = -2.5
     """The residual policy's initial pre-tanh log-std (std 0.08, as ``rl.residual``), mean ~0."""
 

@@ -71,10 +71,14 @@ def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob)
     from pipeline.runtime import init_ray
 
     init_ray(1)
-    params = sac_params(updates_per_decision=1.0)
+    # the gate stays below 1 in one iteration: the residual's actor must not move (burn-in)
+    params = sac_params(updates_per_decision=1.0, residual_actor_from_weight=1.0)
     method = get_method("reskill_sac")
     algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
     try:
+        learner_modules = algo.learner_group._learner.module
+        before = {(level, part): [p.detach().clone() for p in getattr(learner_modules[level], part).parameters()]
+                  for level in (HIGH, RESIDUAL) for part in ("pi", "qf")}
         result = algo.train()
         runners, learners = result["env_runners"], result["learners"]
         # whole 100-step episodes, at least task_steps_per_iteration (200) task steps
@@ -83,6 +87,12 @@ def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob)
         assert decisions == 20
         for level in (HIGH, RESIDUAL):  # one update per decision, each on a batch per level
             assert learners[level]["num_module_steps_trained"] == 16 * decisions
+        def moved(level, part):
+            now = getattr(learner_modules[level], part).parameters()
+            return sum(float((p.detach() - q).abs().sum()) for p, q in zip(now, before[level, part]))
+
+        assert moved(HIGH, "pi") > 0 and moved(HIGH, "qf") > 0 and moved(RESIDUAL, "qf") > 0
+        assert moved(RESIDUAL, "pi") == 0.0  # waiting for the gate
         modules = method.modules(algo)
         assert set(modules) == {HIGH, RESIDUAL}
         high = modules[HIGH]

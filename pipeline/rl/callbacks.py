@@ -49,6 +49,11 @@ def _set_weight_on_runner(env_runner, w: float) -> None:
         env.set_residual_weight(w)
 
 
+def _set_weight_on_learner(learner, w: float) -> None:
+    if hasattr(learner, "set_residual_weight"):
+        learner.set_residual_weight(w)
+
+
 def make_callbacks(gate, success_window: int) -> type:
     """A callback class bound to the gate's parameters (``rl.gate``, or None for a method
     without a residual gate; RLlib instantiates the class without arguments)."""
@@ -80,6 +85,8 @@ def make_callbacks(gate, success_window: int) -> type:
             algorithm.env_runner_group.foreach_env_runner(
                 lambda runner: _set_weight_on_runner(runner, w), local_env_runner=True
             )
+            if algorithm.learner_group is not None:  # learners that follow the gate (SAC's)
+                algorithm.learner_group.foreach_learner(lambda learner: _set_weight_on_learner(learner, w))
             result["residual_weight"] = w
 
     return ReSkillCallbacks

@@ -16,6 +16,13 @@ the target (SPiRL's KL-regularised SAC, Pertsch et al. 2020).
 
 RLlib's squashed Gaussian returns the pre-tanh mean from ``to_deterministic()`` (upstream issue
 #51544, STACK.md); ``SquashedGaussian`` returns the squashed one.
+
+The residual's burn-in. While the gate w is small the residual's actions barely change the
+outcome, its Q is flat in them and its actor drifts (its noise grew from std 0.08 to ~0.4 and
+BlockCollect's training success fell to 0 as w opened; docs/offpolicy.md). As residual policy
+learning does (Silver et al. 2018: critic burn-in), ``ReSkillSACLearner`` trains only the
+residual's critics until w reaches ``learner_config_dict["residual_actor_from_weight"]``; the
+callbacks send it w after every iteration.
 """
 
 from __future__ import annotations
@@ -24,6 +31,8 @@ import math
 
 import torch
 from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import DefaultSACTorchRLModule
+from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
+from ray.rllib.core import ALL_MODULES
 from ray.rllib.core.distribution.torch.torch_distribution import (
     TorchDeterministic,
     TorchSquashedGaussian,
@@ -87,3 +96,44 @@ class HierarchySACModule(DefaultSACTorchRLModule):
 
     def get_train_action_dist_cls(self):
         return self._train_dist_cls
+
+
+RESIDUAL_ACTOR_FROM_WEIGHT = "residual_actor_from_weight"
+BURN_IN_OPTIMIZERS = ("policy", "alpha")
+"""Optimizers of the residual that wait for the gate (its critics train from the start)."""
+
+
+class ReSkillSACLearner(SACTorchLearner):
+    """RLlib's SAC learner; the ``residual`` module's actor and temperature wait for the gate."""
+
+    residual_module = "residual"
+
+    def build(self) -> None:
+        super().build()
+        self._residual_weight = 0.0
+
+    def set_residual_weight(self, w: float) -> None:
+        self._residual_weight = float(w)
+
+    def _waiting(self, module_id) -> bool:
+        if module_id != self.residual_module:
+            return False
+        start = self.config.get_config_for_module(module_id).learner_config_dict.get(
+            RESIDUAL_ACTOR_FROM_WEIGHT, 0.0)
+        return self._residual_weight < start
+
+    def compute_gradients(self, loss_per_module, **kwargs):
+        # As RLlib's SACTorchLearner, skipping a waiting residual's actor and temperature.
+        grads = {}
+        for module_id in set(loss_per_module) - {ALL_MODULES}:
+            waiting = self._waiting(module_id)
+            for name, optim in self.get_optimizers_for_module(module_id):
+                loss = self._temp_losses.pop((module_id, name + "_loss"))
+                if waiting and name in BURN_IN_OPTIMIZERS:
+                    continue
+                optim.zero_grad(set_to_none=True)
+                loss.backward(retain_graph=True)
+                grads.update({pid: p.grad for pid, p in
+                              self.filter_param_dict_for_optimizer(self._params, optim).items()})
+        assert not self._temp_losses
+        return grads

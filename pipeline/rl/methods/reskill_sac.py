@@ -8,7 +8,8 @@ The high level's transitions are (s, g, the H rewards summed, s after H steps); 
 is regularised by KL(pi(g | s) || N(0, I)), which through the bijective flow is the KL to the
 skill prior p(z | s), with a learned temperature steering it to ``target_divergence``
 (SPiRL's KL-regularised SAC). ``updates_per_decision`` sets how often each decision is
-replayed. Its params: ``rl.reskill_sac`` (and ``rl.gate``, ``rl.high_action_limit`` as
+replayed. ``reskill_sac_no_residual``: the same high level, the decoded skills as they are.
+Their params: ``rl.reskill_sac`` (and ``rl.gate``, ``rl.high_action_limit`` as
 ``reskill``).
 
 Sampling is in whole episodes (``batch_mode="complete_episodes"``, one episode per sub-env per
@@ -37,21 +38,25 @@ class ReSkillSACMethod(ReSkillMethod):
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-        from pipeline.rl.sac_modules import LOG_STD_INIT, PRIOR_LIMIT, HierarchySACModule
+        from pipeline.rl.sac_modules import (LOG_STD_INIT, PRIOR_LIMIT, RESIDUAL_ACTOR_FROM_WEIGHT,
+                                            HierarchySACModule, ReSkillSACLearner)
 
         rl, p = params.rl, params.rl.reskill_sac
         horizon = int(skills_blob["config"]["horizon"])
         task_steps = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
-        episode = rllib_batch_size(task_steps, horizon, uses_residual=True)
+        residual = self.uses_residual
+        episode = rllib_batch_size(task_steps, horizon, uses_residual=residual)
+        # RLlib env steps per decision: H task steps + the decision itself, or one whole skill
+        steps_per_decision = horizon + 1 if residual else 1
         network = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
                    "head_fcnet_hiddens": [], "head_fcnet_activation": None,
                    "twin_q": True}
-        modules = {
-            HIGH: RLModuleSpec(module_class=HierarchySACModule,
-                               model_config={**network, PRIOR_LIMIT: rl.high_action_limit}),
-            RESIDUAL: RLModuleSpec(module_class=HierarchySACModule,
-                                   model_config={**network, LOG_STD_INIT: p.residual_log_std_init}),
-        }
+        modules = {HIGH: RLModuleSpec(module_class=HierarchySACModule,
+                                      model_config={**network, PRIOR_LIMIT: rl.high_action_limit})}
+        if residual:
+            modules[RESIDUAL] = RLModuleSpec(
+                module_class=HierarchySACModule,
+                model_config={**network, LOG_STD_INIT: p.residual_log_std_init})
         config = (
             SACConfig(algo_class=ReSkillSAC)
             # RLlib maps each level's u in [-1, 1] to its action bounds (g = limit * u).
@@ -60,36 +65,41 @@ class ReSkillSACMethod(ReSkillMethod):
             .env_runners(env_runner_cls=ReSkillEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
                          batch_mode="complete_episodes", rollout_fragment_length=episode)
-            .multi_agent(policies={HIGH, RESIDUAL}, policy_mapping_fn=agent_is_module)
+            .multi_agent(policies=set(modules), policy_mapping_fn=agent_is_module)
             .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
             .training(
                 actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
                 tau=p.tau, n_step=1, train_batch_size_per_learner=p.batch_size,
-                # replayed / sampled RLlib env steps: one decision per H + 1 of them
-                training_intensity=p.batch_size * p.updates_per_decision / (horizon + 1),
+                # replayed / sampled RLlib env steps
+                training_intensity=p.batch_size * p.updates_per_decision / steps_per_decision,
                 num_steps_sampled_before_learning_starts=p.learning_starts,
                 replay_buffer_config={"type": "MultiAgentEpisodeReplayBuffer",
                                       "capacity": p.buffer_size},
             )
             .reporting(min_sample_timesteps_per_iteration=rllib_batch_size(
-                           rl.task_steps_per_iteration, horizon, uses_residual=True),
+                           rl.task_steps_per_iteration, horizon, uses_residual=residual),
                        min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
-            .callbacks(make_callbacks(rl.gate, success_window=100))
+            .learners(learner_class=ReSkillSACLearner,
+                      learner_config_dict={RESIDUAL_ACTOR_FROM_WEIGHT: p.residual_actor_from_weight})
+            .callbacks(make_callbacks(rl.gate if residual else None, success_window=100))
             .debugging(seed=seed)
         )
-        config.algorithm_config_overrides_per_module = {
+        overrides = {
             HIGH: {"target_entropy": -p.target_divergence, "initial_alpha": p.high_initial_alpha},
             RESIDUAL: {"target_entropy": ("auto" if p.residual_target_entropy is None
                                           else p.residual_target_entropy),
                        "initial_alpha": p.residual_initial_alpha},
         }
+        config.algorithm_config_overrides_per_module = {m: overrides[m] for m in modules}
         return config
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         rl = params.rl
-        return {"reskill_sac": rl.reskill_sac.model_dump(mode="json"),
-                "gate": rl.gate.model_dump(mode="json"),
-                "high_action_limit": rl.high_action_limit}
+        own = {"reskill_sac": rl.reskill_sac.model_dump(mode="json"),
+               "high_action_limit": rl.high_action_limit, "uses_residual": self.uses_residual}
+        if self.uses_residual:
+            own["gate"] = rl.gate.model_dump(mode="json")
+        return own
 
     def act(self, module, obs, stochastic: bool):
         # The module acts in u in [-1, 1]; the env takes the level's own bounds (RLlib's
@@ -102,3 +112,6 @@ class ReSkillSACMethod(ReSkillMethod):
 RESKILL_SAC = register(ReSkillSACMethod(
     "reskill_sac", uses_prior=True, uses_residual=True,
     summary="skill prior + residual, both levels off-policy (SAC, KL to the prior)"))
+RESKILL_SAC_NO_RESIDUAL = register(ReSkillSACMethod(
+    "reskill_sac_no_residual", uses_prior=True, uses_residual=False,
+    summary="skill prior, high level off-policy (SAC, KL to the prior), decoded actions as they are"))
