@@ -226,6 +226,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     residual_initial_alpha: 0.01   # RLlib's 1.0: entropy bonus >> sparse reward, skills wrecked
     residual_log_std_init: -2.5    # std 0.08 and mean ~0 at the start, as rl.residual
     residual_actor_from_weight: 0.5  # residual actor waits for the gate (critic burn-in)
+    residual_fixed_std: false      # true: the residual's std stays at its initial value
   bc_finetune:          # method `bc_finetune`: PPO from the BC policy of the task's data set
     lr: 3.0e-4
     vf_lr: 1.0e-3

@@ -337,6 +337,9 @@ class ReSkillSACParams(Section):
     critics learn from the start: a critic burn-in, as residual policy learning); 0 = always."""
     residual_log_std_init: float = -2.5
     """The residual policy's initial pre-tanh log-std (std 0.08, as ``rl.residual``), mean ~0."""
+    residual_fixed_std: bool = False
+    """Keep the residual's std at ``residual_log_std_init`` (only its mean is learned): a learned
+    std grew ~6x under the critic's gradient and wrecked the skills (docs/offpolicy.md)."""
 
 
 class GateParams(Section):

@@ -114,3 +114,25 @@ def test_reskill_sac_runs_through_the_sweep(skills_file, tmp_path, mlflow_store)
     records = run_tiny_sweep(sac_params(), skills_file, tmp_path)
     assert [(r["method"], r["seed"]) for r in records] == [("reskill_sac", 0)]
     assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
+
+
+def test_a_fixed_std_residual_learns_its_mean_only():
+    import gymnasium as gym
+
+    from pipeline.rl.sac_modules import FIXED_STD, LOG_STD_INIT, HierarchySACModule
+
+    torch.manual_seed(0)
+    config = {"fcnet_hiddens": [16], "fcnet_activation": "relu", "head_fcnet_hiddens": [],
+              "head_fcnet_activation": None, "twin_q": True, LOG_STD_INIT: -2.5, FIXED_STD: True}
+    module = HierarchySACModule(observation_space=gym.spaces.Box(-1, 1, (6,)),
+                                action_space=gym.spaces.Box(-1, 1, (4,)), model_config=config)
+    obs = torch.randn(32, 6)
+    optimizer = torch.optim.Adam(module.pi.parameters(), lr=1e-2)
+    for _ in range(5):  # a loss that would move both the mean and the log-std
+        optimizer.zero_grad()
+        module.forward_inference({"obs": obs})["action_dist_inputs"].sum().backward()
+        optimizer.step()
+    with torch.no_grad():
+        mean, log_std = module.forward_inference({"obs": obs})["action_dist_inputs"].chunk(2, -1)
+    assert mean.abs().max() > 0.05
+    torch.testing.assert_close(log_std, torch.full_like(log_std, -2.5))

@@ -40,6 +40,9 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
 
 PRIOR_LIMIT = "prior_limit"
 """``model_config`` key of a module whose log-probs are relative to N(0, I) over limit * u."""
+FIXED_STD = "fixed_std"
+"""``model_config`` key: with ``log_std_init``, keep the log-std there (state-independent, never
+trained); the actor learns only its mean."""
 LOG_STD_INIT = "log_std_init"
 """``model_config`` key: start the policy at mean ~0 with this (pre-tanh) log-std, as the PPO
 residual does; RLlib's head starts at log-std ~0, a residual noise that wrecks the decoded
@@ -84,15 +87,23 @@ class HierarchySACModule(DefaultSACTorchRLModule):
         limit = self.model_config.get(PRIOR_LIMIT)
         self._train_dist_cls = prior_relative(limit) if limit else SquashedGaussian
         if self.model_config.get(LOG_STD_INIT) is not None:
-            self._start_near_zero(float(self.model_config[LOG_STD_INIT]))
+            self._start_near_zero(float(self.model_config[LOG_STD_INIT]),
+                                  fixed=bool(self.model_config.get(FIXED_STD)))
 
-    def _start_near_zero(self, log_std: float) -> None:
+    def _start_near_zero(self, log_std: float, fixed: bool) -> None:
         last = [m for m in self.pi.modules() if isinstance(m, torch.nn.Linear)][-1]
         dim = last.out_features // 2  # the head's outputs: mean, then log-std
         with torch.no_grad():
             last.weight.mul_(0.01)
             last.bias[:dim] = 0.0
             last.bias[dim:] = log_std
+            if fixed:
+                last.weight[dim:] = 0.0
+        if fixed:  # the log-std rows never get a gradient: Adam leaves them where they are
+            mask = torch.ones_like(last.bias)
+            mask[dim:] = 0.0
+            last.weight.register_hook(lambda grad: grad * mask[:, None])
+            last.bias.register_hook(lambda grad: grad * mask)
 
     def get_train_action_dist_cls(self):
         return self._train_dist_cls

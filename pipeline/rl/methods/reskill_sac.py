@@ -38,7 +38,7 @@ class ReSkillSACMethod(ReSkillMethod):
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-        from pipeline.rl.sac_modules import (LOG_STD_INIT, PRIOR_LIMIT, RESIDUAL_ACTOR_FROM_WEIGHT,
+        from pipeline.rl.sac_modules import (FIXED_STD, LOG_STD_INIT, PRIOR_LIMIT, RESIDUAL_ACTOR_FROM_WEIGHT,
                                             HierarchySACModule, ReSkillSACLearner)
 
         rl, p = params.rl, params.rl.reskill_sac
@@ -56,7 +56,8 @@ class ReSkillSACMethod(ReSkillMethod):
         if residual:
             modules[RESIDUAL] = RLModuleSpec(
                 module_class=HierarchySACModule,
-                model_config={**network, LOG_STD_INIT: p.residual_log_std_init})
+                model_config={**network, LOG_STD_INIT: p.residual_log_std_init,
+                              FIXED_STD: p.residual_fixed_std})
         config = (
             SACConfig(algo_class=ReSkillSAC)
             # RLlib maps each level's u in [-1, 1] to its action bounds (g = limit * u).
