@@ -218,7 +218,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     batch_size: 256     # transitions per level per update
     hidden: [256, 256]
     buffer_size: 1000000
-    learning_starts: 1500
+    learning_starts: 1500  # task steps
     updates_per_decision: 1.0  # each update trains both levels
     target_divergence: 5.0     # KL(pi_HL || prior) the temperature steers to (SPiRL kitchen: 5)
     high_initial_alpha: 0.1    # SPiRL: 0.1

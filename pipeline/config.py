@@ -317,7 +317,9 @@ class ReSkillSACParams(Section):
     buffer_size: PositiveInt = 1_000_000
     """RLlib env steps kept in the replay buffer (both levels' transitions)."""
     learning_starts: NonNegativeInt = 1_500
-    """RLlib env steps sampled before the first update."""
+    """Task steps sampled before the first update (converted to RLlib env steps: without a
+    residual an RLlib step is a whole skill, and 1,500 of them delayed learning to 15k task
+    steps in a first version)."""
     updates_per_decision: PositiveFloat = 1.0
     """SAC updates per high-level decision (each update trains both levels on one batch each;
     RLlib's ``training_intensity`` = batch_size x this / (H + 1))."""

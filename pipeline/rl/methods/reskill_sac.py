@@ -19,6 +19,7 @@ decision off its summed rewards (STACK.md).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from pipeline.rl.methods.base import register
@@ -73,7 +74,8 @@ class ReSkillSACMethod(ReSkillMethod):
                 tau=p.tau, n_step=1, train_batch_size_per_learner=p.batch_size,
                 # replayed / sampled RLlib env steps
                 training_intensity=p.batch_size * p.updates_per_decision / steps_per_decision,
-                num_steps_sampled_before_learning_starts=p.learning_starts,
+                num_steps_sampled_before_learning_starts=math.ceil(
+                    p.learning_starts * steps_per_decision / horizon),
                 replay_buffer_config={"type": "MultiAgentEpisodeReplayBuffer",
                                       "capacity": p.buffer_size},
             )
