@@ -276,6 +276,15 @@ def test_plan_has_each_methods_own_seeds_and_rejects_seeds_of_absent_methods(tmp
         tiny(load_params(), ["reskill"], [0], method_seeds={"sac": [0]})
 
 
+def test_the_costliest_trials_start_first_and_the_rest_keep_their_planned_order(tmp_path):
+    from pipeline.rl.sweep import plan_trials, schedule
+
+    params = tiny(load_params(), ["reskill", "ppo", "sac"], [0, 1], method_seeds={"sac": [0]})
+    trials = plan_trials(params, TASK, tmp_path, skills_sha256="0" * 64)
+    assert [(t["method"], t["seed"]) for t in schedule(trials)] == [
+        ("sac", 0), ("reskill", 0), ("reskill", 1), ("ppo", 0), ("ppo", 1)]
+
+
 def _trial_files(tmp_path: Path, method: str, seed: int) -> dict[str, float]:
     """mtime of every file in a trial's folder: untouched trials keep all of them."""
     folder = tmp_path / "run" / "trials" / method / f"seed-{seed}"

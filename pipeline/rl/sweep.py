@@ -95,6 +95,12 @@ def trial_fingerprint(shared: dict[str, Any], params: Params, method: str, seed:
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
 
+def schedule(trials) -> list[dict]:
+    """The order Tune starts ``trials`` in: costliest method first (``Method.relative_cost``),
+    else as planned (``rl.methods`` x seeds)."""
+    return sorted(trials, key=lambda t: -get_method(t["method"]).relative_cost)
+
+
 def trial_dir(run_dir: Path, method: str, seed: int) -> Path:
     return Path(run_dir) / "trials" / method / f"seed-{seed}"
 
@@ -240,7 +246,7 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
     run_dir = Path(run_dir).resolve()
     skills_sha = hashlib.sha256(Path(skills_file).read_bytes()).hexdigest()
     trials = plan_trials(params, task, run_dir, skills_sha)
-    pending = [t for t in trials if not t["finished"]]
+    pending = schedule(t for t in trials if not t["finished"])
     print(f"rl@{task}: {len(trials) - len(pending)} of {len(trials)} trials finished; "
           f"running {len(pending)}")
     if pending:

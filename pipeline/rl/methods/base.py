@@ -25,6 +25,10 @@ class Method(ABC):
     """The name in ``rl.methods``, the MLflow tag ``method`` and the report."""
     summary: str
     """One line for the README and the report."""
+    relative_cost: float = 1.0
+    """Rough training time of a trial relative to ``reskill``'s (the same task steps): the
+    sweep starts the costliest trials first, so that a long trial runs beside short ones
+    instead of alone at the end with the other CPUs idle."""
     owned_sections: tuple[str, ...] = ()
     """Keys of ``rl`` that belong to this method (its own params section, e.g. ``("ppo",)``):
     they are left out of every other method's trial fingerprint, so changing them re-runs only

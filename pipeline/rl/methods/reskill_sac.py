@@ -28,6 +28,7 @@ from pipeline.rl.methods.reskill import ReSkillMethod
 
 class ReSkillSACMethod(ReSkillMethod):
     owned_sections = ("reskill_sac",)
+    relative_cost = 8.0  # ~40-50 s per 2,000-step iteration beside a make run, PPO's ~3-5 s
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from ray.rllib.algorithms.sac import SACConfig

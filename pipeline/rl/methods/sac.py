@@ -24,6 +24,7 @@ class FlatSAC(FlatTaskMethod):
     name = "sac"
     summary = "flat SAC on the bare task (no skills)"
     owned_sections = ("sac",)
+    relative_cost = 6.5  # training wall time per trial: ~950 s against ~145 s (make run)
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from ray.rllib.algorithms.sac import SACConfig
