@@ -474,3 +474,38 @@ def test_kl_early_stop_ends_a_levels_policy_updates_and_keeps_its_critic_learnin
     finally:
         algo.stop()
         shutdown_ray()
+
+
+_INITIAL_WEIGHTS = """
+import json, torch
+from pipeline.config import load_params
+from pipeline.rl.methods import get_method
+from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.runtime import init_ray
+from pipeline.skills.model import SkillModel, model_config
+torch.manual_seed(0)
+params = load_params()
+blob = FrozenSkills(SkillModel(model_config(params.skills, 28, 4))).to_config()
+init_ray(1)
+algo = get_method("reskill").build_config(params, "slippery_push", 0, blob).build_algo()
+modules = algo.learner_group._learner.module
+print(json.dumps({k: float(sum(p.double().sum() for p in modules[k].parameters()))
+                  for k in sorted(modules.keys())}))
+algo.stop()
+"""
+
+
+def test_a_trial_starts_from_the_same_weights_whatever_the_string_hash_seed():
+    # RLlib built the two modules in the iteration order of a set of their names, which follows
+    # PYTHONHASHSEED: the same trial seed gave one of two initial networks per process.
+    import os
+    import subprocess
+    import sys
+
+    weights = []
+    for hash_seed in ("1", "2"):  # orders that differed before the fix
+        out = subprocess.run([sys.executable, "-c", _INITIAL_WEIGHTS], capture_output=True,
+                             text=True, check=True, timeout=300,
+                             env={**os.environ, "PYTHONHASHSEED": hash_seed})
+        weights.append(out.stdout.strip().splitlines()[-1])
+    assert weights[0] == weights[1]

@@ -136,7 +136,7 @@ def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict) ->
             num_envs_per_env_runner=rl.num_envs_per_env_runner,
             rollout_fragment_length="auto",
         )
-        .multi_agent(policies=set(agents), policy_mapping_fn=agent_is_module)
+        .multi_agent(policies=list(agents), policy_mapping_fn=agent_is_module)
         .rl_module(
             rl_module_spec=MultiRLModuleSpec(
                 rl_module_specs={agent: module_spec(levels[agent]) for agent in agents}

@@ -68,7 +68,7 @@ class ReSkillSACMethod(ReSkillMethod):
             .env_runners(env_runner_cls=ReSkillEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
                          batch_mode="complete_episodes", rollout_fragment_length=episode)
-            .multi_agent(policies=set(modules), policy_mapping_fn=agent_is_module)
+            .multi_agent(policies=list(modules), policy_mapping_fn=agent_is_module)
             .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
             .training(
                 actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
