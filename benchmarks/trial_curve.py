@@ -24,8 +24,9 @@ import yaml
 from pipeline.config import Params, load_params
 from pipeline.rl.methods import METHODS
 
-STATISTICS = ("vf_explained_var_before_update", "value_target_mean", "advantage_std", "alpha_value", "logps", "qf_mean",
-              "mean_kl_loss", "approx_kl", "policy_sgd_steps", "entropy")
+STATISTICS = ("vf_explained_var_before_update", "value_target_mean", "advantage_std",
+              "mean_kl_loss", "approx_kl", "policy_sgd_steps", "entropy",
+              "alpha_value", "logps", "qf_mean")  # the last three: SAC's
 
 
 def override(params: dict, assignment: str) -> None:

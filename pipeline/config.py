@@ -258,10 +258,10 @@ class PPOLevelParams(Section):
     kl_target: PositiveFloat = 0.01
     """KL the adaptive penalty steers towards (unused when ``kl_coeff`` is 0)."""
     kl_early_stop: PositiveFloat | None = None
-    """SpinningUp's rule (the paper's PPO): this level makes no more SGD steps in an iteration
-    once its approximate KL to the sampling policy, mean(logp_old - logp) over its last
-    minibatch, passes this (SpinningUp: 1.5 x target_kl 0.01; reference code: 1.5 x 0.2).
-    null = every epoch runs (RLlib's behaviour)."""
+    """SpinningUp's rule (the paper's PPO): this level makes no more policy steps in an
+    iteration once its approximate KL to the sampling policy, mean(logp_old - logp) over its
+    minibatches of the last epoch, passes this; its critic keeps training (SpinningUp: 1.5 x
+    target_kl 0.01; reference code: 1.5 x 0.2). null = every epoch runs (RLlib's behaviour)."""
     minibatch_size: PositiveInt = 250
     """Samples of this level per SGD step; each level makes ``num_epochs`` passes over its own
     batch (``pipeline.rl.learner``). The high level has ~1/H of the residual's samples."""

@@ -38,6 +38,8 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
     TorchSquashedGaussian,
 )
 
+from pipeline.rl.hierarchy import RESIDUAL
+
 PRIOR_LIMIT = "prior_limit"
 """``model_config`` key of a module whose log-probs are relative to N(0, I) over limit * u."""
 FIXED_STD = "fixed_std"
@@ -117,7 +119,6 @@ BURN_IN_OPTIMIZERS = ("policy", "alpha")
 class ReSkillSACLearner(SACTorchLearner):
     """RLlib's SAC learner; the ``residual`` module's actor and temperature wait for the gate."""
 
-    residual_module = "residual"
 
     def build(self) -> None:
         super().build()
@@ -127,7 +128,7 @@ class ReSkillSACLearner(SACTorchLearner):
         self._residual_weight = float(w)
 
     def _waiting(self, module_id) -> bool:
-        if module_id != self.residual_module:
+        if module_id != RESIDUAL:
             return False
         start = self.config.get_config_for_module(module_id).learner_config_dict.get(
             RESIDUAL_ACTOR_FROM_WEIGHT, 0.0)

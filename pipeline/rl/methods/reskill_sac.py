@@ -106,11 +106,11 @@ class ReSkillSACMethod(ReSkillMethod):
         return own
 
     def act(self, module, obs, stochastic: bool):
-        # The module acts in u in [-1, 1]; the env takes the level's own bounds (RLlib's
-        # env runners unsquash the same way with normalize_actions).
-        u = super().act(module, obs, stochastic)
-        low, high = module.action_space.low, module.action_space.high
-        return low + (u + 1.0) * 0.5 * (high - low)
+        # The module acts in u in [-1, 1]; the env takes the level's own bounds, as RLlib's
+        # env runners map it with normalize_actions.
+        from ray.rllib.utils.spaces.space_utils import unsquash_action
+
+        return unsquash_action(super().act(module, obs, stochastic), module.action_space)
 
 
 RESKILL_SAC = register(ReSkillSACMethod(
