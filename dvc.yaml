@@ -128,6 +128,7 @@ stages:
             cache: false
         - results/${key}.json
         - results/videos/${key}
+        - models/rl/${key}   # exported policies (weights only), replayed by stages.rollout
       metrics:
         - metrics/rl-${key}.json:
             cache: false

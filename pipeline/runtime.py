@@ -22,6 +22,8 @@ from pipeline.config import REPO_ROOT
 MLFLOW_DB = REPO_ROOT / "mlflow.db"
 MLFLOW_ARTIFACTS = REPO_ROOT / "mlartifacts"
 DEFAULT_TRACKING_URI = f"sqlite:///{MLFLOW_DB}"
+MLFLOW_EXPERIMENT_KIND = ("mlflow.experimentKind", "custom_model_development")
+"""The tag MLflow 3's UI reads to show an experiment as model training, not GenAI traces."""
 
 
 def ray_address() -> str | None:
@@ -102,5 +104,7 @@ def init_mlflow(experiment: str) -> str:
         # the project's store keeps artifacts beside it; another store decides for itself
         location = MLFLOW_ARTIFACTS.as_uri() if uri == DEFAULT_TRACKING_URI else None
         experiment_id = mlflow.create_experiment(experiment, artifact_location=location)
+    # the UI opens a model-training experiment on its runs table (else: GenAI trace onboarding)
+    mlflow.MlflowClient().set_experiment_tag(experiment_id, *MLFLOW_EXPERIMENT_KIND)
     mlflow.set_experiment(experiment_id=experiment_id)
     return experiment_id

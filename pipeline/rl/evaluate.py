@@ -47,6 +47,35 @@ def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
     return success, frames
 
 
+def run_episodes(method, env_config: dict, modules: dict, seeds: list[int], gate: float,
+                 stochastic: bool, video_path: Path | None = None) -> list[int]:
+    """Outcomes (1 = success at the last step) of one seeded episode per seed, all acting
+    deterministically or all stochastically; with ``video_path`` every episode is rendered into
+    one GIF there."""
+    config = dict(env_config, residual_weight=gate)
+    env = method.make_env(dict(config, render_mode="rgb_array") if video_path else config)
+    outcomes, frames = [], []
+    try:
+        for seed in seeds:
+            success, episode_frames = run_episode(method, env, modules, seed, stochastic,
+                                                  render=video_path is not None)
+            outcomes.append(int(success))
+            frames.extend(episode_frames)
+    finally:
+        env.close()
+    if video_path is not None:
+        write_gif(video_path, frames)
+    return outcomes
+
+
+def write_gif(path: Path, frames: list) -> None:
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imageio.mimsave(path, frames, duration=0.04, loop=0)
+
+
 def evaluate(method, env_config: dict, modules: dict, episodes: int, seed: int, gate: float,
              video_path: Path | None = None) -> dict:
     """Per-episode outcomes of ``episodes`` seeded episodes (seeds ``seed`` .. +episodes-1),
@@ -65,10 +94,7 @@ def evaluate(method, env_config: dict, modules: dict, episodes: int, seed: int, 
                                       render=video_path is not None and k == 0)
         outcomes["successes"].append(int(success))
         if frames:
-            import imageio.v2 as imageio
-
-            video_path.parent.mkdir(parents=True, exist_ok=True)
-            imageio.mimsave(video_path, frames, duration=0.04, loop=0)
+            write_gif(video_path, frames)
         success, _ = run_episode(method, env, modules, seed + k, stochastic=True)
         outcomes["stochastic_successes"].append(int(success))
     env.close()

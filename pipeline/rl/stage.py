@@ -10,6 +10,8 @@ Outputs (paths relative to the repo root):
 - ``results/<task>.json``: every evaluation (method, seed, env_steps, wall_s, the deterministic
   and stochastic success rates and per-episode outcomes; ``pipeline.rl.results``).
 - ``results/videos/<task>/<method>.gif``: one evaluated episode per method.
+- ``models/rl/<task>/<method>/seed-<n>/``: every trial's final policy, weights only
+  (``pipeline.rl.export``; replayed by ``python -m stages.rollout``).
 - ``metrics/rl-<task>.json``: final success per method: mean and spread over seeds, the pooled
   deterministic and stochastic rates with 95% intervals, task steps to 0.5 success.
 """
@@ -29,6 +31,11 @@ class RLStageError(ValueError):
 
 def skill_model_path(params: Params, task: str) -> Path:
     return REPO_ROOT / "models" / "skills" / params.rl.tasks[task].skills / "skill_model.pt"
+
+
+def policies_dir(task: str) -> Path:
+    """Where ``rl@<task>`` publishes the exported policies, ``<method>/seed-<n>/`` each."""
+    return REPO_ROOT / "models" / "rl" / task
 
 
 def check_inputs(params: Params, task: str) -> Path:
@@ -75,7 +82,8 @@ def run_rl_stage(params: Params, task: str) -> dict:
             old_layout.unlink()
 
     records = run_sweep(params, task, model, run_dir, REPO_ROOT / "results" / f"{task}.json",
-                        REPO_ROOT / "results" / "videos" / task)
+                        REPO_ROOT / "results" / "videos" / task,
+                        policies_dir=policies_dir(task))
     metrics = summarize(records, list(params.rl.methods))
     write_json_atomic(REPO_ROOT / "metrics" / f"rl-{task}.json", metrics)
     return metrics

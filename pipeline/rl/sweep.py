@@ -34,6 +34,7 @@ from pipeline.config import Params
 from pipeline.data.shards import write_json_atomic
 from pipeline.rl.callbacks import SUCCESS, TASK_STEPS
 from pipeline.rl.evaluate import evaluate
+from pipeline.rl.export import export_policy
 from pipeline.rl.learner import LEVEL_STATISTICS
 from pipeline.rl.methods import METHODS, get_method, register
 
@@ -44,6 +45,8 @@ STATE_FILE = "trial_state.json"
 TRIAL_FILE = "trial.json"
 RESULT_FILE = "result.json"
 CHECKPOINT_DIR = "checkpoint"
+POLICY_DIR = "policy"
+"""The trial's exported final policy (``pipeline.rl.export``), published under ``models/rl/``."""
 SHARED_EXCLUDED = ("methods", "seeds", "method_seeds", "tasks")
 """``rl`` keys that are not part of every trial's fingerprint (the grid itself; the task's own
 entry is added separately)."""
@@ -159,9 +162,10 @@ def trial_name(method: str, seed: int) -> str:
 
 
 def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, skills_blob: dict,
-                methods: dict) -> None:
+                methods: dict, skill_model: dict) -> None:
     """Tune function trainable: one task x method x seed run (``config["trial"]``, a key of
-    ``trials``), in its own folder."""
+    ``trials``), in its own folder. ``skill_model``: the path and SHA-256 of the skill model
+    file ``skills_blob`` was read from, recorded with the exported policy."""
     trial = trials[config["trial"]]
     for method in methods.values():  # a method registered in the driver only (e.g. by a test)
         if method.name not in METHODS:
@@ -199,6 +203,11 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
                                      "wall_s": state["wall_s"], **outcome})
         _save_checkpoint(folder, algo, state)
         if finished:
+            export_policy(folder / POLICY_DIR, method.modules(algo), {
+                "task": task, "method": method.name, "seed": seed,
+                "env_steps": metrics["env_steps"], "residual_weight": metrics["residual_weight"],
+                "skill_model": skill_model["path"], "skill_model_sha256": skill_model["sha256"],
+                "params": params.model_dump(mode="json")})
             write_json_atomic(folder / RESULT_FILE, state)
         tune.report(metrics)
         if finished:
@@ -214,15 +223,19 @@ def trial_resources(params: Params) -> tune.PlacementGroupFactory:
 # -- the sweep -------------------------------------------------------------------------------
 
 
-def collect_results(trials: list[dict], out_json: Path, videos_dir: Path) -> list[dict]:
+def collect_results(trials: list[dict], out_json: Path, videos_dir: Path,
+                    policies_dir: Path | None = None) -> list[dict]:
     """Every evaluation of every trial of the grid -> ``results/<task>.json``; per method the
-    final GIF of its lowest seed."""
+    final GIF of its lowest seed; every trial's exported policy ->
+    ``<policies_dir>/<method>/seed-<n>/``."""
     records = []
     for trial in sorted(trials, key=lambda t: (t["method"], t["seed"])):
         folder = Path(trial["dir"])
         state = json.loads((folder / RESULT_FILE).read_text())
         for evaluation in state["evaluations"]:
             records.append({"method": trial["method"], "seed": trial["seed"], **evaluation})
+        if policies_dir is not None:
+            _publish_policy(folder, Path(policies_dir) / trial["method"] / f"seed-{trial['seed']}")
         video = folder / VIDEO_NAME
         target = videos_dir / f"{trial['method']}.gif"
         if video.exists() and not target.exists():
@@ -233,10 +246,21 @@ def collect_results(trials: list[dict], out_json: Path, videos_dir: Path) -> lis
     return records
 
 
+def _publish_policy(trial_folder: Path, target: Path) -> None:
+    source = trial_folder / POLICY_DIR
+    if not source.is_dir():  # a trial finished by a version of the sweep that did not export
+        print(f"{trial_folder}: no exported policy (finished before policies were exported; "
+              "delete the folder to train it again)")
+        return
+    shutil.rmtree(target, ignore_errors=True)
+    shutil.copytree(source, target)
+
+
 def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, results_json: Path,
-              videos_dir: Path, verbose: int = 1) -> list[dict]:
+              videos_dir: Path, policies_dir: Path | None = None, verbose: int = 1) -> list[dict]:
     """Run the unfinished trials of ``task``'s sweep (resuming each from its checkpoint) and
-    write the evaluation records of the whole grid; returns them."""
+    write the evaluation records of the whole grid (and, with ``policies_dir``, publish every
+    trial's exported policy there); returns them."""
     from ray.tune import FailureConfig, RunConfig, TuneConfig, Tuner
 
     from pipeline.rl.skill_policy import FrozenSkills
@@ -245,6 +269,7 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
 
     run_dir = Path(run_dir).resolve()
     skills_sha = hashlib.sha256(Path(skills_file).read_bytes()).hexdigest()
+    skill_model = {"path": _relative_to_repo(Path(skills_file)), "sha256": skills_sha}
     trials = plan_trials(params, task, run_dir, skills_sha)
     pending = schedule(t for t in trials if not t["finished"])
     print(f"rl@{task}: {len(trials) - len(pending)} of {len(trials)} trials finished; "
@@ -256,7 +281,7 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
         by_name = {trial_name(t["method"], t["seed"]): t for t in pending}
         trainable = tune.with_resources(
             tune.with_parameters(train_trial, trials=by_name, params=params.model_dump(mode="json"),
-                                 skills_blob=blob, methods=methods),
+                                 skills_blob=blob, methods=methods, skill_model=skill_model),
             trial_resources(params),
         )
         logger = MLflowTrialLogger(f"rl-{task}", by_name, params,
@@ -278,4 +303,13 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
         grid = tuner.fit()
         if grid.errors:
             raise RuntimeError(f"{len(grid.errors)} trial(s) of rl@{task} failed: {grid.errors[0]}")
-    return collect_results(trials, results_json, videos_dir)
+    return collect_results(trials, results_json, videos_dir, policies_dir)
+
+
+def _relative_to_repo(path: Path) -> str:
+    """``path`` relative to the repository root where it lies inside it (exports then load in
+    any checkout), else absolute."""
+    from pipeline.config import REPO_ROOT
+
+    path = path.resolve()
+    return str(path.relative_to(REPO_ROOT)) if path.is_relative_to(REPO_ROOT) else str(path)

@@ -8,11 +8,18 @@ and fingerprint, ``pipeline.rl.sweep``): a trial resumed by a later run of the s
 its run, and a trial re-run with other parameters gets a new one. A resumed trial repeats the
 iterations after its last checkpoint; their results are not logged again (steps up to the
 run's last logged step are skipped), so a metric's history has neither gaps nor repeats.
+
+A finished trial's run gets its artifacts (``log_trial_artifacts``): the final evaluation's
+video, the evaluation curve (``curve.json``, ``curve.png``) and the exported policy
+(``policy/``, ``pipeline.rl.export``).
 """
 
 from __future__ import annotations
 
+import json
 import math
+import tempfile
+from pathlib import Path
 
 from ray import tune
 
@@ -91,7 +98,9 @@ class MLflowTrialLogger(tune.Callback):
         self.client.log_batch(run_id, metrics=metrics)
 
     def on_trial_complete(self, iteration, trials, trial, **info):
-        self.client.set_terminated(self._run_for(trial), status="FINISHED")
+        run_id = self._run_for(trial)
+        log_trial_artifacts(self.client, run_id, Path(self.trials[trial.config["trial"]]["dir"]))
+        self.client.set_terminated(run_id, status="FINISHED")
 
     def on_trial_error(self, iteration, trials, trial, **info):
         self.client.set_terminated(self._run_for(trial), status="FAILED")
@@ -112,3 +121,43 @@ def mlflow_param(key: str, value):
     from mlflow.entities import Param
 
     return Param(key, str(value)[:6000])
+
+
+def log_trial_artifacts(client, run_id: str, folder: Path) -> None:
+    """The finished trial in ``folder``: video, evaluation curve and exported policy -> the run."""
+    from pipeline.rl.sweep import POLICY_DIR, RESULT_FILE, VIDEO_NAME
+
+    if (folder / VIDEO_NAME).is_file():
+        client.log_artifact(run_id, str(folder / VIDEO_NAME))
+    if (folder / POLICY_DIR).is_dir():
+        client.log_artifacts(run_id, str(folder / POLICY_DIR), artifact_path=POLICY_DIR)
+    if (folder / RESULT_FILE).is_file():
+        evaluations = json.loads((folder / RESULT_FILE).read_text())["evaluations"]
+        with tempfile.TemporaryDirectory() as scratch:
+            curve = Path(scratch) / "curve.json"
+            curve.write_text(json.dumps(evaluations, indent=1))
+            plot_curve(evaluations, Path(scratch) / "curve.png", title=client.get_run(run_id)
+                       .info.run_name)
+            client.log_artifact(run_id, str(curve))
+            client.log_artifact(run_id, str(Path(scratch) / "curve.png"))
+
+
+def plot_curve(evaluations: list[dict], path: Path, title: str) -> Path:
+    """One trial's deterministic and stochastic success against task env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [e["env_steps"] for e in evaluations]
+    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
+    ax.plot(steps, [e["success_rate"] for e in evaluations], marker="o", label="deterministic")
+    ax.plot(steps, [e["stochastic_success_rate"] for e in evaluations], marker="o",
+            linestyle=":", label="stochastic")
+    ax.set(xlabel="task env steps", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -1,0 +1,152 @@
+"""A trained policy as files that load without running code: tensors and a JSON description.
+
+One folder per trial, written when the trial finishes (``pipeline.rl.sweep``) and published by
+the RL stage as ``models/rl/<task>/<method>/seed-<n>/`` (a DVC output of ``rl@<task>``):
+
+- ``<module id>.pt``: the ``state_dict`` of each trained module (for ReSkill ``high`` and
+  ``residual``, for a flat method ``default_policy``), saved with ``torch.save``: plain tensors,
+  so ``torch.load(path, weights_only=True)`` reads them and a downloaded policy cannot execute
+  anything on load (RLlib's own checkpoints pickle classes).
+- ``policy.json``: what rebuilding the modules needs: the format version, task, method, seed,
+  whether the modules are RLlib's inference-only variants (what the env runners act with: SAC's
+  has no Q networks),
+  the task steps trained, the residual gate at the end, the skill model the trial used (its path
+  and SHA-256: the modules are rebuilt around it, and a different file is refused) and the
+  trial's effective params.
+
+``load_policy`` rebuilds the modules from the method's own RLlib config (the same
+``Method.build_config`` the trial trained with, so the networks match the state dicts exactly)
+without building an algorithm: no learners, no env runners.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+FORMAT_VERSION = 1
+POLICY_FILE = "policy.json"
+
+
+class PolicyFileError(ValueError):
+    """An exported policy folder that is missing, of another format, or inconsistent."""
+
+
+def sha256_of(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def export_policy(folder: Path, modules: dict[str, Any], description: dict[str, Any]) -> Path:
+    """Write ``modules``' weights and ``description`` (task, method, seed, env_steps,
+    residual_weight, skill_model, skill_model_sha256, params) to ``folder``, replacing it whole
+    (written beside, then renamed: a kill leaves the old folder or the new one)."""
+    import torch
+
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
+    files = {}
+    for module_id, module in sorted(modules.items()):
+        files[module_id] = f"{module_id}.pt"
+        state = {key: value.detach().cpu().clone() for key, value in module.state_dict().items()}
+        torch.save(state, staging / files[module_id])
+    # what the sampling side holds (SAC's env runner drops its Q networks): rebuilt the same way
+    inference_only = {bool(getattr(module, "inference_only", False)) for module in modules.values()}
+    if len(inference_only) > 1:
+        raise ValueError("export_policy: modules mix inference-only and full ones")
+    content = {"format_version": FORMAT_VERSION, **description, "modules": files,
+               "inference_only": inference_only.pop()}
+    (staging / POLICY_FILE).write_text(json.dumps(content, indent=2, sort_keys=True))
+    if folder.exists():
+        shutil.rmtree(folder)
+    staging.rename(folder)
+    return folder
+
+
+def read_description(folder: Path) -> dict[str, Any]:
+    path = Path(folder) / POLICY_FILE
+    if not path.is_file():
+        raise PolicyFileError(f"{path}: no exported policy here (the RL stage writes one per "
+                              "finished trial: `dvc repro rl@<task>`)")
+    try:
+        description = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise PolicyFileError(f"{path}: not valid JSON ({err})") from None
+    version = description.get("format_version")
+    if version != FORMAT_VERSION:
+        raise PolicyFileError(f"{path}: format_version {version!r}; this code reads "
+                              f"{FORMAT_VERSION} (re-export it with `dvc repro rl@<task>`)")
+    return description
+
+
+@dataclass
+class LoadedPolicy:
+    """An exported policy, ready for ``pipeline.rl.evaluate``."""
+
+    method: Any  # pipeline.rl.methods.base.Method
+    params: Any  # pipeline.config.Params, the trial's own
+    task: str
+    seed: int
+    env_steps: float
+    residual_weight: float
+    skills_blob: dict
+    modules: dict[str, Any]
+
+    def env_config(self, episode_seed: int) -> dict[str, Any]:
+        return self.method.env_config(self.params, self.task, episode_seed, self.skills_blob)
+
+
+def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
+    """Rebuild the modules of the policy exported to ``folder`` and load their weights.
+
+    ``skills_file``: the skill model to rebuild around (default: the path recorded at export,
+    relative to the repository root); it must be the file the policy was trained with.
+    """
+    import torch
+
+    from pipeline.config import REPO_ROOT, Params
+    from pipeline.rl.methods import get_method
+    from pipeline.rl.skill_policy import FrozenSkills
+
+    folder = Path(folder)
+    description = read_description(folder)
+    method = get_method(description["method"])
+    params = Params.model_validate(description["params"])
+    skills_file = Path(skills_file) if skills_file else REPO_ROOT / description["skill_model"]
+    if not skills_file.is_file():
+        raise PolicyFileError(f"{folder / POLICY_FILE}: its skill model {skills_file} does not "
+                              "exist (`dvc repro` or `dvc pull` it)")
+    if sha256_of(skills_file) != description["skill_model_sha256"]:
+        raise PolicyFileError(f"{skills_file}: not the skill model this policy was trained with "
+                              f"(SHA-256 {description['skill_model_sha256'][:12]}...); retrain "
+                              "the policy (`dvc repro`) or pass the right file")
+    blob = FrozenSkills.from_file(skills_file).to_config()
+    task, seed = description["task"], int(description["seed"])
+    config = method.build_config(params, task, seed, blob)
+    env = method.make_env(method.env_config(params, task, seed, blob))
+    try:
+        built = config.get_multi_rl_module_spec(
+            env=env, inference_only=description["inference_only"]).build()
+    finally:
+        env.close()
+    modules = {}
+    for module_id, name in description["modules"].items():
+        path = folder / name
+        if not path.is_file():
+            raise PolicyFileError(f"{path}: missing (listed in {folder / POLICY_FILE})")
+        module = built[module_id]
+        try:
+            module.load_state_dict(torch.load(path, weights_only=True))
+        except RuntimeError as err:  # shapes or keys that do not match the rebuilt network
+            raise PolicyFileError(f"{path}: does not fit the {method.name} module "
+                                  f"{module_id!r}: {err}") from None
+        modules[module_id] = module.eval()
+    return LoadedPolicy(method=method, params=params, task=task, seed=seed,
+                        env_steps=float(description["env_steps"]),
+                        residual_weight=float(description["residual_weight"]),
+                        skills_blob=blob, modules=modules)

@@ -1,0 +1,66 @@
+"""Replay an exported policy (``models/rl/<task>/<method>/seed-<n>/``): seeded episodes, a video.
+
+The episodes run exactly as the sweep's evaluation does (``pipeline.rl.evaluate``: the trial's
+own env config, the residual gate at the end of training, episode seeds ``episode_seed`` ..
+``episode_seed + episodes - 1``), so with the evaluation's seed (the default) the success rate
+repeats the trial's final evaluation, episode for episode.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline.config import REPO_ROOT
+from pipeline.rl.export import PolicyFileError, load_policy
+
+
+def policy_folder(task: str, method: str, seed: int) -> Path:
+    from pipeline.rl.stage import policies_dir
+
+    return policies_dir(task) / method / f"seed-{seed}"
+
+
+def default_video_path(task: str, method: str, seed: int, stochastic: bool) -> Path:
+    mode = "stochastic" if stochastic else "deterministic"
+    return REPO_ROOT / "rollouts" / task / f"{method}-seed-{seed}-{mode}.gif"
+
+
+def rollout(task: str, method: str, seed: int, episodes: int | None = None,
+            episode_seed: int | None = None, stochastic: bool = False,
+            video_path: Path | None = None, folder: Path | None = None,
+            skills_file: Path | None = None) -> dict:
+    """Run the exported policy of (task, method, seed); returns the outcomes as a JSON-able dict.
+
+    ``episodes`` and ``episode_seed`` default to the trial's own evaluation settings
+    (``rl.evaluation``); ``folder`` overrides where the policy is read from, ``skills_file``
+    the skill model it was trained with (default: the path it recorded).
+    """
+    from pipeline.rl.evaluate import run_episodes
+
+    folder = Path(folder) if folder else policy_folder(task, method, seed)
+    if not folder.is_dir():
+        raise PolicyFileError(f"no exported policy for --task {task} --method {method} --seed "
+                              f"{seed} at {folder}; train it with `dvc repro rl@{task}` (its "
+                              f"rl.methods and seeds must include {method} and {seed})")
+    policy = load_policy(folder, skills_file)
+    if (policy.task, policy.method.name, policy.seed) != (task, method, seed):
+        raise PolicyFileError(f"{folder}: holds task {policy.task}, method {policy.method.name}, "
+                              f"seed {policy.seed}, not {task}, {method}, {seed}")
+    evaluation = policy.params.rl.evaluation
+    episodes = evaluation.episodes if episodes is None else episodes
+    episode_seed = evaluation.seed if episode_seed is None else episode_seed
+    if episodes < 1:
+        raise ValueError(f"--episodes {episodes}: must be at least 1")
+    seeds = list(range(episode_seed, episode_seed + episodes))
+    # the env config of the sweep's evaluation (its seed is rl.evaluation.seed whatever the episodes')
+    outcomes = run_episodes(policy.method, policy.env_config(evaluation.seed), policy.modules, seeds,
+                            gate=policy.residual_weight, stochastic=stochastic,
+                            video_path=video_path)
+    return {
+        "task": task, "method": method, "seed": seed, "policy": str(folder),
+        "trained_env_steps": policy.env_steps, "residual_weight": policy.residual_weight,
+        "mode": "stochastic" if stochastic else "deterministic",
+        "episodes": episodes, "episode_seeds": [seeds[0], seeds[-1]],
+        "success_rate": sum(outcomes) / episodes, "successes": outcomes,
+        "video": str(video_path) if video_path else None,
+    }

@@ -1,0 +1,146 @@
+"""Exported policies: weights-only files per trial, replayed by ``stages.rollout`` with the same
+outcomes as the trial's final evaluation, and logged to the trial's MLflow run with its video
+and curve.
+
+A real (tiny) sweep: Tune trials of real RLlib algorithms on the real MuJoCo task, an untrained
+seeded skill model, a real MLflow store in the test's temp dir.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from test_rl_methods import TASK, mlflow_runs, tiny  # tests/test_rl_methods.py
+
+from pipeline.config import load_params
+
+METHODS = ["reskill", "sac"]  # the PPO hierarchy (two modules) and a flat SAC (target networks)
+
+
+@pytest.fixture(scope="module")
+def skills_file(tmp_path_factory) -> Path:
+    from pipeline.skills.model import SkillModel, model_config
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("skills") / "skill_model.pt"
+    SkillModel(model_config(load_params().skills, 28, 4)).save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory, skills_file):
+    """A finished two-method sweep with 4 evaluation episodes, its videos and MLflow runs."""
+    import os
+
+    from pipeline.rl.sweep import run_sweep
+
+    out = tmp_path_factory.mktemp("export-sweep")
+    uri = f"sqlite:///{out / 'mlflow.db'}"
+    previous, cwd = os.environ.get("MLFLOW_TRACKING_URI"), os.getcwd()
+    os.environ["MLFLOW_TRACKING_URI"] = uri
+    os.chdir(out)  # another store keeps its artifacts in ./mlruns: the test's, not the checkout's
+    try:
+        sac = dict(load_params().rl.sac.model_dump(), batch_size=32, hidden=[16],
+                   learning_starts=100, updates_per_step=0.25)
+        params = tiny(load_params(), METHODS, [0], sac=sac)
+        raw = params.model_dump(mode="json")
+        raw["rl"]["evaluation"].update(episodes=4, video=True)
+        params = type(params).model_validate(raw)
+        records = run_sweep(params, TASK, skills_file, out / "run", out / "results.json",
+                            out / "videos", policies_dir=out / "policies", verbose=0)
+    finally:
+        os.chdir(cwd)
+        if previous is None:
+            os.environ.pop("MLFLOW_TRACKING_URI")
+        else:
+            os.environ["MLFLOW_TRACKING_URI"] = previous
+    return {"out": out, "records": records, "params": params, "uri": uri}
+
+
+def final_record(records: list[dict], method: str) -> dict:
+    return max((r for r in records if r["method"] == method), key=lambda r: r["env_steps"])
+
+
+def test_every_trial_exports_weights_that_load_without_pickle(sweep):
+    for method in METHODS:
+        folder = sweep["out"] / "policies" / method / "seed-0"
+        description = json.loads((folder / "policy.json").read_text())
+        assert (description["task"], description["method"], description["seed"]) == (TASK, method, 0)
+        assert description["env_steps"] == final_record(sweep["records"], method)["env_steps"]
+        for module_id, name in description["modules"].items():
+            state = torch.load(folder / name, weights_only=True)
+            assert state and all(isinstance(v, torch.Tensor) for v in state.values()), module_id
+    assert set(json.loads((sweep["out"] / "policies" / "reskill" / "seed-0" / "policy.json")
+                          .read_text())["modules"]) == {"high", "residual"}
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_replayed_policy_repeats_its_final_evaluation(sweep, skills_file, method):
+    from pipeline.rl.rollout import rollout
+
+    folder = sweep["out"] / "policies" / method / "seed-0"
+    final = final_record(sweep["records"], method)
+    kwargs = dict(folder=folder, skills_file=skills_file)
+    deterministic = rollout(TASK, method, 0, **kwargs)
+    assert deterministic["successes"] == final["successes"]
+    assert deterministic["success_rate"] == final["success_rate"]
+    stochastic = rollout(TASK, method, 0, stochastic=True, **kwargs)
+    assert stochastic["successes"] == final["stochastic_successes"]
+
+
+def test_the_rollout_command_prints_json_and_writes_a_video(sweep, skills_file, tmp_path, capsys):
+    from stages.rollout import main
+
+    video = tmp_path / "replay.gif"
+    folder = sweep["out"] / "policies" / "reskill" / "seed-0"
+    assert main(["--task", TASK, "--method", "reskill", "--seed", "0", "--episodes", "2",
+                 "--episode-seed", "7", "--video", str(video), "--policy", str(folder),
+                 "--skill-model", str(skills_file)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["episodes"] == 2 and result["episode_seeds"] == [7, 8]
+    assert 0.0 <= result["success_rate"] <= 1.0 and len(result["successes"]) == 2
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(video)
+    horizon = load_params().envs.slippery_push.max_episode_steps
+    assert len(frames) >= 2 * horizon  # both episodes, a frame per task step at least
+
+
+def test_the_rollout_command_names_what_is_wrong(sweep, skills_file, tmp_path, capsys):
+    from stages.rollout import main
+
+    folder = sweep["out"] / "policies" / "reskill" / "seed-0"
+    assert main(["--task", TASK, "--method", "reskill", "--seed", "3",
+                 "--policy", str(tmp_path / "nothing")]) == 2
+    assert "no exported policy for --task slippery_push --method reskill --seed 3" in \
+        capsys.readouterr().err
+    other = tmp_path / "other_model.pt"
+    other.write_bytes(skills_file.read_bytes() + b"\0")
+    assert main(["--task", TASK, "--method", "reskill", "--seed", "0", "--policy", str(folder),
+                 "--skill-model", str(other), "--no-video"]) == 2
+    assert "not the skill model this policy was trained with" in capsys.readouterr().err
+    moved = tmp_path / "old-format"
+    moved.mkdir()
+    description = json.loads((folder / "policy.json").read_text())
+    (moved / "policy.json").write_text(json.dumps(dict(description, format_version=0)))
+    assert main(["--task", TASK, "--method", "reskill", "--seed", "0", "--policy", str(moved),
+                 "--no-video"]) == 2
+    assert "format_version 0" in capsys.readouterr().err
+
+
+def test_each_finished_run_holds_its_video_curve_and_policy(sweep):
+    import mlflow
+
+    client = mlflow.MlflowClient(tracking_uri=sweep["uri"])
+    runs = mlflow_runs(sweep["uri"])
+    assert sorted(r.data.tags["method"] for r in runs) == sorted(METHODS)
+    for run in runs:
+        names = {a.path for a in client.list_artifacts(run.info.run_id)}
+        assert {"episode.gif", "curve.json", "curve.png", "policy"} <= names
+        policy = {Path(a.path).name for a in client.list_artifacts(run.info.run_id, "policy")}
+        assert "policy.json" in policy
+    experiment = client.get_experiment_by_name(f"rl-{TASK}")
+    assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
