@@ -163,3 +163,19 @@ stages:
     metrics:
       - metrics/report.json:
           cache: false
+
+# `dvc plots show` / `dvc plots diff`: the RL success curves, a panel per task and a line per
+# method (mean over seeds; template .dvc/plots/methods.json), and the skill-model loss above.
+plots:
+  - rl_success_deterministic:
+      template: methods
+      x: env_steps
+      y:
+        reports/curves.csv: success_rate
+      title: deterministic success rate (mean over seeds) against task env steps
+  - rl_success_stochastic:
+      template: methods
+      x: env_steps
+      y:
+        reports/curves.csv: stochastic_success_rate
+      title: stochastic success rate (mean over seeds) against task env steps

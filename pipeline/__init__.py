@@ -23,3 +23,8 @@ import sys as _sys
 
 if _sys.platform.startswith("linux") and not _os.environ.get("DISPLAY"):
     _os.environ.setdefault("MUJOCO_GL", "egl")
+
+# Notices every worker would repeat that do not concern this project (listed in pipeline/quiet.py).
+from pipeline.quiet import silence_known_notices as _silence_known_notices  # noqa: E402
+
+_silence_known_notices()

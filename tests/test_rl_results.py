@@ -64,3 +64,38 @@ def test_a_mean_of_exactly_the_threshold_reaches_it():
     records = [record("m", seed, 100, [1] * k + [0] * (100 - k))
                for seed, k in enumerate((48, 57, 45))]
     assert steps_to_reach(records, "m", 0.5) == {"env_steps": 100, "wall_s": None}
+
+
+def test_iqm_trims_a_quarter_of_the_seeds_off_each_end_and_is_the_mean_below_four():
+    from pipeline.rl.results import interquartile_mean
+
+    assert interquartile_mean([0.0, 0.5, 0.6, 1.0]) == pytest.approx(0.55)  # middle two
+    assert interquartile_mean([0.1, 0.2, 0.9]) == pytest.approx(0.4)  # 3 seeds: nothing cut
+    # one diverged seed of eight moves the IQM far less than the mean
+    scores = [0.8] * 7 + [0.0]
+    assert interquartile_mean(scores) == pytest.approx(0.8) and np.mean(scores) == pytest.approx(0.7)
+
+
+def test_auc_is_the_curves_average_height_over_the_steps_it_spans():
+    from pipeline.rl.results import normalized_auc
+
+    rising = [record("m", 0, s, [1] * k + [0] * (10 - k)) for s, k in ((0, 0), (100, 10))]
+    assert normalized_auc(rising) == pytest.approx(0.5)
+    # the same final rate reached earlier has the larger area
+    early = [record("m", 0, s, [1] * k + [0] * (10 - k)) for s, k in ((0, 0), (20, 10), (100, 10))]
+    assert normalized_auc(early) == pytest.approx(0.9)
+    assert normalized_auc(rising[1:]) == 1.0  # one evaluation: its rate
+
+
+def test_final_summary_has_iqm_and_auc_with_intervals_over_seeds():
+    records = []
+    for seed, final in enumerate((2, 6, 7, 9)):
+        records += [record("m", seed, 100, [0] * 10),
+                    record("m", seed, 200, [1] * final + [0] * (10 - final))]
+    entry = final_summary(records, ["m"])["m"]
+    assert entry["iqm"]["value"] == pytest.approx(0.65)  # (0.6 + 0.7) / 2
+    assert entry["iqm"]["per_seed"] == [0.2, 0.6, 0.7, 0.9]
+    assert entry["auc"]["value"] == pytest.approx(np.mean([0.1, 0.3, 0.35, 0.45]))
+    for key in ("iqm", "auc"):
+        low, high = entry[key]["ci95"]
+        assert low <= entry[key]["value"] <= high and low < high

@@ -8,9 +8,10 @@ controller"), and writes to ``reports/``:
   mean over seeds with a band from the lowest to the highest seed, the stochastic mean dotted;
   the scripted controller dashed.
 - ``summary.md``: per task and method the final deterministic and stochastic success rates
-  (pooled over seeds x episodes, 95% bootstrap intervals), the task steps and wall time to 0.5
-  success, the scripted baseline (95% Wilson interval), the exploration table of the skill
+  (pooled over seeds x episodes, 95% bootstrap intervals), the IQM and normalised AUC (95%
+  intervals over seeds), the task steps and wall time to 0.5 success, the scripted baseline (95% Wilson interval), the exploration table of the skill
   models and links to the figures and videos.
+- ``curves.csv``: the mean curve over seeds of every task and method, for ``dvc plots``;
 and ``metrics/report.json``: the same numbers for ``dvc metrics``.
 """
 
@@ -41,6 +42,40 @@ def curves(records: list[dict], method: str, key: str = "success_rate"):
         values.append(np.interp(grid, steps, rates))
     values = np.array(values)
     return grid, values.mean(0), values.min(0), values.max(0)
+
+
+CURVES_CSV = "curves.csv"
+CURVE_COLUMNS = ("task", "method", "seeds", "env_steps", "success_rate", "success_rate_min",
+                 "success_rate_max", "stochastic_success_rate")
+
+
+def write_curves_csv(params: Params, path: Path) -> Path:
+    """Every task's and method's mean curve over seeds in one long table: what ``dvc plots``
+    draws (dvc.yaml's top-level ``plots``, template ``.dvc/plots/methods.json``: a panel per
+    task, a line per method, a dash per revision in ``dvc plots diff``)."""
+    import csv
+    import io
+
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(CURVE_COLUMNS)
+    for task in params.rl.tasks:
+        results_file = REPO_ROOT / "results" / f"{task}.json"
+        records = json.loads(results_file.read_text()) if results_file.exists() else []
+        for method in params.rl.methods:
+            curve = curves(records, method)
+            if curve is None:
+                continue
+            stochastic = curves(records, method, "stochastic_success_rate")
+            seeds = len({r["seed"] for r in records if r["method"] == method})
+            for i, steps in enumerate(curve[0]):
+                writer.writerow([task, method, seeds, int(steps), *(f"{v[i]:.4f}" for v in curve[1:]),
+                                 f"{stochastic[1][i]:.4f}" if stochastic is not None else ""])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_suffix(".csv.tmp")
+    temporary.write_text(buffer.getvalue())
+    temporary.replace(path)
+    return path
 
 
 def plot_task(task: str, records: list[dict], methods: list[str], baseline: dict | None,
@@ -94,6 +129,13 @@ def _fmt_rate(entry: dict) -> str:
     return f"{entry['mean']:.2f} [{low:.2f}, {high:.2f}]"
 
 
+def _fmt_value(entry: dict | None) -> str:
+    if not entry:
+        return "-"
+    low, high = entry["ci95"]
+    return f"{entry['value']:.2f} [{low:.2f}, {high:.2f}]"
+
+
 def _fmt_steps(reached: dict | None) -> str:
     if reached is None:
         return "not reached"
@@ -113,10 +155,14 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
              "confidence interval from a two-level bootstrap (seeds, then episodes); "
              "*deterministic* acts with the policies' means, *stochastic* samples as in training. "
              "*Steps to 0.5*: task env steps (and training wall time) until the mean over seeds "
-             "first reaches 0.5 deterministic success. Scripted controller: "
+             "first reaches 0.5 deterministic success. *IQM*: interquartile mean of the seeds' "
+             "final deterministic rates (with fewer than 4 seeds, their mean); *AUC*: area under "
+             "each seed's deterministic curve over the steps it spans, divided by them (the "
+             "curve's average height), averaged over seeds; both with 95% intervals from "
+             "resampling seeds. Scripted controller: "
              f"{params.report.baseline_episodes} seeded episodes, 95% Wilson interval.", "",
-             "| task | method | seeds | deterministic | stochastic | steps to 0.5 |",
-             "| --- | --- | --- | --- | --- | --- |"]
+             "| task | method | seeds | deterministic | stochastic | IQM | AUC | steps to 0.5 |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for task, spec in params.rl.tasks.items():
         results_file = REPO_ROOT / "results" / f"{task}.json"
         records = json.loads(results_file.read_text()) if results_file.exists() else []
@@ -127,14 +173,17 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
         for method in methods:
             entry = final.get(method)
             if entry is None:
-                lines.append(f"| {task} | {method} | 0 | - | - | - |")
+                lines.append(f"| {task} | {method} | 0 | - | - | - | - | - |")
                 continue
             lines.append(f"| {task} | {method} | {entry['seeds']} | "
                          f"{_fmt_rate(entry['deterministic'])} | {_fmt_rate(entry['stochastic'])} | "
+                         f"{_fmt_value(entry.get('iqm'))} | {_fmt_value(entry.get('auc'))} | "
                          f"{_fmt_steps(entry['steps_to_0.5'])} |")
         low, high = baseline["ci95"]
         lines.append(f"| {task} | scripted {baseline['controller']} | - | "
-                     f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}] | - | - |")
+                     f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}] | - | - | - | - |")
+
+    write_curves_csv(params, out_dir / CURVES_CSV)
 
     lines += ["", "## Success-rate curves", ""]
     for task in params.rl.tasks:

@@ -10,6 +10,11 @@ seconds so far), ``success_rate`` / ``stochastic_success_rate`` and the per-epis
   over seeds.
 - ``steps_to_reach``: the task env steps (and training wall time) at which the mean over seeds
   first reaches a success rate, or ``None``.
+- ``interquartile_mean`` and ``normalized_auc``, per method in ``final_summary`` with 95%
+  bootstrap intervals over seeds: the IQM of the seeds' final deterministic success rates
+  (Agarwal et al. 2021, as rliable computes it: ``scipy.stats.trim_mean(x, 0.25)``; with fewer
+  than 4 seeds nothing is trimmed and it is the mean) and the area under each seed's
+  deterministic curve divided by the steps it spans (its average height, in [0, 1]).
 
 Records written before per-episode outcomes existed carry only the rates; their interval is then
 over seeds alone.
@@ -45,6 +50,37 @@ def bootstrap_ci(outcomes: list[list[int]], seed: int = 0) -> tuple[float, float
             [groups[j][rng.integers(len(groups[j]), size=len(groups[j]))] for j in drawn]))
     tail = (1 - CONFIDENCE) / 2
     return (float(np.quantile(means, tail)), float(np.quantile(means, 1 - tail)))
+
+
+def interquartile_mean(values) -> float:
+    """Mean of the middle 50% (``trim_mean`` cuts ``int(0.25 n)`` values off each end)."""
+    from scipy.stats import trim_mean
+
+    return float(trim_mean(np.asarray(values, dtype=float), 0.25))
+
+
+def normalized_auc(records: list[dict], key: str = "success_rate") -> float:
+    """Trapezoid area under one seed's curve over the task steps it spans, divided by that span
+    (a single evaluation: its rate)."""
+    points = sorted((r["env_steps"], r[key]) for r in records if key in r)
+    if not points:
+        return float("nan")
+    steps, rates = (np.asarray(v, dtype=float) for v in zip(*points))
+    if len(points) == 1 or steps[-1] == steps[0]:
+        return float(rates[-1])
+    return float(np.sum((rates[1:] + rates[:-1]) / 2 * np.diff(steps)) / (steps[-1] - steps[0]))
+
+
+def seed_bootstrap(values, statistic, seed: int = 0) -> dict:
+    """``statistic`` of per-seed ``values`` with a 95% interval from resampling the seeds."""
+    values = np.asarray(values, dtype=float)
+    rng = np.random.default_rng(seed)
+    draws = [statistic(values[rng.integers(len(values), size=len(values))])
+             for _ in range(BOOTSTRAP_RESAMPLES)]
+    tail = (1 - CONFIDENCE) / 2
+    return {"value": float(statistic(values)), "ci95": [float(np.quantile(draws, tail)),
+                                                       float(np.quantile(draws, 1 - tail))],
+            "per_seed": [float(v) for v in values]}
 
 
 def _rate_and_ci(finals: list[dict], rate_key: str, outcome_key: str) -> dict:
@@ -87,7 +123,8 @@ def steps_to_reach(records: list[dict], method: str, threshold: float,
 
 
 def final_summary(records: list[dict], methods: list[str]) -> dict:
-    """Per method: final deterministic and stochastic success (pooled, 95% CI, over seeds)."""
+    """Per method: final deterministic and stochastic success (pooled, 95% CI, over seeds),
+    steps to 0.5, the IQM of the final rates and the normalised AUC (95% CIs over seeds)."""
     summary: dict = {}
     for method in methods:
         finals = list(final_records(records, method).values())
@@ -103,5 +140,9 @@ def final_summary(records: list[dict], methods: list[str]) -> dict:
             "deterministic": deterministic,
             "stochastic": _rate_and_ci(finals, "stochastic_success_rate", "stochastic_successes"),
             "steps_to_0.5": steps_to_reach(records, method, 0.5),
+            "iqm": seed_bootstrap([r["success_rate"] for r in finals], interquartile_mean),
+            "auc": seed_bootstrap(
+                [normalized_auc([r for r in records if r["method"] == method and r["seed"] == seed])
+                 for seed in sorted(final_records(records, method))], np.mean),
         }
     return summary
