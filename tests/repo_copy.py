@@ -19,15 +19,15 @@ VENV_BIN = Path(sys.executable).parent
 
 
 def copy_checkout(dest: Path) -> Path:
-    """Git's view of the checkout (tracked + untracked, not ignored) without DVC's own folder
-    (but with its plot templates)."""
+    """Git's view of the checkout (tracked + untracked, not ignored), as a clone has it: DVC's
+    config and plot templates, not its cache."""
     listed = subprocess.run(
         ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
         cwd=REPO_ROOT, capture_output=True, text=True, check=True,
     ).stdout.split("\0")
     for name in filter(None, listed):
         source = REPO_ROOT / name
-        if (name.startswith(".dvc/") and not name.startswith(".dvc/plots/")) or not source.is_file():
+        if not source.is_file():
             continue
         target = dest / name
         target.parent.mkdir(parents=True, exist_ok=True)

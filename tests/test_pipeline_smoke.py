@@ -23,11 +23,18 @@ pytestmark = pytest.mark.slow
 def smoke_repo(tmp_path_factory) -> Path:
     repo = tmp_path_factory.mktemp("smoke-repo")
     copy_checkout(repo)
-    run(["dvc", "init", "--no-scm", "-q"], repo, timeout=120)
+    run(["git", "init", "-q"], repo, timeout=60)  # as a clone: `dvc exp run` needs git
     run([sys.executable, "-m", "pipeline.config", "set-scale", "smoke",
          "--params", str(repo / "params.yaml")], repo, timeout=120)
+    commit(repo, "the smoke-scale checkout")
     run(["dvc", "repro"], repo, timeout=1500)
     return repo
+
+
+def commit(repo: Path, message: str) -> None:
+    run(["git", "add", "-A"], repo, timeout=60)
+    run(["git", "-c", "user.name=smoke", "-c", "user.email=smoke@127.0.0.1", "commit", "-q",
+         "--allow-empty", "-m", message], repo, timeout=60)
 
 
 def test_smoke_pipeline_writes_every_stage_output(smoke_repo):
@@ -103,6 +110,56 @@ def test_runs_are_in_the_copys_mlflow_store(smoke_repo):
                     f"{module}.advantage_std"} <= set(run.data.metrics)
 
 
+def test_every_trial_exports_a_policy_that_replays_its_final_evaluation(smoke_repo):
+    import torch
+
+    params = load_params(smoke_repo / "params.yaml")
+    for method in params.rl.methods:
+        for seed in params.rl.seeds_of(method):
+            folder = smoke_repo / "models" / "rl" / "slippery_push" / method / f"seed-{seed}"
+            description = json.loads((folder / "policy.json").read_text())
+            for name in description["modules"].values():
+                assert torch.load(folder / name, weights_only=True)
+    # the issue's command: a success rate and a video
+    shown = run([sys.executable, "-m", "stages.rollout", "--task", "slippery_push", "--method",
+                 "reskill", "--seed", "0", "--episodes", "5"], smoke_repo, timeout=600)
+    result = json.loads(shown.stdout)
+    assert result["episodes"] == 5 and 0.0 <= result["success_rate"] <= 1.0
+    assert Path(result["video"]).stat().st_size > 0
+    assert Path(result["video"]).is_relative_to(smoke_repo / "rollouts")
+    # with the evaluation's own episodes, the outcomes of the sweep's final evaluation
+    shown = run([sys.executable, "-m", "stages.rollout", "--task", "slippery_push", "--method",
+                 "reskill", "--seed", "0", "--no-video"], smoke_repo, timeout=600)
+    records = json.loads((smoke_repo / "results" / "slippery_push.json").read_text())
+    final = max((r for r in records if r["method"] == "reskill" and r["seed"] == 0),
+                key=lambda r: r["env_steps"])
+    assert json.loads(shown.stdout)["successes"] == final["successes"]
+
+
+def test_rl_runs_hold_their_video_curve_and_policy(smoke_repo):
+    import mlflow
+
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{smoke_repo / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name("rl-slippery_push")
+    assert experiment.tags.get("mlflow.experimentKind") == "custom_model_development"
+    for found in client.search_runs([experiment.experiment_id]):
+        names = {a.path for a in client.list_artifacts(found.info.run_id)}
+        assert {"episode.gif", "curve.json", "curve.png", "policy"} <= names, names
+
+
+def test_dvc_plots_show_draws_every_task_and_method(smoke_repo):
+    shown = json.loads(run(["dvc", "plots", "show", "--json"], smoke_repo, timeout=300).stdout)
+    params = load_params(smoke_repo / "params.yaml")
+    for plot in ("rl_success_deterministic", "rl_success_stochastic"):
+        (rendered,) = shown["data"][plot]
+        values = rendered["content"]["data"]["values"]
+        assert {(v["task"], v["method"]) for v in values} == {
+            (t, m) for t in params.rl.tasks for m in params.rl.methods}
+    html = smoke_repo / "plots-html"
+    run(["dvc", "plots", "show", "-o", str(html)], smoke_repo, timeout=300)
+    assert (html / "index.html").stat().st_size > 0
+
+
 def test_dvc_lock_records_the_smoke_parameters(smoke_repo):
     lock = yaml.safe_load((smoke_repo / "dvc.lock").read_text())
     collect_block = lock["stages"]["collect@block"]
@@ -113,3 +170,20 @@ def test_dvc_lock_records_the_smoke_parameters(smoke_repo):
 def test_second_repro_has_nothing_to_do(smoke_repo):
     status = run(["dvc", "status", "--json"], smoke_repo, timeout=300)
     assert json.loads(status.stdout or "{}") == {}
+
+
+def test_dvc_exp_run_tries_a_parameter_and_runs_only_what_it_changes(smoke_repo):
+    """Last in this file: an experiment run changes the workspace (as `dvc exp run` does)."""
+    commit(smoke_repo, "the smoke run")  # dvc.lock: the baseline the experiment is compared to
+    trial = smoke_repo / "runs" / "rl" / "slippery_push" / "trials" / "reskill" / "seed-0"
+    before = (trial / "result.json").stat().st_mtime_ns
+    out = run(["dvc", "exp", "run", "-S", "report.baseline_episodes=4", "-n", "fewer-baseline"],
+              smoke_repo, timeout=900).stdout
+    assert "Running stage 'report'" in out and "Running stage 'rl@" not in out
+    assert (trial / "result.json").stat().st_mtime_ns == before
+    shown = json.loads(run(["dvc", "exp", "show", "--json"], smoke_repo, timeout=300).stdout)
+    names = {e.get("name") for rev in shown for e in (rev.get("experiments") or [])
+             for e in [e["revs"][0]]}
+    assert "fewer-baseline" in names
+    report = json.loads((smoke_repo / "metrics" / "report.json").read_text())
+    assert report["slippery_push"]["scripted"]["episodes"] == 4
