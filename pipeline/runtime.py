@@ -87,11 +87,22 @@ def mlflow_tracking_uri() -> str:
     return os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
 
 
+def artifact_location(uri: str) -> str | None:
+    """Where a new experiment of the store ``uri`` keeps its artifacts: a sqlite store beside
+    its database file (``mlartifacts/``; the project's store: at the repo root), any other
+    store (a server) where it decides. MLflow's own default for a file-based store is
+    ``./mlruns`` in whatever directory the process happens to run in."""
+    if uri == DEFAULT_TRACKING_URI:
+        return MLFLOW_ARTIFACTS.as_uri()
+    if uri.startswith("sqlite:///"):
+        return (Path(uri.removeprefix("sqlite:///")).resolve().parent / "mlartifacts").as_uri()
+    return None
+
+
 def init_mlflow(experiment: str) -> str:
     """Point MLflow at the project's store and select (creating if needed) ``experiment``.
 
-    Artifacts of a new experiment on the local store go under ``mlartifacts/`` at the repo root.
-    Returns the experiment id.
+    Artifacts of a new experiment go where ``artifact_location`` says. Returns the experiment id.
     """
     import mlflow
 
@@ -101,9 +112,7 @@ def init_mlflow(experiment: str) -> str:
     if existing is not None:
         experiment_id = existing.experiment_id
     else:
-        # the project's store keeps artifacts beside it; another store decides for itself
-        location = MLFLOW_ARTIFACTS.as_uri() if uri == DEFAULT_TRACKING_URI else None
-        experiment_id = mlflow.create_experiment(experiment, artifact_location=location)
+        experiment_id = mlflow.create_experiment(experiment, artifact_location=artifact_location(uri))
     # the UI opens a model-training experiment on its runs table (else: GenAI trace onboarding)
     mlflow.MlflowClient().set_experiment_tag(experiment_id, *MLFLOW_EXPERIMENT_KIND)
     mlflow.set_experiment(experiment_id=experiment_id)

@@ -39,9 +39,8 @@ def sweep(tmp_path_factory, skills_file):
 
     out = tmp_path_factory.mktemp("export-sweep")
     uri = f"sqlite:///{out / 'mlflow.db'}"
-    previous, cwd = os.environ.get("MLFLOW_TRACKING_URI"), os.getcwd()
+    previous = os.environ.get("MLFLOW_TRACKING_URI")
     os.environ["MLFLOW_TRACKING_URI"] = uri
-    os.chdir(out)  # another store keeps its artifacts in ./mlruns: the test's, not the checkout's
     try:
         sac = dict(load_params().rl.sac.model_dump(), batch_size=32, hidden=[16],
                    learning_starts=100, updates_per_step=0.25)
@@ -52,7 +51,6 @@ def sweep(tmp_path_factory, skills_file):
         records = run_sweep(params, TASK, skills_file, out / "run", out / "results.json",
                             out / "videos", policies_dir=out / "policies", verbose=0)
     finally:
-        os.chdir(cwd)
         if previous is None:
             os.environ.pop("MLFLOW_TRACKING_URI")
         else:
@@ -144,3 +142,5 @@ def test_each_finished_run_holds_its_video_curve_and_policy(sweep):
         assert "policy.json" in policy
     experiment = client.get_experiment_by_name(f"rl-{TASK}")
     assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
+    # a sqlite store keeps its artifacts beside its database, not in the working directory
+    assert experiment.artifact_location == (sweep["out"] / "mlartifacts").as_uri()

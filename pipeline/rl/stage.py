@@ -52,6 +52,7 @@ def check_inputs(params: Params, task: str) -> Path:
     if not model.exists():
         raise RLStageError(f"rl.tasks.{task}.skills = {params.rl.tasks[task].skills!r}: no skill "
                            f"model at {model}; run `dvc repro skills@{params.rl.tasks[task].skills}`")
+    _check_skill_model(model, params.rl.tasks[task].skills)
     from pipeline.rl.methods import get_method
 
     for method in params.rl.methods:
@@ -60,6 +61,19 @@ def check_inputs(params: Params, task: str) -> Path:
                 raise RLStageError(f"rl.methods has {method!r}, which needs {path}; run "
                                    f"`{command}`")
     return model
+
+
+def _check_skill_model(path: Path, dataset: str) -> None:
+    """Read the whole skill model file now: a truncated, corrupt or other-format file stops the
+    stage here, naming the file, instead of as a traceback in every Ray worker."""
+    from pipeline.skills.model import SkillModel
+
+    try:
+        SkillModel.load(path)
+    except Exception as err:  # torch.load and from_file_dict raise many kinds; all mean "unusable"
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise RLStageError(f"{path}: not a usable skill model ({reason}); rebuild it with "
+                           f"`dvc repro skills@{dataset}`") from None
 
 
 def summarize(records: list[dict], methods: list[str]) -> dict:

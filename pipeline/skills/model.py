@@ -28,6 +28,7 @@ weights_only=True)``, no pickled classes)::
                                             # states are fed as (obs - mean) / std
                                             # (mean 0 / std 1 when normalisation is off)
       "state_dict": {name: tensor},        # SkillModel.state_dict() (VAE, flow, the stats)
+      "state_sha256": str,                 # state_digest(state_dict): checked on load
       "dataset": {                         # what it was trained on
         "name": str, "manifest_sha256": str,     # sha256 of the data set's manifest.json file
         "fingerprint": str, "trajectories": int, "rows": int, ...
@@ -107,6 +108,19 @@ class RawStatePrior:
 
     def log_prob(self, z: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
         return self._m.flow.log_prob(z, self._m.normalizer(s))
+
+
+def state_digest(state_dict: dict[str, torch.Tensor]) -> str:
+    """SHA-256 over every tensor's name, dtype, shape and bytes, in name order: a flipped bit
+    anywhere in the weights changes it (torch's zip reader checks no checksum of its own)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for name in sorted(state_dict):
+        tensor = state_dict[name].detach().cpu().contiguous()
+        digest.update(f"{name}|{tensor.dtype}|{tuple(tensor.shape)}|".encode())
+        digest.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes() if tensor.numel() else b"")
+    return digest.hexdigest()
 
 
 class SkillModel(nn.Module):
@@ -190,7 +204,9 @@ class SkillModel(nn.Module):
                 "mean": [float(x) for x in self.normalizer.mean],
                 "std": [float(x) for x in self.normalizer.std],
             },
-            "state_dict": {k: v.detach().cpu().clone() for k, v in self.state_dict().items()},
+            "state_dict": (state := {k: v.detach().cpu().clone()
+                                     for k, v in self.state_dict().items()}),
+            "state_sha256": state_digest(state),
             "dataset": dict(self.dataset),
             "training": dict(self.training_info),
         }
@@ -211,6 +227,10 @@ class SkillModel(nn.Module):
         if blob.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"skill model format version {blob.get('format_version')} "
                              f"is not supported (this code reads {FORMAT_VERSION})")
+        # files written before the checksum existed have none; any other file must match it
+        if "state_sha256" in blob and state_digest(blob["state_dict"]) != blob["state_sha256"]:
+            raise ValueError("its weights do not match the checksum stored with them "
+                             "(the file is corrupt)")
         model = cls(blob["config"])
         model.load_state_dict(blob["state_dict"])
         model.dataset = dict(blob.get("dataset", {}))

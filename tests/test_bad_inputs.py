@@ -1,0 +1,83 @@
+"""Corrupt or missing inputs stop a stage before Ray starts: exit code 2, the file named, what is
+wrong with it (the issue "Faults and bad input, drilled", item 4)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from pipeline.config import load_params
+
+TASK = "slippery_push"
+
+
+@pytest.fixture
+def skill_model(tmp_path) -> Path:
+    from pipeline.skills.model import SkillModel, model_config
+
+    torch.manual_seed(0)
+    return SkillModel(model_config(load_params().skills, 28, 4)).save(tmp_path / "skill_model.pt")
+
+
+def run_rl_stage(monkeypatch, model: Path, capsys) -> tuple[int, str]:
+    """``python -m stages.rl --task slippery_push`` in this process, reading ``model``; only
+    the reskill methods, so that no BC policy is needed."""
+    import ray
+
+    import pipeline.rl.stage as stage
+    from pipeline.config import Params
+    from stages.rl import main
+
+    raw = load_params().model_dump(mode="json")
+    raw["rl"].update(methods=["reskill"], method_seeds={})
+    monkeypatch.setattr(stage, "skill_model_path", lambda params, task: model)
+    monkeypatch.setattr("stages.rl.load_or_exit", lambda path: Params.model_validate(raw))
+    code = main(["--task", TASK])
+    assert not ray.is_initialized(), "Ray started before the bad input was found"
+    return code, capsys.readouterr().err
+
+
+def test_a_truncated_skill_model_is_named_before_ray_starts(skill_model, monkeypatch, capsys):
+    skill_model.write_bytes(skill_model.read_bytes()[:5000])
+    code, err = run_rl_stage(monkeypatch, skill_model, capsys)
+    assert code == 2
+    assert f"{skill_model}: not a usable skill model" in err and "dvc repro skills@block" in err
+
+
+def test_a_bit_flipped_skill_model_is_named_before_ray_starts(skill_model, monkeypatch, capsys):
+    data = bytearray(skill_model.read_bytes())
+    data[len(data) // 2] ^= 0x10  # inside the flow's weights, the bulk of the file
+    skill_model.write_bytes(bytes(data))
+    code, err = run_rl_stage(monkeypatch, skill_model, capsys)
+    assert code == 2 and f"{skill_model}: not a usable skill model" in err
+    assert "corrupt" in err
+
+
+def test_a_skill_model_of_another_format_version_is_named(skill_model, monkeypatch, capsys):
+    blob = torch.load(skill_model, weights_only=True)
+    torch.save(dict(blob, format_version=99), skill_model)
+    code, err = run_rl_stage(monkeypatch, skill_model, capsys)
+    assert code == 2 and f"{skill_model}: not a usable skill model" in err
+    assert "format version 99 is not supported" in err
+
+
+def test_a_missing_skill_model_names_the_command_that_makes_it(tmp_path, monkeypatch, capsys):
+    missing = tmp_path / "models" / "skills" / "block" / "skill_model.pt"
+    code, err = run_rl_stage(monkeypatch, missing, capsys)
+    assert code == 2 and str(missing) in err and "`dvc repro skills@block`" in err
+
+
+def test_the_checksum_catches_a_change_to_any_weight(skill_model):
+    from pipeline.skills.model import SkillModel
+
+    blob = torch.load(skill_model, weights_only=True)
+    name = next(k for k in sorted(blob["state_dict"]) if blob["state_dict"][k].is_floating_point())
+    blob["state_dict"][name] = blob["state_dict"][name].clone()
+    blob["state_dict"][name].view(-1)[0] += 1e-6
+    with pytest.raises(ValueError, match="do not match the checksum"):
+        SkillModel.from_file_dict(blob)
+    older = {k: v for k, v in torch.load(skill_model, weights_only=True).items()
+             if k != "state_sha256"}
+    assert SkillModel.from_file_dict(older)  # files written before the checksum still load
