@@ -26,6 +26,59 @@ MLFLOW_EXPERIMENT_KIND = ("mlflow.experimentKind", "custom_model_development")
 """The tag MLflow 3's UI reads to show an experiment as model training, not GenAI traces."""
 
 
+SERVICE_TIMEOUT_S = 5.0
+"""How long a stage waits for a cluster or tracking server named in the environment to answer
+before it stops (Ray itself retries its GCS connection for minutes)."""
+
+
+class ServiceError(RuntimeError):
+    """A cluster or server named by the environment does not answer."""
+
+
+def check_services(ray: bool = True, mlflow: bool = True,
+                   timeout: float = SERVICE_TIMEOUT_S) -> None:
+    """Before a stage does any work: the cluster of ``RAY_ADDRESS`` and the server of
+    ``MLFLOW_TRACKING_URI``, where set, accept a connection within ``timeout`` seconds; else
+    ``ServiceError`` naming the variable, its value and what to do."""
+    import socket
+    import urllib.error
+    import urllib.request
+
+    address = ray_address() if ray else None
+    if address and address not in ("auto", "local"):
+        host, _, port = address.removeprefix("ray://").rpartition(":")
+        try:
+            socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout).close()
+        except (OSError, ValueError) as err:
+            raise ServiceError(
+                f"RAY_ADDRESS={address!r}: no Ray cluster answers there within {timeout:.0f} s "
+                f"({err}); start it (`ray start --head --port PORT`) or unset RAY_ADDRESS to "
+                "run on an embedded local cluster") from None
+    uri = mlflow_tracking_uri() if mlflow else ""
+    if uri.startswith(("http://", "https://")):
+        try:
+            urllib.request.urlopen(uri.rstrip("/") + "/health", timeout=timeout).close()
+        except urllib.error.HTTPError:
+            pass  # it answers (an auth proxy, an older server without /health): reachable
+        except (OSError, ValueError) as err:
+            raise ServiceError(
+                f"MLFLOW_TRACKING_URI={uri!r}: no MLflow server answers there within "
+                f"{timeout:.0f} s ({getattr(err, 'reason', err)}); start it (`mlflow server "
+                "--host 127.0.0.1 --port PORT`) or unset MLFLOW_TRACKING_URI to track into the "
+                "project's store (mlflow.db)") from None
+
+
+def check_services_or_exit(ray: bool = True, mlflow: bool = True) -> None:
+    """For stages: ``check_services``, or a one-paragraph error and exit status 2."""
+    import sys
+
+    try:
+        check_services(ray=ray, mlflow=mlflow)
+    except ServiceError as err:
+        print(f"error: unreachable service\n  {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def ray_address() -> str | None:
     """The cluster to join, or None for an embedded local one."""
     return os.environ.get("RAY_ADDRESS") or None

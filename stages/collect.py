@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from pipeline.config import DEFAULT_PARAMS, load_or_exit
+from pipeline.runtime import check_services_or_exit
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     params = load_or_exit(args.params)
+    check_services_or_exit(mlflow=False)  # before any work: a cluster or server that is down
     from pipeline.collect import CollectError, collect_dataset
 
     out = Path(args.out or f"data/trajectories/{args.dataset}")

@@ -12,6 +12,7 @@ import json
 import sys
 
 from pipeline.config import DEFAULT_PARAMS, load_or_exit
+from pipeline.runtime import check_services_or_exit
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,6 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     params = load_or_exit(args.params)
+    check_services_or_exit()  # before any work: a cluster or server that is down
     from pipeline.rl.stage import RLStageError, run_rl_stage
 
     try:

@@ -14,6 +14,7 @@ import json
 import sys
 
 from pipeline.config import DEFAULT_PARAMS, load_or_exit
+from pipeline.runtime import check_services_or_exit
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     params = load_or_exit(args.params)
+    check_services_or_exit(ray=False, mlflow=not args.no_mlflow)  # before any work: a cluster or server that is down
     from pipeline.data.shards import DatasetError
     from pipeline.skills.stage import run_skills_stage
 

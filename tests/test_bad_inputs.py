@@ -81,3 +81,69 @@ def test_the_checksum_catches_a_change_to_any_weight(skill_model):
     older = {k: v for k, v in torch.load(skill_model, weights_only=True).items()
              if k != "state_sha256"}
     assert SkillModel.from_file_dict(older)  # files written before the checksum still load
+
+
+# -- services named by the environment ------------------------------------------------------------
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_ray_address_with_no_cluster_stops_the_stage_before_any_work(tmp_path, monkeypatch,
+                                                                        capsys):
+    import ray
+
+    from stages.collect import main
+
+    address = f"127.0.0.1:{free_port()}"
+    monkeypatch.setenv("RAY_ADDRESS", address)
+    with pytest.raises(SystemExit) as exited:
+        main(["--dataset", "block", "--no-progress", "--out", str(tmp_path / "data"),
+              "--metrics", str(tmp_path / "metrics.json")])
+    assert exited.value.code == 2 and not ray.is_initialized()
+    err = capsys.readouterr().err
+    assert f"RAY_ADDRESS={address!r}: no Ray cluster answers there" in err
+    assert not (tmp_path / "data").exists()
+
+
+def test_an_mlflow_server_that_is_down_stops_the_stage_before_training(tmp_path, monkeypatch,
+                                                                       capsys):
+    from stages.skills import main
+
+    uri = f"http://127.0.0.1:{free_port()}"
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    with pytest.raises(SystemExit) as exited:
+        main(["--dataset", "block", "--no-progress", "--out", str(tmp_path / "model")])
+    assert exited.value.code == 2
+    assert f"MLFLOW_TRACKING_URI={uri!r}: no MLflow server answers there" in capsys.readouterr().err
+    assert not (tmp_path / "model").exists()
+
+
+def test_a_server_that_answers_passes_the_check_whatever_its_status(monkeypatch):
+    import threading
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    from pipeline.runtime import check_services
+
+    class NotFound(BaseHTTPRequestHandler):
+        def do_GET(self):
+            self.send_error(404)
+
+        def log_message(self, *args):
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), NotFound)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        host, port = server.server_address
+        monkeypatch.setenv("MLFLOW_TRACKING_URI", f"http://{host}:{port}")
+        monkeypatch.setenv("RAY_ADDRESS", f"{host}:{port}")  # something listens: not refused
+        check_services()
+    finally:
+        server.shutdown()
