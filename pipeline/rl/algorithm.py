@@ -26,6 +26,9 @@ from pipeline.rl.learner import (KL_EARLY_STOP, MINIBATCH_SIZE, NUM_EPOCHS, VALU
 from pipeline.rl.methods import get_method
 from pipeline.rl.modules import GaussianPolicyModule
 from pipeline.rl.task_env import FlatTaskEnv
+from pipeline.rl.rllib_overrides import check_rllib
+
+check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
 
 
 class ReSkillPPO(PPO):

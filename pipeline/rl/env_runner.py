@@ -37,6 +37,9 @@ from ray.rllib.utils.metrics import (
     NUM_MODULE_STEPS_SAMPLED,
     NUM_MODULE_STEPS_SAMPLED_LIFETIME,
 )
+from pipeline.rl.rllib_overrides import check_rllib
+
+check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
 
 
 def sub_env_seeds(runner) -> list[int]:

@@ -45,6 +45,9 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.policy.sample_batch import MultiAgentBatch
 from ray.rllib.utils.minibatch_utils import MiniBatchIteratorBase
+from pipeline.rl.rllib_overrides import check_rllib
+
+check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
 
 VALUE_LR = "vf_lr"
 MINIBATCH_SIZE = "minibatch_size"

@@ -39,6 +39,9 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
 )
 
 from pipeline.rl.hierarchy import RESIDUAL
+from pipeline.rl.rllib_overrides import check_rllib
+
+check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
 
 PRIOR_LIMIT = "prior_limit"
 """``model_config`` key of a module whose log-probs are relative to N(0, I) over limit * u."""

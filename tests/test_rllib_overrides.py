@@ -1,0 +1,41 @@
+"""An upgrade of Ray fails loudly where pipeline/rl overrides private RLlib methods."""
+
+from __future__ import annotations
+
+import pytest
+
+from pipeline.rl.rllib_overrides import (CHECKED_RAY_VERSION, OVERRIDES, RLlibVersionError,
+                                         check_rllib)
+
+
+def test_the_installed_ray_is_the_checked_one_and_has_every_overridden_method():
+    check_rllib()  # raises otherwise
+
+
+def test_another_ray_version_names_every_override_to_recheck(monkeypatch):
+    monkeypatch.delenv("RESKILL_UNCHECKED_RAY", raising=False)
+    with pytest.raises(RLlibVersionError) as raised:
+        check_rllib("2.99.0")
+    message = str(raised.value)
+    assert "Ray 2.99.0 is installed" in message and CHECKED_RAY_VERSION in message
+    for ours, overridden in OVERRIDES.items():
+        assert ours in message
+        assert all(f"{cls}.{method}" in message for _, cls, method in overridden)
+
+
+def test_a_vanished_method_is_named(monkeypatch):
+    # as if RLlib had renamed a method: the override list names one it does not have
+    monkeypatch.delenv("RESKILL_UNCHECKED_RAY", raising=False)
+    runner = "ray.rllib.env.multi_agent_env_runner"
+    monkeypatch.setitem(OVERRIDES, "pipeline/rl/env_runner.py",
+                        [*OVERRIDES["pipeline/rl/env_runner.py"],
+                         (runner, "MultiAgentEnvRunner", "_renamed_in_a_later_ray")])
+    with pytest.raises(RLlibVersionError, match=r"pipeline/rl/env_runner.py: "
+                       r"MultiAgentEnvRunner._renamed_in_a_later_ray \(gone\)"):
+        check_rllib(CHECKED_RAY_VERSION)
+
+
+def test_the_escape_hatch_warns_instead(monkeypatch):
+    monkeypatch.setenv("RESKILL_UNCHECKED_RAY", "1")
+    with pytest.warns(UserWarning, match="RESKILL_UNCHECKED_RAY=1: Ray 2.99.0 is installed"):
+        check_rllib("2.99.0")
