@@ -143,8 +143,10 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
   methods: [reskill, reskill_no_prior, reskill_no_residual, ppo, sac, bc_finetune]  # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
-  method_seeds:         # a method's own seeds instead of `seeds`
-    sac: [0]            # ~12 min per 60k-step trial here: one seed at the default scale
+  method_seeds:         # a method's own seeds instead of `seeds`: the flat baselines run one
+    ppo: [0]            # seed at the default scale so that `make run` ends within 3 hours on 2
+    sac: [0]            # cores (they stay at 0.00-0.07 success; sac ~10 min per 60k-step trial);
+    bc_finetune: [0]    # params/paper.yaml runs every method at 5 seeds
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
@@ -206,7 +208,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     hidden: [256, 256]
     buffer_size: 1000000
     learning_starts: 1500
-    updates_per_step: 0.1  # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
+    updates_per_step: 0.05 # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
                            # env steps/s here, STACK.md: too slow for the default budget)
     rollout_fragment_length: 25  # env steps per sub-env between update rounds (RLlib: 1, overhead-bound)
   reskill_sac:          # method `reskill_sac`: both levels SAC (pipeline/rl/methods/reskill_sac.py)

@@ -17,6 +17,10 @@ skills:
     steps: 20000        # the paper counts the first 20k steps
 rl:
   seeds: [0, 1, 2, 3, 4]    # the paper's 5 seeds
+  method_seeds:             # every method at the paper's 5 seeds (the default scale: 1 for these)
+    ppo: [0, 1, 2, 3, 4]
+    sac: [0, 1, 2, 3, 4]
+    bc_finetune: [0, 1, 2, 3, 4]
   env_steps: 3000000        # the reference runs ~24M; meant for a cluster (RAY_ADDRESS)
   task_steps_per_iteration: 30000   # the reference: 15 workers x 200 skills x 10 steps
   num_env_runners: 3
