@@ -151,6 +151,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
   num_envs_per_env_runner: 4  # envs stepped together per runner (1.3-1.6x the steps/s of 1)
+  torch_threads: 1      # per trial process (null = all cores: two trials' threads then fight)
   normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
   time_aware: false     # append 1 - t/T to both levels' inputs (paper, reference: no)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space

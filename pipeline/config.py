@@ -289,7 +289,7 @@ class SACParams(Section):
     buffer_size: PositiveInt = 1_000_000
     learning_starts: NonNegativeInt = 1_500
     """Env steps sampled before the first update (RLlib's default)."""
-    updates_per_step: PositiveFloat = 0.1
+    updates_per_step: PositiveFloat = 0.05
     """SAC updates per env step (RLlib's ``training_intensity`` = batch_size x this). 1 is the
     SAC paper's; at ~10-16 env steps/s on 2 cores it would not fit the default budget."""
     rollout_fragment_length: PositiveInt = 25
@@ -389,7 +389,7 @@ class RLParams(Section):
     """Names of registered methods (``pipeline.rl.methods``: ``reskill``, ``reskill_no_prior``,
     ``reskill_no_residual``, ``ppo``, and any ``register``-ed); each (method, seed) is a trial."""
     seeds: list[NonNegativeInt] = Field(default=[0, 1, 2], min_length=1)
-    method_seeds: dict[str, list[NonNegativeInt]] = {"sac": [0]}
+    method_seeds: dict[str, list[NonNegativeInt]] = {"ppo": [0], "sac": [0], "bc_finetune": [0]}
     """Seeds of a method instead of ``seeds`` (e.g. ``{sac: [0]}`` for a baseline too slow for
     every seed at this scale); the report gives each method's number of seeds."""
     env_steps: PositiveInt = 60_000
@@ -402,6 +402,11 @@ class RLParams(Section):
     num_envs_per_env_runner: PositiveInt = 4
     """Envs each env runner steps together, one batched forward pass for all of them: RLlib's
     per-step overhead is shared, 1.3-1.6x the task steps/s of one env (``benchmarks/rl_throughput.py``)."""
+    torch_threads: PositiveInt | None = 1
+    """torch intra-op threads in each trial's process (null: torch's default, all cores). Two
+    trials run side by side on 2 cores; with torch's default each would start 2 threads that
+    fight for them (as measured for the skill model, ``benchmarks/skills_throughput.py``), and
+    the same seed did not always give the same curve across runs."""
     normalize_observations: bool = True
     """Both levels (policies and critics) see the task state as (s - mean) / std with the skill
     model's statistics of the collection data: Fetch scales velocities by dt (~1e-3), so raw

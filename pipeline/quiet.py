@@ -16,6 +16,9 @@ KNOWN_NOTICES: dict[str, tuple[str, ...]] = {
         "Token authentication is enabled for this Ray cluster",),
     # Tune's system monitor in every trial: there is no GPU to monitor on the machines this runs on
     "ray.tune.utils.util": ("Install gputil for GPU system monitoring",),
+    # RLlib announcing the new API stack, which every method here is built on on purpose
+    "ray.rllib.algorithms.algorithm_config": ("on the new API stack! This is the new default",),
+    "ray.rllib.algorithms.sac.sac": ("You are running SAC on the new API stack",),
     # RLlib constructs its own deprecated RLModuleConfig inside RLModule (not our modules' API)
     "ray._common.deprecation": ("`RLModule(config=[RLModuleConfig object])` has been deprecated",),
 }

@@ -99,10 +99,14 @@ def test_names_that_refer_to_nothing_are_one_line_each(tmp_path):
     with pytest.raises(ParamsError) as err:
         load_params(_write_params(tmp_path, data))
     lines = str(err.value).splitlines()
-    assert "3 invalid parameter(s)" in lines[0]
+    own_seeds = sorted(BASE["rl"]["method_seeds"])  # each names a method no longer in rl.methods
+    assert f"{2 + len(own_seeds)} invalid parameter(s)" in lines[0]
     assert "controllers.nope" in lines[1] and "allowed: push" in lines[1]
     assert "rl.methods = 'bogus'" in lines[2] and "allowed: reskill" in lines[2]
-    assert "rl.method_seeds.sac = [0]: not in rl.methods (bogus)" in lines[3]
+    assert len(lines) == 3 + len(own_seeds)
+    for method in own_seeds:
+        assert any(f"rl.method_seeds.{method} = [0]: not in rl.methods (bogus)" in line
+                   for line in lines[3:])
 
 
 def test_overlay_may_not_invent_keys(tmp_path):

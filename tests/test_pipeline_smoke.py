@@ -177,13 +177,13 @@ def test_dvc_exp_run_tries_a_parameter_and_runs_only_what_it_changes(smoke_repo)
     commit(smoke_repo, "the smoke run")  # dvc.lock: the baseline the experiment is compared to
     trial = smoke_repo / "runs" / "rl" / "slippery_push" / "trials" / "reskill" / "seed-0"
     before = (trial / "result.json").stat().st_mtime_ns
-    out = run(["dvc", "exp", "run", "-S", "report.baseline_episodes=4", "-n", "fewer-baseline"],
+    # a key of params.yaml that the smoke overlay does not set: only the report depends on it
+    out = run(["dvc", "exp", "run", "-S", "report.baseline_seed=1", "-n", "other-baseline-seed"],
               smoke_repo, timeout=900).stdout
-    assert "Running stage 'report'" in out and "Running stage 'rl@" not in out
+    assert "Running stage 'report'" in out
+    assert not any(f"Running stage '{s}@" in out for s in ("collect", "skills", "bc", "rl")), out
     assert (trial / "result.json").stat().st_mtime_ns == before
-    shown = json.loads(run(["dvc", "exp", "show", "--json"], smoke_repo, timeout=300).stdout)
-    names = {e.get("name") for rev in shown for e in (rev.get("experiments") or [])
-             for e in [e["revs"][0]]}
-    assert "fewer-baseline" in names
-    report = json.loads((smoke_repo / "metrics" / "report.json").read_text())
-    assert report["slippery_push"]["scripted"]["episodes"] == 4
+    shown = run(["dvc", "exp", "show", "--json"], smoke_repo, timeout=300).stdout
+    assert "other-baseline-seed" in shown
+    lock = yaml.safe_load((smoke_repo / "dvc.lock").read_text())
+    assert lock["stages"]["report"]["params"]["params.yaml"]["report"]["baseline_seed"] == 1

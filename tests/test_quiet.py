@@ -15,6 +15,8 @@ init_ray(1)
 shutdown_ray()
 logging.getLogger("ray.tune.utils.util").warning("Install gputil for GPU system monitoring.")
 logging.getLogger("ray.tune.utils.util").warning("an unrelated warning still shows")
+logging.getLogger("ray.rllib.algorithms.sac.sac").warning(
+    "You are running SAC on the new API stack! This is the new default behavior")
 """
 
 
@@ -25,5 +27,5 @@ def test_the_known_notices_are_silenced_and_other_warnings_are_not():
     output = result.stdout + result.stderr
     assert "AdroitHand" not in output
     assert "Token authentication is enabled" not in output
-    assert "Install gputil" not in output
+    assert "Install gputil" not in output and "new API stack" not in output
     assert "an unrelated warning still shows" in output

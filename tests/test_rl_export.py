@@ -144,3 +144,11 @@ def test_each_finished_run_holds_its_video_curve_and_policy(sweep):
     assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
     # a sqlite store keeps its artifacts beside its database, not in the working directory
     assert experiment.artifact_location == (sweep["out"] / "mlartifacts").as_uri()
+
+
+def test_each_trial_runs_with_the_configured_torch_threads(sweep):
+    # torch's default is one thread per core: two trials side by side would fight for the cores
+    for method in METHODS:
+        result = json.loads((sweep["out"] / "run" / "trials" / method / "seed-0" / "result.json")
+                            .read_text())
+        assert result["torch_threads"] == sweep["params"].rl.torch_threads == 1

@@ -48,7 +48,7 @@ def tiny(params: Params, methods: list[str], seeds: list[int], **rl_changes) -> 
     rl = raw["rl"]
     rl.update(methods=methods, seeds=seeds, env_steps=400, task_steps_per_iteration=200,
               checkpoint_every=10, num_envs_per_env_runner=1,
-              method_seeds={m: s for m, s in rl["method_seeds"].items() if m in methods})
+              method_seeds={})  # every method on `seeds`; a test that wants its own passes them
     rl["evaluation"].update(episodes=1, video=False)
     for level in ("high", "residual", "ppo"):
         rl[level].update(minibatch_size=50, num_epochs=1)

@@ -163,6 +163,14 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
              f"{params.report.baseline_episodes} seeded episodes, 95% Wilson interval.", "",
              "| task | method | seeds | deterministic | stochastic | IQM | AUC | steps to 0.5 |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    fewer = {m: params.rl.seeds_of(m) for m in methods
+             if len(params.rl.seeds_of(m)) < len(params.rl.seeds)}
+    if fewer:
+        listed = ", ".join(f"`{m}` ({len(s)} seed{'s' if len(s) > 1 else ''})"
+                           for m, s in fewer.items())
+        lines[-2:-2] = [f"Run on fewer seeds than `rl.seeds` ({len(params.rl.seeds)}), by "
+                        f"`rl.method_seeds`: {listed}; their intervals cover the episodes of "
+                        "those seeds only.", ""]
     for task, spec in params.rl.tasks.items():
         results_file = REPO_ROOT / "results" / f"{task}.json"
         records = json.loads(results_file.read_text()) if results_file.exists() else []

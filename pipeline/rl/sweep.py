@@ -28,6 +28,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+import torch
 from ray import tune
 
 from pipeline.config import Params
@@ -175,12 +176,15 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
     method = methods[trial["method"]]
     folder = Path(trial["dir"])
     folder.mkdir(parents=True, exist_ok=True)
+    if rl.torch_threads is not None:  # before any torch work of the trial
+        torch.set_num_threads(rl.torch_threads)
     write_json_atomic(folder / TRIAL_FILE, {k: trial[k] for k in ("task", "method", "seed",
                                                                   "fingerprint")})
     algo = method.build_config(params, task, seed, skills_blob).build_algo()
     modules = method.modules(algo)
     agents = sorted(modules)
     state = _restore(folder, algo) or {"iteration": 0, "evaluations": []}
+    state["torch_threads"] = torch.get_num_threads()  # recorded with the result
 
     eval_config = method.env_config(params, task, rl.evaluation.seed, skills_blob)
     steps = state["evaluations"][-1]["env_steps"] if state["evaluations"] else 0.0
