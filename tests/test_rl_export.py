@@ -13,21 +13,11 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_rl_methods import TASK, mlflow_runs, tiny  # tests/test_rl_methods.py
+from test_rl_methods import TASK, mlflow_runs, skills_file, tiny  # noqa: F401 (a fixture)
 
 from pipeline.config import load_params
 
 METHODS = ["reskill", "sac"]  # the PPO hierarchy (two modules) and a flat SAC (target networks)
-
-
-@pytest.fixture(scope="module")
-def skills_file(tmp_path_factory) -> Path:
-    from pipeline.skills.model import SkillModel, model_config
-
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("skills") / "skill_model.pt"
-    SkillModel(model_config(load_params().skills, 28, 4)).save(path)
-    return path
 
 
 @pytest.fixture(scope="module")
