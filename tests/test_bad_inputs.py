@@ -13,6 +13,15 @@ from pipeline.config import load_params
 TASK = "slippery_push"
 
 
+@pytest.fixture(autouse=True)
+def no_ray_yet():
+    """Each test asserts the stage did not start Ray: an earlier test's Ray must not count."""
+    import ray
+
+    if ray.is_initialized():
+        ray.shutdown()
+
+
 @pytest.fixture
 def skill_model(tmp_path) -> Path:
     from pipeline.skills.model import SkillModel, model_config

@@ -49,7 +49,8 @@ CURVE_COLUMNS = ("task", "method", "seeds", "env_steps", "success_rate", "succes
                  "success_rate_max", "stochastic_success_rate")
 
 
-def write_curves_csv(params: Params, path: Path) -> Path:
+def write_curves_csv(records_by_task: dict[str, list[dict]], methods: list[str],
+                     path: Path) -> Path:
     """Every task's and method's mean curve over seeds in one long table: what ``dvc plots``
     draws (dvc.yaml's top-level ``plots``, template ``.dvc/plots/methods.json``: a panel per
     task, a line per method, a dash per revision in ``dvc plots diff``)."""
@@ -59,10 +60,8 @@ def write_curves_csv(params: Params, path: Path) -> Path:
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(CURVE_COLUMNS)
-    for task in params.rl.tasks:
-        results_file = REPO_ROOT / "results" / f"{task}.json"
-        records = json.loads(results_file.read_text()) if results_file.exists() else []
-        for method in params.rl.methods:
+    for task, records in records_by_task.items():
+        for method in methods:
             curve = curves(records, method)
             if curve is None:
                 continue
@@ -171,9 +170,11 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
         lines[-2:-2] = [f"Run on fewer seeds than `rl.seeds` ({len(params.rl.seeds)}), by "
                         f"`rl.method_seeds`: {listed}; their intervals cover the episodes of "
                         "those seeds only.", ""]
+    records_by_task: dict[str, list[dict]] = {}
     for task, spec in params.rl.tasks.items():
         results_file = REPO_ROOT / "results" / f"{task}.json"
         records = json.loads(results_file.read_text()) if results_file.exists() else []
+        records_by_task[task] = records
         final = summarize(records, methods)
         baseline = scripted_baseline(params, spec.env)
         plot_task(task, records, methods, baseline, out_dir / f"{task}.png")
@@ -191,7 +192,7 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
         lines.append(f"| {task} | scripted {baseline['controller']} | - | "
                      f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}] | - | - | - | - |")
 
-    write_curves_csv(params, out_dir / CURVES_CSV)
+    write_curves_csv(records_by_task, methods, out_dir / CURVES_CSV)
 
     lines += ["", "## Success-rate curves", ""]
     for task in params.rl.tasks:

@@ -52,8 +52,7 @@ def run_episodes(method, env_config: dict, modules: dict, seeds: list[int], gate
     """Outcomes (1 = success at the last step) of one seeded episode per seed, all acting
     deterministically or all stochastically; with ``video_path`` every episode is rendered into
     one GIF there."""
-    config = dict(env_config, residual_weight=gate)
-    env = method.make_env(dict(config, render_mode="rgb_array") if video_path else config)
+    env = _eval_env(method, env_config, gate, render=video_path is not None)
     outcomes, frames = [], []
     try:
         for seed in seeds:
@@ -66,6 +65,11 @@ def run_episodes(method, env_config: dict, modules: dict, seeds: list[int], gate
     if video_path is not None:
         write_gif(video_path, frames)
     return outcomes
+
+
+def _eval_env(method, env_config: dict, gate: float, render: bool):
+    config = dict(env_config, residual_weight=gate)
+    return method.make_env(dict(config, render_mode="rgb_array") if render else config)
 
 
 def write_gif(path: Path, frames: list) -> None:
@@ -86,8 +90,7 @@ def evaluate(method, env_config: dict, modules: dict, episodes: int, seed: int, 
     flat method's env ignores it). With ``video_path`` the first deterministic episode is
     rendered to it (GIF).
     """
-    config = dict(env_config, residual_weight=gate)
-    env = method.make_env(dict(config, render_mode="rgb_array") if video_path else config)
+    env = _eval_env(method, env_config, gate, render=video_path is not None)
     outcomes: dict[str, list[int]] = {"successes": [], "stochastic_successes": []}
     for k in range(episodes):
         success, frames = run_episode(method, env, modules, seed + k,

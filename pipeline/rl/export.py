@@ -21,7 +21,6 @@ without building an algorithm: no learners, no env runners.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 import tempfile
@@ -35,10 +34,6 @@ POLICY_FILE = "policy.json"
 
 class PolicyFileError(ValueError):
     """An exported policy folder that is missing, of another format, or inconsistent."""
-
-
-def sha256_of(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def export_policy(folder: Path, modules: dict[str, Any], description: dict[str, Any]) -> Path:
@@ -110,6 +105,7 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     import torch
 
     from pipeline.config import REPO_ROOT, Params
+    from pipeline.data.shards import sha256_file
     from pipeline.rl.methods import get_method
     from pipeline.rl.skill_policy import FrozenSkills
 
@@ -121,7 +117,7 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     if not skills_file.is_file():
         raise PolicyFileError(f"{folder / POLICY_FILE}: its skill model {skills_file} does not "
                               "exist (`dvc repro` or `dvc pull` it)")
-    if sha256_of(skills_file) != description["skill_model_sha256"]:
+    if sha256_file(skills_file) != description["skill_model_sha256"]:
         raise PolicyFileError(f"{skills_file}: not the skill model this policy was trained with "
                               f"(SHA-256 {description['skill_model_sha256'][:12]}...); retrain "
                               "the policy (`dvc repro`) or pass the right file")
