@@ -529,10 +529,16 @@ def load_params(path: str | Path = DEFAULT_PARAMS, scale: str | None = None) -> 
         raise ParamsError(f"{path}: scale = {scale!r}: allowed values are {', '.join(SCALES)}")
     overlay_path = path.parent / "params" / f"{scale}.yaml"
     merged = _merge(dict(base, scale=scale), _read_yaml(overlay_path), overlay_path, ())
+    source = str(path) if scale == "default" else f"{path} + params/{scale}.yaml"
+    return validate_params(merged, source)
+
+
+def validate_params(data: dict[str, Any], source: str = "params") -> Params:
+    """Validate an already merged parameter tree; ``source`` names it in the error message."""
     try:
-        return Params.model_validate(merged)
+        return Params.model_validate(data)
     except ValidationError as err:
-        raise ParamsError(_describe(err, path, scale)) from None
+        raise ParamsError(_describe(err, source)) from None
 
 
 def load_or_exit(path: str | Path = DEFAULT_PARAMS) -> Params:
@@ -576,8 +582,7 @@ def _merge(base: dict, overlay: dict, overlay_path: Path, where: tuple) -> dict:
     return merged
 
 
-def _describe(err: ValidationError, path: Path, scale: str) -> str:
-    source = str(path) if scale == "default" else f"{path} + params/{scale}.yaml"
+def _describe(err: ValidationError, source: str) -> str:
     lines = []
     for e in err.errors():
         key = ".".join(str(part) for part in e["loc"]) or "(top level)"

@@ -18,6 +18,6 @@ UnitFloat = Annotated[float, Field(ge=0, le=1)]
 
 
 class Section(BaseModel):
-    """Base of every parameter section: unknown keys and type coercion are errors."""
+    """Base of every parameter section: unknown keys, type coercion, nan and inf are errors."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
