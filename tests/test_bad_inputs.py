@@ -156,3 +156,38 @@ def test_a_server_that_answers_passes_the_check_whatever_its_status(monkeypatch)
         check_services()
     finally:
         server.shutdown()
+
+
+# -- files that carry code -------------------------------------------------------------------------
+
+
+class _TouchOnLoad:
+    """Unpickling this runs ``Path.touch(marker)``: what a malicious model file would do."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return Path.touch, (self.marker,)
+
+
+def test_a_skill_model_that_carries_code_is_refused_without_running_it(skill_model, tmp_path,
+                                                                       monkeypatch, capsys):
+    marker = tmp_path / "code-ran"
+    blob = torch.load(skill_model, weights_only=True)
+    torch.save(dict(blob, training=_TouchOnLoad(marker)), skill_model)
+    code, err = run_rl_stage(monkeypatch, skill_model, capsys)
+    assert code == 2 and f"{skill_model}: not a usable skill model" in err
+    assert not marker.exists(), "loading the skill model ran the code it carried"
+    torch.load(skill_model, weights_only=False)  # the payload is real: a full unpickle runs it
+    assert marker.exists()
+
+
+def test_a_bc_policy_that_carries_code_is_refused_without_running_it(tmp_path):
+    from pipeline.rl.bc import load_policy
+
+    marker, path = tmp_path / "code-ran", tmp_path / "policy.pt"
+    torch.save({"format": "x", "payload": _TouchOnLoad(marker)}, path)
+    with pytest.raises(ValueError, match=f"{path}: not a readable BC policy file"):
+        load_policy(path)
+    assert not marker.exists()
