@@ -33,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="metrics JSON (default: models/skills/NAME/metrics.json)")
     parser.add_argument("--history", metavar="FILE",
                         help="per-epoch CSV (default: models/skills/NAME/history.csv)")
+    parser.add_argument("--checkpoint", metavar="FILE",
+                        help="per-epoch training checkpoint, resumed from if it matches "
+                        "(default: runs/skills/NAME/checkpoint.pt)")
     parser.add_argument("--no-mlflow", action="store_true", help="do not track the run in MLflow")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
@@ -41,14 +44,19 @@ def main(argv: list[str] | None = None) -> int:
     check_services_or_exit(ray=False, mlflow=not args.no_mlflow)  # before any work: a cluster or server that is down
     from pipeline.data.shards import DatasetError
     from pipeline.skills.stage import run_skills_stage
+    from pipeline.skills.train import NonFiniteLoss
 
     try:
         metrics = run_skills_stage(params, args.dataset, args.data, args.out, args.metrics,
                                    args.history, track=not args.no_mlflow,
-                                   progress=not args.no_progress)
+                                   progress=not args.no_progress,
+                                   checkpoint_path=args.checkpoint)
     except DatasetError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    except NonFiniteLoss as err:
+        print(f"error: skills@{args.dataset}: {err}", file=sys.stderr)
+        return 1
     print(json.dumps(metrics, indent=2))
     return 0
 

@@ -239,3 +239,115 @@ def test_stage_refuses_a_missing_data_set(tmp_path):
         capture_output=True, text=True)
     assert result.returncode == 2 and "manifest.json" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+# --- checkpoints, resumption and numerical faults (issue "Faults and bad input", items 3, 5) ---
+
+
+class _Stop(Exception):
+    pass
+
+
+def _stop_after(epoch: int):
+    def on_epoch(row):
+        if row["epoch"] == epoch:
+            raise _Stop
+
+    return on_epoch
+
+
+def test_training_resumed_from_a_checkpoint_equals_an_uninterrupted_run(dataset, tmp_path):
+    from pipeline.skills.model import state_digest
+    from pipeline.skills.train import read_checkpoint
+
+    trajs, p, seeds = W.load_trajectories(dataset), SkillsParams(**{**TINY, "epochs": 4}), \
+        stage_seeds(0, "syn")
+    whole = train_skill_model(trajs, p, seeds)
+    checkpoint = tmp_path / "checkpoint.pt"
+    with pytest.raises(_Stop):
+        train_skill_model(trajs, p, seeds, on_epoch=_stop_after(2), checkpoint=checkpoint,
+                          fingerprint="f")
+    assert read_checkpoint(checkpoint, "f")["epoch"] == 2
+    assert read_checkpoint(checkpoint, "other params") is None  # never resumed across settings
+    resumed = train_skill_model(trajs, p, seeds, checkpoint=checkpoint, fingerprint="f")
+    assert resumed.resumed_after_epoch == 2
+    assert [row["epoch"] for row in resumed.history] == [1, 2, 3, 4]
+    assert state_digest(resumed.model.state_dict()) == state_digest(whole.model.state_dict())
+
+
+def test_a_nan_loss_stops_training_naming_epoch_batch_and_loss(dataset, tmp_path, monkeypatch):
+    from pipeline.skills.train import read_checkpoint
+
+    trajs, p = W.load_trajectories(dataset), SkillsParams(**{**TINY, "epochs": 3})
+    batches_per_epoch = -(-len(W.split_by_trajectory(trajs, p.horizon, p.val_fraction,
+                                                     np.random.default_rng(0))[0])
+                          * p.windows_per_trajectory // p.batch_size)
+    calls = {"n": 0}
+    losses = SkillModel.losses
+
+    def poisoned(self, obs, act, beta):  # the fault: one batch of epoch 2 gives a nan loss
+        out = losses(self, obs, act, beta)
+        calls["n"] += 1
+        if self.training and calls["n"] == batches_per_epoch + 3:
+            out = dict(out, recon_mse=out["recon_mse"] * float("nan"))
+        return out
+
+    monkeypatch.setattr(SkillModel, "losses", poisoned)
+    checkpoint = tmp_path / "checkpoint.pt"
+    with pytest.raises(FloatingPointError) as err:
+        train_skill_model(trajs, p, stage_seeds(0, "syn"), checkpoint=checkpoint,
+                          fingerprint="f")
+    message = str(err.value)
+    assert "epoch 2, batch" in message and "recon_mse = nan" in message
+    assert "the checkpoint of epoch 1 is kept" in message
+    kept = read_checkpoint(checkpoint, "f")
+    assert kept["epoch"] == 1 and all(torch.isfinite(v).all() for v in kept["model"].values()
+                                      if v.is_floating_point())
+
+
+def test_the_skills_stage_killed_mid_training_resumes_in_the_same_mlflow_run(dataset, tmp_path):
+    """SIGKILL of the stage's process group after its first checkpoint: no model file is left
+    where the RL stage would read it; the rerun resumes, and MLflow holds one run whose metric
+    history has every epoch exactly once."""
+    import os
+    import signal
+    import time
+
+    import mlflow
+
+    from param_files import write_params
+    from pipeline.config import load_params
+
+    d = load_params().model_dump(mode="json")
+    d["skills"].update({**TINY, "epochs": 12, "windows_per_trajectory": 24})
+    d["skills"]["exploration"].update(steps=20, envs={"block": ["ReSkill/SlipperyPush-v0"]})
+    d["skills"]["figure"].update(method="pca", points=50, states=1)
+    params = write_params(tmp_path, d)
+    out, checkpoint = tmp_path / "model", tmp_path / "runs" / "checkpoint.pt"
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    command = [sys.executable, "-m", "stages.skills", "--dataset", "block", "--params",
+               str(params), "--data", str(dataset), "--out", str(out), "--checkpoint",
+               str(checkpoint), "--no-progress"]
+    env = dict(os.environ, MLFLOW_TRACKING_URI=uri)
+    first = subprocess.Popen(command, env=env, cwd=tmp_path, start_new_session=True,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 300
+    while not checkpoint.exists() and first.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(first.pid, signal.SIGKILL)
+    first.wait(timeout=60)
+    assert first.returncode == -signal.SIGKILL, "the stage ended before it could be killed"
+    assert not (out / "skill_model.pt").exists()
+
+    second = subprocess.run(command, env=env, cwd=tmp_path, capture_output=True, text=True,
+                            timeout=600)
+    assert second.returncode == 0, second.stderr[-3000:]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["resumed_after_epoch"] >= 1 and not checkpoint.exists()
+    assert SkillModel.load(out / "skill_model.pt")
+
+    mlflow.set_tracking_uri(uri)
+    runs = mlflow.search_runs(experiment_names=["skills-block"], output_format="list")
+    assert len(runs) == 1 and runs[0].info.status == "FINISHED"
+    history = mlflow.MlflowClient().get_metric_history(runs[0].info.run_id, "val_recon_mse")
+    assert sorted(m.step for m in history) == list(range(1, 13))

@@ -13,6 +13,12 @@ the files above as artifacts, and tags ``dataset``, ``dataset_checksum`` (sha256
 set's ``manifest.json``), ``dataset_fingerprint``, ``git_commit`` (also as MLflow's own
 ``mlflow.source.git.commit``) and ``git_dirty``. Metric and parameter names are the same in
 every run, so runs of different settings line up as columns in the MLflow UI.
+
+Training checkpoints after every epoch to ``<checkpoint>`` (default
+``runs/skills/<dataset>/checkpoint.pt``, outside the DVC outputs, which DVC clears before it
+reruns the stage): a stage killed mid-training resumes after its last finished epoch, in the same
+MLflow run, when it is run again with the same parameters and data. The checkpoint is removed
+once the model file is written.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ from pipeline.skills import windows as W
 from pipeline.skills.exploration import measure_all
 from pipeline.skills.figures import plot_skill_space, skill_space_points
 from pipeline.skills.model import MODEL_FILE
-from pipeline.skills.train import stage_seeds, train_skill_model
+from pipeline.skills.train import read_checkpoint, stage_seeds, train_skill_model
 
 FIGURE_FILE = "skill_space.png"
 
@@ -85,12 +91,15 @@ def run_skills_stage(
     history_path: str | Path | None = None,
     track: bool = True,
     progress: bool = True,
+    checkpoint_path: str | Path | None = None,
 ) -> dict[str, Any]:
     p = params.skills
     data_dir = Path(data_dir or REPO_ROOT / "data" / "trajectories" / dataset)
     out_dir = Path(out_dir or REPO_ROOT / "models" / "skills" / dataset)
     metrics_path = Path(metrics_path or out_dir / "metrics.json")
     history_path = Path(history_path or out_dir / "history.csv")
+    checkpoint_path = Path(checkpoint_path or REPO_ROOT / "runs" / "skills" / dataset
+                           / "checkpoint.pt")
     if p.torch_threads is not None:
         torch.set_num_threads(p.torch_threads)
     seeds = stage_seeds(params.run.seed, dataset)
@@ -105,6 +114,8 @@ def run_skills_stage(
             "dataset_fingerprint": data_info["fingerprint"], "stage": f"skills@{dataset}",
             "scale": params.scale, "params_hash": params_hash[:12], **git_state()}
     tags["mlflow.source.git.commit"] = tags["git_commit"]
+    fingerprint = f"{params_hash}-{data_info['manifest_sha256']}"
+    resumable = read_checkpoint(checkpoint_path, fingerprint)
 
     mlflow = None
     if track:
@@ -112,19 +123,33 @@ def run_skills_stage(
 
         from pipeline.runtime import init_mlflow
 
-        init_mlflow(f"skills-{dataset}")
-        mlflow.start_run(run_name=f"{params.scale}-seed{params.run.seed}-{params_hash[:8]}",
-                         tags=tags)
-        mlflow.log_params({**flat_params, "data.trajectories": len(trajs),
-                           "data.rows": int(trajs.obs.shape[0])})
+        experiment_id = init_mlflow(f"skills-{dataset}")
+        run_id = _resumable_run(resumable, experiment_id)
+        if run_id is not None:  # an interrupted stage: go on in its run, epochs already logged
+            mlflow.start_run(run_id=run_id)
+        else:
+            mlflow.start_run(run_name=f"{params.scale}-seed{params.run.seed}-{params_hash[:8]}",
+                             tags=tags)
+            mlflow.log_params({**flat_params, "data.trajectories": len(trajs),
+                               "data.rows": int(trajs.obs.shape[0])})
     try:
+        # a kill can land between an epoch's checkpoint and its metrics, or after the metrics of
+        # an epoch that the checkpoint does not hold yet: log each epoch once, whichever it was
+        logged = _last_logged_epoch() if mlflow is not None and resumable is not None else 0
+
         def on_epoch(row: dict[str, float]) -> None:
-            if mlflow is not None:
+            if mlflow is not None and int(row["epoch"]) > logged:
                 mlflow.log_metrics({k: float(v) for k, v in row.items() if k != "epoch"},
                                    step=int(row["epoch"]))
 
+        for row in (resumable or {}).get("history", []):
+            on_epoch(row)  # epochs the checkpoint holds but the run may not
+
         t0 = time.perf_counter()
-        result = train_skill_model(trajs, p, seeds, on_epoch=on_epoch, progress=progress)
+        extra = {"mlflow_run_id": mlflow.active_run().info.run_id} if mlflow is not None else {}
+        result = train_skill_model(trajs, p, seeds, on_epoch=on_epoch, progress=progress,
+                                   checkpoint=checkpoint_path, fingerprint=fingerprint,
+                                   checkpoint_extra=extra)
         model = result.model
         model.dataset = data_info
         model.training_info = {"params": flat_params, "seeds": seeds, **tags,
@@ -160,6 +185,7 @@ def run_skills_stage(
             train_windows_per_s=result.summary["train_windows_per_s"],
             train_seconds=result.summary["train_seconds"],
             stage_seconds=time.perf_counter() - t0,
+            resumed_after_epoch=result.resumed_after_epoch,
         )
         metrics_path.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic(metrics_path, metrics)
@@ -178,7 +204,31 @@ def run_skills_stage(
         raise
     if mlflow is not None:
         mlflow.end_run()
+    checkpoint_path.unlink(missing_ok=True)  # the model file is written: nothing to resume
     return metrics
+
+
+def _last_logged_epoch() -> int:
+    """The last epoch whose metrics the active MLflow run holds."""
+    import mlflow
+
+    client = mlflow.MlflowClient()
+    history = client.get_metric_history(mlflow.active_run().info.run_id, "val_recon_mse")
+    return max((m.step for m in history), default=0)
+
+
+def _resumable_run(checkpoint: dict[str, Any] | None, experiment_id: str) -> str | None:
+    """The MLflow run of an interrupted stage, if the checkpoint names one that still exists."""
+    import mlflow
+
+    run_id = ((checkpoint or {}).get("extra") or {}).get("mlflow_run_id")
+    if not run_id:
+        return None
+    try:
+        run = mlflow.get_run(run_id)
+    except Exception:  # the store was cleared since: start a new run
+        return None
+    return run_id if run.info.experiment_id == experiment_id else None
 
 
 def _write_history(path: Path, history: list[dict[str, float]]) -> None:

@@ -8,14 +8,23 @@ step on one backward pass: the prior's loss reaches only the flow (z is detached
 loss only the VAE. Everything random is seeded from ``seeds`` (``stage_seeds``): torch's
 initialisation and reparameterisation noise, the split, the fixed validation windows and the
 order of training windows.
+
+With a ``checkpoint`` path, the state of training (weights, both Adams, the scheduler, every RNG,
+the history) is written there atomically after each epoch, and a later call with the same
+``fingerprint`` resumes after the last finished epoch; the resumed model is the one an
+uninterrupted run gives. A non-finite loss stops training with ``NonFiniteLoss`` before the
+step that would spread it, leaving the last good checkpoint in place.
 """
 
 from __future__ import annotations
 
+import math
 import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -24,6 +33,12 @@ from pipeline.skills import windows as W
 from pipeline.skills.model import SkillModel, model_config
 
 STAGE_KEY = zlib.crc32(b"skills")
+CHECKPOINT_FORMAT = "reskill-skills-checkpoint"
+LOSS_NAMES = ("loss", "recon_mse", "kl", "prior_nll")
+
+
+class NonFiniteLoss(FloatingPointError):
+    """A loss of skill training is nan or inf; the message names the epoch, batch and loss."""
 
 
 def derive_seeds(root_seed: int, stage_key: int, dataset: str,
@@ -48,6 +63,7 @@ class TrainResult:
     train: W.Trajectories
     val: W.Trajectories
     val_starts: np.ndarray = field(repr=False)
+    resumed_after_epoch: int = 0  # the checkpoint's last finished epoch (0: trained from scratch)
 
 
 def make_optimisers(model: SkillModel, p) -> tuple[torch.optim.Adam, torch.optim.Adam]:
@@ -60,6 +76,9 @@ def train_step(model: SkillModel, vae_opt, prior_opt, obs: torch.Tensor, act: to
                beta: float) -> dict[str, torch.Tensor]:
     """One SGD step on a batch of windows: the joint loss, one backward pass, both Adams."""
     losses = model.losses(obs, act, beta)
+    bad = [name for name in LOSS_NAMES if not torch.isfinite(losses[name]).all()]
+    if bad:
+        raise NonFiniteLoss(", ".join(f"{name} = {losses[name].item()}" for name in bad))
     vae_opt.zero_grad(set_to_none=True)
     prior_opt.zero_grad(set_to_none=True)
     losses["loss"].backward()
@@ -74,6 +93,9 @@ def train_skill_model(
     seeds: dict[str, int],
     on_epoch: Callable[[dict[str, float]], None] | None = None,
     progress: bool = False,
+    checkpoint: Path | None = None,
+    fingerprint: str = "",
+    checkpoint_extra: dict[str, Any] | None = None,
 ) -> TrainResult:
     torch.manual_seed(seeds["torch"])
     H = p.horizon
@@ -98,8 +120,18 @@ def train_skill_model(
     mean_action_mse = (val_act - mean_action).pow(2).mean().item()
 
     history: list[dict[str, float]] = []
-    windows_seen, train_seconds = 0, 0.0
-    epochs = range(1, p.epochs + 1)
+    windows_seen, train_seconds, done = 0, 0.0, 0
+    state = read_checkpoint(checkpoint, fingerprint) if checkpoint is not None else None
+    if state is not None:
+        model.load_state_dict(state["model"])
+        vae_opt.load_state_dict(state["vae_opt"])
+        prior_opt.load_state_dict(state["prior_opt"])
+        prior_sched.load_state_dict(state["prior_sched"])
+        order_rng.bit_generator.state = state["order_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        history, done = list(state["history"]), int(state["epoch"])
+        windows_seen, train_seconds = int(state["windows_seen"]), float(state["train_seconds"])
+    epochs = range(done + 1, p.epochs + 1)
     if progress:
         from tqdm import tqdm
 
@@ -115,7 +147,12 @@ def train_skill_model(
             if len(batch) < 2:  # batch norm needs two samples
                 continue
             obs, act = (torch.from_numpy(x) for x in W.gather(train_t, batch, H))
-            losses = train_step(model, vae_opt, prior_opt, obs, act, p.beta)
+            try:
+                losses = train_step(model, vae_opt, prior_opt, obs, act, p.beta)
+            except NonFiniteLoss as err:
+                kept = f"; the checkpoint of epoch {done} is kept" if done and checkpoint else ""
+                raise NonFiniteLoss(f"skill training, epoch {epoch}, batch "
+                                    f"{i // p.batch_size + 1}: {err}{kept}") from None
             for k in sums:
                 sums[k] += losses[k].item() * len(batch)
             n_epoch += len(batch)
@@ -131,6 +168,16 @@ def train_skill_model(
         row.update({f"val_{k}": v for k, v in val.items()})
         row.update({"windows_per_s": n_epoch / max(seconds, 1e-9), "prior_lr": prior_lr})
         history.append(row)
+        done = epoch
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, {
+                "format": CHECKPOINT_FORMAT, "fingerprint": fingerprint, "epoch": epoch,
+                "model": model.state_dict(), "vae_opt": vae_opt.state_dict(),
+                "prior_opt": prior_opt.state_dict(), "prior_sched": prior_sched.state_dict(),
+                "order_rng": order_rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                "history": history, "windows_seen": windows_seen, "train_seconds": train_seconds,
+                "extra": dict(checkpoint_extra or {}),
+            })
         if on_epoch is not None:
             on_epoch(row)
         if progress:
@@ -152,4 +199,30 @@ def train_skill_model(
         "val_trajectories": len(val_t),
         "val_windows": len(val_starts),
     }
-    return TrainResult(model, history, summary, train_t, val_t, val_starts)
+    return TrainResult(model, history, summary, train_t, val_t, val_starts,
+                       resumed_after_epoch=int(state["epoch"]) if state is not None else 0)
+
+
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """Write ``state`` to ``path`` atomically (temp name, then rename): a kill mid-write leaves
+    the previous checkpoint."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)
+
+
+def read_checkpoint(path: Path | None, fingerprint: str) -> dict[str, Any] | None:
+    """The checkpoint at ``path`` if it belongs to ``fingerprint`` (same params and data) and is
+    readable; else None (training starts over; an unreadable one is not worth a failure)."""
+    if path is None or not Path(path).exists():
+        return None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # truncated by a crash of the file system, or another format
+        return None
+    if (not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT
+            or state.get("fingerprint") != fingerprint
+            or not all(math.isfinite(v) for row in state["history"] for v in row.values())):
+        return None
+    return state
