@@ -1,6 +1,7 @@
 """Methods as plugins: the flat PPO baseline, a toy method registered from this file alone, and
 per-trial invalidation of a sweep (adding a seed or a method runs only the new trials; changing
-one method's params re-runs only that method).
+one method's params re-runs only that method), and the drills of "Faults and bad input" that
+need a sweep: the sweep's process group killed, a trial's worker killed, a nan injected.
 
 The sweeps are real: Tune trials of real RLlib algorithms on the real MuJoCo task, an untrained
 (seeded) skill model file, a real MLflow store in the test's temp dir; only the scale is small.
@@ -13,6 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -382,7 +384,162 @@ def test_a_killed_sweep_resumes_each_trial_from_its_checkpoint(skills_file, tmp_
     history = [m.step for m in mlflow.MlflowClient(tracking_uri=mlflow_store)
                .get_metric_history(run.info.run_id, "env_steps")]
     assert history == sorted(set(history)), "the metric history repeats steps after the resume"
+    result = json.loads((state.parent.parent / "result.json").read_text())
+    assert len(history) == result["iteration"], "the metric history has gaps after the resume"
+    assert result["resumed_at_iterations"] == [killed_at]
     assert run.info.status == "FINISHED"
+
+
+def _trial_processes(driver_pid: int) -> list:
+    """The Ray worker processes running a Tune function trial, among the driver's descendants."""
+    import psutil
+
+    found = []
+    for process in psutil.Process(driver_pid).children(recursive=True):
+        try:
+            if "ImplicitFunc" in process.name() or any("ImplicitFunc" in part
+                                                        for part in process.cmdline()[:1]):
+                found.append(process)
+        except psutil.Error:
+            pass
+    return found
+
+
+def test_a_trial_whose_worker_is_killed_is_retried_from_its_checkpoint(skills_file, tmp_path,
+                                                                      mlflow_store):
+    """SIGKILL of the Ray worker running the trial, the driver alive: Tune retries it
+    (``max_failures``), the trial resumes from its checkpoint, the sweep completes, and the
+    result and the MLflow run hold each evaluation once."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    import mlflow
+
+    params = tiny(load_params(), ["reskill_no_residual"], [0], env_steps=2400, checkpoint_every=2)
+    (tmp_path / "params.json").write_text(params.model_dump_json())
+    (tmp_path / "sweep.py").write_text(SWEEP_SCRIPT)
+    trial = tmp_path / "run" / "trials" / "reskill_no_residual" / "seed-0"
+    state = trial / "checkpoint" / "trial_state.json"
+    driver = subprocess.Popen([sys.executable, str(tmp_path / "sweep.py"), str(tmp_path),
+                               str(skills_file)], start_new_session=True,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not state.exists() and driver.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        workers = _trial_processes(driver.pid)
+        assert state.exists() and len(workers) == 1, "no single running trial to kill"
+        workers[0].send_signal(signal.SIGKILL)
+        _, err = driver.communicate(timeout=600)
+    finally:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+    assert driver.returncode == 0, err[-3000:]
+    result = json.loads((trial / "result.json").read_text())
+    assert len(result["resumed_at_iterations"]) == 1 and result["resumed_at_iterations"][0] >= 2
+    steps = [e["env_steps"] for e in result["evaluations"]]
+    assert steps == sorted(set(steps)) and steps[-1] >= 2400
+    records = json.loads((tmp_path / "results.json").read_text())
+    assert [r["env_steps"] for r in records] == steps  # each evaluation recorded once
+    (run,) = mlflow_runs(mlflow_store)
+    history = [m.step for m in mlflow.MlflowClient(tracking_uri=mlflow_store)
+               .get_metric_history(run.info.run_id, "env_steps")]
+    assert history == sorted(set(history)) and len(history) == result["iteration"]
+    assert run.info.status == "FINISHED"
+
+
+# -- numerical faults ---------------------------------------------------------------------------
+
+
+class PoisonedTaskEnv(gym.Wrapper):
+    """The flat task env, whose observations turn to nan after ``poison_after`` task steps:
+    the injected fault (a simulator blowing up); the policy then acts nan."""
+
+    def __init__(self, env_config):
+        from pipeline.rl.task_env import FlatTaskEnv
+
+        super().__init__(FlatTaskEnv(env_config))
+        self.poison_after, self.steps = env_config["poison_after"], 0
+
+    def step(self, action):
+        obs, *rest = self.env.step(action)
+        self.steps += 1
+        return (obs * np.nan if self.steps >= self.poison_after else obs), *rest
+
+
+class PoisonedFlatPPO(TinyFlatPPO):
+    name = "toy_poisoned_ppo"
+    summary = "flat PPO on a task whose observations turn to nan (a test's toy)"
+
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        env_config = dict(self.env_config(params, task, seed, skills_blob), poison_after=300)
+        return super().build_config(params, task, seed, skills_blob).environment(
+            PoisonedTaskEnv, env_config=env_config)
+
+
+@pytest.fixture
+def poisoned_method():
+    import ray.cloudpickle
+
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    method = register(PoisonedFlatPPO())
+    yield method
+    unregister(method.name)
+    ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+
+def test_a_nan_action_fails_the_trial_naming_iteration_and_kept_checkpoint(
+        poisoned_method, skills_file, tmp_path, mlflow_store):
+    params = tiny(load_params(), [poisoned_method.name], [0], env_steps=2000, checkpoint_every=1)
+    with pytest.raises(RuntimeError) as failed:
+        run_tiny_sweep(params, skills_file, tmp_path)
+    message = str(failed.value)
+    assert f"{TASK} {poisoned_method.name}/seed-0, iteration" in message
+    assert "non-finite action [nan" in message and "its last checkpoint (task step" in message
+    trial = tmp_path / "run" / "trials" / poisoned_method.name / "seed-0"
+    kept = json.loads((trial / "checkpoint" / "trial_state.json").read_text())
+    assert kept["iteration"] >= 1 and not (trial / "result.json").exists()
+    (run,) = mlflow_runs(mlflow_store)
+    assert run.info.status == "FAILED"
+
+
+def test_a_nan_loss_stops_the_update_before_any_weight_changes(skills_blob):
+    """The injected fault: nan weights in the high level's value network (which only the
+    learner uses): advantages and the loss turn nan; no optimizer step may take them in."""
+    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.rl.faults import NonFiniteValue
+    from pipeline.runtime import init_ray
+
+    init_ray(1)
+    params = tiny(load_params(), ["reskill"], [0])
+    algo = build_ppo_config(params, TASK, "reskill", 0, skills_blob).build_algo()
+    try:
+        learner = algo.learner_group._learner
+        high = learner.module["high"]
+        with torch.no_grad():
+            next(high.vf.parameters()).fill_(float("nan"))
+        policy_before = {k: v.clone() for k, v in high.pi.state_dict().items()}
+        with pytest.raises(NonFiniteValue, match="the loss of module 'high' is nan"):
+            algo.train()
+        for name, value in high.pi.state_dict().items():
+            torch.testing.assert_close(value, policy_before[name])
+    finally:
+        algo.stop()
+
+
+def test_a_nan_action_never_reaches_the_physics():
+    from pipeline.rl.faults import NonFiniteValue
+    from pipeline.rl.task_env import make_task
+
+    env = make_task({"task": "ReSkill/SlipperyPush-v0"})
+    env.reset(seed=0)
+    env.step(np.zeros(4))
+    with pytest.raises(NonFiniteValue, match=r"non-finite action \[0.0, nan, 0.0, 0.0\] at task "
+                                             r"step 2"):
+        env.step(np.array([0.0, np.nan, 0.0, 0.0]))
+    assert np.all(np.isfinite(env.unwrapped.data.qpos))
 
 
 def test_the_rl_stage_names_a_missing_bc_policy_before_any_work(skills_file, tmp_path, monkeypatch):

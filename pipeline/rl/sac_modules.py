@@ -119,7 +119,11 @@ BURN_IN_OPTIMIZERS = ("policy", "alpha")
 """Optimizers of the residual that wait for the gate (its critics train from the start)."""
 
 
-class ReSkillSACLearner(SACTorchLearner):
+class FiniteSACLearner(FiniteLossLearner, SACTorchLearner):
+    """RLlib's SAC learner, refusing a non-finite loss (``pipeline.rl.faults``)."""
+
+
+class ReSkillSACLearner(FiniteSACLearner):
     """RLlib's SAC learner; the ``residual`` module's actor and temperature wait for the gate."""
 
 

@@ -36,6 +36,7 @@ from pipeline.data.shards import write_json_atomic
 from pipeline.rl.callbacks import SUCCESS, TASK_STEPS
 from pipeline.rl.evaluate import evaluate
 from pipeline.rl.export import export_policy
+from pipeline.rl.faults import NonFiniteValue, non_finite_cause
 from pipeline.rl.learner import LEVEL_STATISTICS
 from pipeline.rl.methods import METHODS, get_method, register
 
@@ -183,13 +184,28 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
     algo = method.build_config(params, task, seed, skills_blob).build_algo()
     modules = method.modules(algo)
     agents = sorted(modules)
-    state = _restore(folder, algo) or {"iteration": 0, "evaluations": []}
+    state = _restore(folder, algo)
+    if state is None:
+        state = {"iteration": 0, "evaluations": [], "resumed_at_iterations": []}
+    else:  # a killed stage run again, or Tune retrying a trial whose process died
+        state.setdefault("resumed_at_iterations", []).append(state["iteration"])
     state["torch_threads"] = torch.get_num_threads()  # recorded with the result
 
     eval_config = method.env_config(params, task, rl.evaluation.seed, skills_blob)
     steps = state["evaluations"][-1]["env_steps"] if state["evaluations"] else 0.0
     while True:
-        metrics = _flat_metrics(algo.train(), agents, steps)
+        try:
+            result = algo.train()
+        except Exception as err:
+            fault = non_finite_cause(err)
+            if fault is None:
+                raise
+            kept = (f"its last checkpoint (task step {state['evaluations'][-1]['env_steps']:.0f}) "
+                    f"is kept in {folder / CHECKPOINT_DIR}" if state["evaluations"]
+                    else "it has no checkpoint yet")
+            raise NonFiniteValue(f"{task} {trial_name(method.name, seed)}, iteration "
+                                 f"{state['iteration'] + 1}: {fault}; {kept}") from None
+        metrics = _flat_metrics(result, agents, steps)
         # training wall time (sampling + learning, evaluations excluded), kept in the checkpoint
         state["wall_s"] = state.get("wall_s", 0.0) + metrics["time_this_iter_s"]
         steps = metrics["env_steps"]

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from pipeline.config import EnvsParams
+from pipeline.rl.faults import check_action
 
 
 class TaskStepCounter(gym.Wrapper):
@@ -24,9 +25,12 @@ class TaskStepCounter(gym.Wrapper):
     def __init__(self, env: gym.Env):
         super().__init__(env)
         self._untaken = 0
+        self._steps = 0
 
     def step(self, action):
         self._untaken += 1
+        self._steps += 1
+        check_action(action, self._steps)  # a nan reaching MuJoCo would poison every state after
         return self.env.step(action)
 
     def take_task_steps(self) -> int:

@@ -32,6 +32,7 @@ class FlatSAC(FlatTaskMethod):
         from pipeline.rl.algorithm import ReSkillSAC
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import FlatEnvRunner
+        from pipeline.rl.sac_modules import FiniteSACLearner
         from pipeline.rl.task_env import FlatTaskEnv
 
         rl, p = params.rl, params.rl.sac
@@ -45,6 +46,7 @@ class FlatSAC(FlatTaskMethod):
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
                          rollout_fragment_length=p.rollout_fragment_length)
             .rl_module(model_config=hidden)
+            .learners(learner_class=FiniteSACLearner)
             .training(
                 actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
                 tau=p.tau, initial_alpha=p.initial_alpha, target_entropy="auto", n_step=1,
