@@ -191,3 +191,31 @@ def test_a_bc_policy_that_carries_code_is_refused_without_running_it(tmp_path):
     with pytest.raises(ValueError, match=f"{path}: not a readable BC policy file"):
         load_policy(path)
     assert not marker.exists()
+
+
+# -- a data set whose shards do not match its manifest ------------------------------------------
+
+
+@pytest.mark.parametrize("fault", ["changed", "missing"])
+def test_a_shard_that_does_not_match_the_manifest_stops_the_skills_stage(tmp_path, fault):
+    import subprocess
+    import sys
+
+    from pipeline.skills import synthetic
+
+    data = synthetic.write_dataset(tmp_path / "block", episodes=40, seed=1)
+    shard = sorted(data.glob("shard-*.parquet"))[0]
+    if fault == "changed":  # another valid Parquet file in its place
+        other = synthetic.write_dataset(tmp_path / "other", episodes=40, seed=2)
+        shard.write_bytes(sorted(other.glob("shard-*.parquet"))[0].read_bytes())
+    else:
+        shard.unlink()
+    result = subprocess.run(
+        [sys.executable, "-m", "stages.skills", "--dataset", "block", "--data", str(data),
+         "--out", str(tmp_path / "out"), "--no-mlflow", "--no-progress"],
+        capture_output=True, text=True, timeout=300)
+    assert result.returncode == 2, result.stderr[-2000:]
+    expected = "does not match its checksum" if fault == "changed" else "listed in the manifest"
+    assert str(shard) in result.stderr and expected in result.stderr
+    assert "dvc repro -f collect@block" in result.stderr
+    assert not (tmp_path / "out").exists()

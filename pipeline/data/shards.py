@@ -104,12 +104,15 @@ def shard_paths(directory: str | Path, manifest: dict[str, Any] | None = None) -
 def verify(directory: str | Path) -> dict[str, Any]:
     """Check every shard against the manifest (existence, sha256); return the manifest."""
     manifest = read_manifest(directory)
+    fix = (f"`dvc checkout` restores the collected data, `dvc repro -f collect@"
+           f"{Path(directory).name}` collects it again")
     for entry in manifest["shards"]:
         path = Path(directory) / entry["file"]
         if not path.exists():
-            raise DatasetError(f"{path} is listed in the manifest but missing")
+            raise DatasetError(f"{path} is listed in the manifest but missing; {fix}")
         if sha256_file(path) != entry["sha256"]:
-            raise DatasetError(f"{path} does not match its checksum in the manifest")
+            raise DatasetError(f"{path} does not match its checksum in the manifest (it changed "
+                               f"after collection); {fix}")
     return manifest
 
 
@@ -122,9 +125,11 @@ def open_dataset(directory: str | Path, check: bool = False) -> ds.Dataset:
     return ds.dataset([str(p) for p in shard_paths(directory, manifest)], format="parquet")
 
 
-def read_table(directory: str | Path, columns: list[str] | None = None) -> pa.Table:
-    """The whole data set as one table (rows in episode, then step order)."""
-    return open_dataset(directory).to_table(columns=columns)
+def read_table(directory: str | Path, columns: list[str] | None = None,
+               check: bool = False) -> pa.Table:
+    """The whole data set as one table (rows in episode, then step order); ``check=True``
+    verifies every shard's sha256 first."""
+    return open_dataset(directory, check=check).to_table(columns=columns)
 
 
 def _fsync(path: Path) -> None:

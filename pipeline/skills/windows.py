@@ -78,11 +78,14 @@ def from_table(table) -> Trajectories:
     return Trajectories(obs, act, starts, lengths, episode[starts].astype(np.int64))
 
 
-def load_trajectories(directory: str | Path) -> Trajectories:
-    """Read a finished data set folder (``pipeline.data.shards``)."""
+def load_trajectories(directory: str | Path, check: bool = True) -> Trajectories:
+    """Read a finished data set folder (``pipeline.data.shards``). ``check``: every shard must
+    match its checksum in the manifest first (``DatasetError`` naming the shard): whatever
+    trains on a data set never trains on a shard that changed after collection."""
     from pipeline.data.shards import read_table
 
-    return from_table(read_table(directory, columns=["episode", "observation", "action"]))
+    return from_table(read_table(directory, columns=["episode", "observation", "action"],
+                                 check=check))
 
 
 def _fixed_size_to_numpy(column) -> np.ndarray:
