@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import yaml
@@ -30,3 +31,13 @@ def write_params(directory: Path, d: dict) -> Path:
     path = directory / "params.yaml"
     path.write_text(yaml.safe_dump(d))
     return path
+
+
+def with_value(data: dict, path: tuple, value) -> dict:
+    """A deep copy of the parameter tree ``data`` with ``value`` at ``path`` (keys or indices)."""
+    data = copy.deepcopy(data)
+    node = data
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return data

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from param_files import with_value  # tests/param_files.py
 from pipeline.config import REPO_ROOT, SCALES, ParamsError, load_params, set_scale
 
 BASE = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
@@ -43,13 +44,6 @@ def _write_params(tmp_path: Path, data: dict, overlays: dict[str, dict] | None =
     return path
 
 
-def _set(data: dict, path: tuple, value) -> dict:
-    data = copy.deepcopy(data)
-    node = data
-    for key in path[:-1]:
-        node = node[key]
-    node[path[-1]] = value
-    return data
 
 
 @pytest.mark.parametrize("scale", SCALES)
@@ -83,19 +77,19 @@ def test_unknown_key_anywhere_is_named(tmp_path, where):
 )
 def test_numbers_reject_strings(tmp_path, leaf):
     with pytest.raises(ParamsError, match=r"\.".join(leaf)):
-        load_params(_write_params(tmp_path, _set(BASE, leaf, "three")))
+        load_params(_write_params(tmp_path, with_value(BASE, leaf, "three")))
 
 
 def test_negative_seed_names_key_value_and_bound(tmp_path):
     with pytest.raises(ParamsError) as err:
-        load_params(_write_params(tmp_path, _set(BASE, ("run", "seed"), -1)))
+        load_params(_write_params(tmp_path, with_value(BASE, ("run", "seed"), -1)))
     message = str(err.value)
     assert "run.seed" in message and "-1" in message and "greater than or equal to 0" in message
 
 
 def test_names_that_refer_to_nothing_are_one_line_each(tmp_path):
-    data = _set(BASE, ("collect", "datasets", "block", "controllers"), {"nope": 1.0})
-    data = _set(data, ("rl", "methods"), ["bogus"])
+    data = with_value(BASE, ("collect", "datasets", "block", "controllers"), {"nope": 1.0})
+    data = with_value(data, ("rl", "methods"), ["bogus"])
     with pytest.raises(ParamsError) as err:
         load_params(_write_params(tmp_path, data))
     lines = str(err.value).splitlines()
@@ -131,7 +125,7 @@ def test_set_scale_keeps_comments_and_round_trips(tmp_path):
 
 
 def test_cli_exits_2_and_names_the_key(tmp_path):
-    path = _write_params(tmp_path, _set(BASE, ("run", "seed"), -5))
+    path = _write_params(tmp_path, with_value(BASE, ("run", "seed"), -5))
     result = subprocess.run(
         [sys.executable, "-m", "pipeline.config", "check", "--params", str(path)],
         capture_output=True, text=True, timeout=60,
@@ -150,7 +144,7 @@ def test_cli_exits_2_and_names_the_key(tmp_path):
 )
 def test_first_stage_refuses_bad_params_before_any_work(tmp_path, change, key):
     """The first stage of `dvc repro` exits with 2 at once, naming the key; nothing is written."""
-    path = _write_params(tmp_path, _set(BASE, change, -3))
+    path = _write_params(tmp_path, with_value(BASE, change, -3))
     out = tmp_path / "out"
     result = subprocess.run(
         [sys.executable, "-m", "stages.collect", "--dataset", "block", "--params", str(path),

@@ -9,7 +9,6 @@ listed in UNBOUNDED with the reason. The README's reliability section quotes the
 
 from __future__ import annotations
 
-import copy
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,8 +16,9 @@ from pathlib import Path
 import yaml
 
 if __name__ == "__main__":  # `python tests/test_params_catalogue.py` prints the counts
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    sys.path[:0] = [str(Path(__file__).resolve().parent.parent), str(Path(__file__).parent)]
 
+from param_files import with_value  # tests/param_files.py
 from pipeline.config import REPO_ROOT, ParamsError, validate_params
 
 BASE = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
@@ -87,19 +87,10 @@ def out_of_range(value) -> tuple:
     return OUT_OF_RANGE_INT if isinstance(value, int) else OUT_OF_RANGE_FLOAT
 
 
-def with_value(path: tuple, value) -> dict:
-    data = copy.deepcopy(BASE)
-    node = data
-    for part in path[:-1]:
-        node = node[part]
-    node[path[-1]] = value
-    return data
-
-
 def refusal(path: tuple, value) -> str | None:
     """The error message if ``value`` at ``path`` is refused, else None."""
     try:
-        validate_params(with_value(path, value), "params.yaml")
+        validate_params(with_value(BASE, path, value), "params.yaml")
     except ParamsError as err:
         return str(err)
     return None

@@ -9,6 +9,7 @@ The sweeps are real: Tune trials of real RLlib algorithms on the real MuJoCo tas
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -232,16 +233,24 @@ class TinyFlatPPO(FlatTaskMethod):
         return {"hidden": [8]}
 
 
-@pytest.fixture
-def toy_method():
+@contextlib.contextmanager
+def registered(method):
+    """``method`` registered for the sweep while the block runs."""
     import ray.cloudpickle
 
     # Tune ships the method to its trial's worker; that process cannot import this test file.
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    method = register(TinyFlatPPO())
-    yield method
-    unregister(method.name)
-    ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    try:
+        yield register(method)
+    finally:
+        unregister(method.name)
+        ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+
+@pytest.fixture
+def toy_method():
+    with registered(TinyFlatPPO()) as method:
+        yield method
 
 
 def test_a_method_registered_from_a_test_file_runs_through_the_sweep(
@@ -481,13 +490,8 @@ class PoisonedFlatPPO(TinyFlatPPO):
 
 @pytest.fixture
 def poisoned_method():
-    import ray.cloudpickle
-
-    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    method = register(PoisonedFlatPPO())
-    yield method
-    unregister(method.name)
-    ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    with registered(PoisonedFlatPPO()) as method:
+        yield method
 
 
 def test_a_nan_action_fails_the_trial_naming_iteration_and_kept_checkpoint(
