@@ -1,7 +1,8 @@
 """End to end: `dvc repro` of the whole pipeline at the smoke scale, in a copy of the repository.
 
 This is what `make run SCALE=smoke` does, run where it cannot touch the checkout's own outputs
-or MLflow store (tests/repo_copy.py).
+or MLflow store (tests/repo_copy.py), with one fault on the way: the first `dvc repro` is killed
+(SIGKILL of its process group) once an RL trial has checkpointed, and a second one finishes.
 """
 
 from __future__ import annotations
@@ -27,8 +28,56 @@ def smoke_repo(tmp_path_factory) -> Path:
     run([sys.executable, "-m", "pipeline.config", "set-scale", "smoke",
          "--params", str(repo / "params.yaml")], repo, timeout=120)
     commit(repo, "the smoke-scale checkout")
-    run(["dvc", "repro"], repo, timeout=1500)
+    kill_repro_after_the_first_rl_checkpoint(repo)
+    run(["dvc", "repro"], repo, timeout=1500)  # goes on where the killed one stopped
     return repo
+
+
+def kill_repro_after_the_first_rl_checkpoint(repo: Path) -> None:
+    """The reliability drill "rl@ killed": `dvc repro` and everything it started (the stage,
+    its Ray cluster, the trials) get SIGKILL once the first RL trial has checkpointed; every
+    test below then checks the outputs of the resumed run."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from repo_copy import stage_env
+
+    repro = subprocess.Popen(["dvc", "repro"], cwd=repo, env=stage_env(), start_new_session=True,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    pattern = "runs/rl/*/trials/*/seed-*/checkpoint/trial_state.json"
+    deadline = time.monotonic() + 1500
+    try:
+        while not list(repo.glob(pattern)) and repro.poll() is None:
+            assert time.monotonic() < deadline, "no RL checkpoint within the deadline"
+            time.sleep(0.1)
+    finally:
+        if repro.poll() is None:
+            os.killpg(repro.pid, signal.SIGKILL)
+        repro.wait(timeout=120)
+    assert repro.returncode == -signal.SIGKILL, "dvc repro ended before the drill could kill it"
+
+
+def test_the_killed_rl_stage_resumed_its_trials_from_their_checkpoints(smoke_repo):
+    resumed = [json.loads(path.read_text())["resumed_at_iterations"]
+               for path in smoke_repo.glob("runs/rl/*/trials/*/seed-*/result.json")]
+    assert any(resumed), "no trial was resumed after the kill"
+    import mlflow
+
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{smoke_repo / 'mlflow.db'}")
+    for task in load_params(smoke_repo / "params.yaml").rl.tasks:
+        experiment = client.get_experiment_by_name(f"rl-{task}")
+        runs = client.search_runs([experiment.experiment_id])
+        keys = [run.data.tags["trial_key"] for run in runs]
+        assert len(keys) == len(set(keys)), f"rl-{task}: a trial has two MLflow runs"
+        for found in runs:
+            history = [m.step for m in client.get_metric_history(found.info.run_id, "env_steps")]
+            assert history == sorted(set(history)), f"rl-{task}: repeated steps after the kill"
+            trial = (smoke_repo / "runs" / "rl" / task / "trials" / found.data.tags["method"]
+                     / f"seed-{found.data.tags['seed']}")
+            iterations = json.loads((trial / "result.json").read_text())["iteration"]
+            assert len(history) == iterations, f"rl-{task}: gaps in the history after the kill"
 
 
 def commit(repo: Path, message: str) -> None:
