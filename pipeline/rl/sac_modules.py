@@ -38,6 +38,7 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
     TorchSquashedGaussian,
 )
 
+from pipeline.rl.faults import FiniteLossLearner
 from pipeline.rl.hierarchy import RESIDUAL
 from pipeline.rl.rllib_overrides import check_rllib
 
