@@ -269,7 +269,8 @@ def test_training_resumed_from_a_checkpoint_equals_an_uninterrupted_run(dataset,
                           fingerprint="f")
     assert read_checkpoint(checkpoint, "f")["epoch"] == 2
     assert read_checkpoint(checkpoint, "other params") is None  # never resumed across settings
-    resumed = train_skill_model(trajs, p, seeds, checkpoint=checkpoint, fingerprint="f")
+    resumed = train_skill_model(trajs, p, seeds, checkpoint=checkpoint, fingerprint="f",
+                                resume=read_checkpoint(checkpoint, "f"))
     assert resumed.resumed_after_epoch == 2
     assert [row["epoch"] for row in resumed.history] == [1, 2, 3, 4]
     assert state_digest(resumed.model.state_dict()) == state_digest(whole.model.state_dict())
@@ -289,7 +290,8 @@ def test_a_nan_loss_stops_training_naming_epoch_batch_and_loss(dataset, tmp_path
         out = losses(self, obs, act, beta)
         calls["n"] += 1
         if self.training and calls["n"] == batches_per_epoch + 3:
-            out = dict(out, recon_mse=out["recon_mse"] * float("nan"))
+            nan = float("nan")  # as a real nan in the reconstruction: the total follows it
+            out = dict(out, recon_mse=out["recon_mse"] * nan, loss=out["loss"] * nan)
         return out
 
     monkeypatch.setattr(SkillModel, "losses", poisoned)

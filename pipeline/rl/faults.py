@@ -5,8 +5,9 @@ makes MuJoCo produce nan states; either way the trial would go on reporting 0 su
 ``FiniteLossLearner`` (a mixin of every learner of this package) checks each module's loss before
 the gradient step and ``check_action`` (called by ``TaskStepCounter``, which every task step of
 every method passes through) each action before physics. The trial (``pipeline.rl.sweep``)
-adds the iteration and the checkpoint it keeps, and fails without retry: the next attempt would
-resume from the same checkpoint into the same fault.
+adds the iteration and the checkpoint it keeps. Tune retries a failed trial once from that
+checkpoint (``max_failures``), as for a worker that died: a transient fault passes, one that
+repeats fails the trial again.
 """
 
 from __future__ import annotations

@@ -149,7 +149,7 @@ def run_skills_stage(
         extra = {"mlflow_run_id": mlflow.active_run().info.run_id} if mlflow is not None else {}
         result = train_skill_model(trajs, p, seeds, on_epoch=on_epoch, progress=progress,
                                    checkpoint=checkpoint_path, fingerprint=fingerprint,
-                                   checkpoint_extra=extra)
+                                   checkpoint_extra=extra, resume=resumable)
         model = result.model
         model.dataset = data_info
         model.training_info = {"params": flat_params, "seeds": seeds, **tags,

@@ -10,9 +10,9 @@ initialisation and reparameterisation noise, the split, the fixed validation win
 order of training windows.
 
 With a ``checkpoint`` path, the state of training (weights, both Adams, the scheduler, every RNG,
-the history) is written there atomically after each epoch, and a later call with the same
-``fingerprint`` resumes after the last finished epoch; the resumed model is the one an
-uninterrupted run gives. A non-finite loss stops training with ``NonFiniteLoss`` before the
+the history) is written there atomically after each epoch, stamped with ``fingerprint``; a later
+call given that state (``resume=read_checkpoint(path, fingerprint)``) goes on after its last
+finished epoch, and the resumed model is the one an uninterrupted run gives. A non-finite loss stops training with ``NonFiniteLoss`` before the
 step that would spread it, leaving the last good checkpoint in place.
 """
 
@@ -76,9 +76,9 @@ def train_step(model: SkillModel, vae_opt, prior_opt, obs: torch.Tensor, act: to
                beta: float) -> dict[str, torch.Tensor]:
     """One SGD step on a batch of windows: the joint loss, one backward pass, both Adams."""
     losses = model.losses(obs, act, beta)
-    bad = [name for name in LOSS_NAMES if not torch.isfinite(losses[name]).all()]
-    if bad:
-        raise NonFiniteLoss(", ".join(f"{name} = {losses[name].item()}" for name in bad))
+    if not torch.isfinite(losses["loss"]):  # the sum of the others: one check per batch
+        raise NonFiniteLoss(", ".join(f"{name} = {losses[name].item()}" for name in LOSS_NAMES
+                                      if not torch.isfinite(losses[name])))
     vae_opt.zero_grad(set_to_none=True)
     prior_opt.zero_grad(set_to_none=True)
     losses["loss"].backward()
@@ -96,6 +96,7 @@ def train_skill_model(
     checkpoint: Path | None = None,
     fingerprint: str = "",
     checkpoint_extra: dict[str, Any] | None = None,
+    resume: dict[str, Any] | None = None,
 ) -> TrainResult:
     torch.manual_seed(seeds["torch"])
     H = p.horizon
@@ -121,7 +122,7 @@ def train_skill_model(
 
     history: list[dict[str, float]] = []
     windows_seen, train_seconds, done = 0, 0.0, 0
-    state = read_checkpoint(checkpoint, fingerprint) if checkpoint is not None else None
+    state = resume
     if state is not None:
         model.load_state_dict(state["model"])
         vae_opt.load_state_dict(state["vae_opt"])
