@@ -246,6 +246,30 @@ def test_each_module_makes_num_epochs_passes_in_its_own_minibatches(high_minibat
     assert steps == 3 * per_epoch
 
 
+def test_minibatches_do_not_depend_on_the_order_of_the_modules_in_the_batch():
+    # RLlib orders the modules of a batch by a set of agent ids, which follows PYTHONHASHSEED;
+    # both levels' shuffles draw from numpy's global stream, so the order they shuffle in must
+    # not follow the batch's (it did: trials with a residual did not repeat from process to
+    # process).
+    from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+
+    from pipeline.rl.learner import PerModuleMiniBatchIterator
+
+    sizes = {HIGH: 40, RESIDUAL: 400}
+
+    def minibatches(order):
+        batch = MultiAgentBatch({mid: SampleBatch({"id": np.arange(sizes[mid])}) for mid in order},
+                                env_steps=440)
+        np.random.seed(0)
+        iterator = PerModuleMiniBatchIterator(
+            batch, num_epochs={HIGH: 3, RESIDUAL: 2}, minibatch_sizes={HIGH: 8, RESIDUAL: 100},
+            shuffle_batch_per_epoch=True)
+        return [{mid: part["id"].tolist() for mid, part in sorted(mb.policy_batches.items())}
+                for mb in iterator]
+
+    assert minibatches([HIGH, RESIDUAL]) == minibatches([RESIDUAL, HIGH])
+
+
 def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
     """ReSkillEnvRunner only moves RLlib's per-step bookkeeping to the end of a sample: the same
     seed gives the same episodes and the same step counters as MultiAgentEnvRunner."""

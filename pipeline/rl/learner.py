@@ -130,7 +130,12 @@ class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
     def __iter__(self):
         for epoch in range(max(self._epochs.values())):
             parts = {}
-            for module_id, module_batch in self._batch.policy_batches.items():
+            # In a fixed order: the shuffles draw from one global numpy stream, and RLlib's
+            # order of the modules in the batch follows a set of agent ids (string hashes
+            # change from process to process), so the residual's and the high level's
+            # permutations swapped between runs of the same seed.
+            for module_id in sorted(self._batch.policy_batches):
+                module_batch = self._batch.policy_batches[module_id]
                 if epoch >= self._epochs[module_id]:
                     continue  # this module has made its passes
                 if self._shuffle:
