@@ -136,7 +136,11 @@ bc:                     # BC policy per data set for bc_finetune (pipeline/rl/bc
 
 rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc stage rl@<task>)
   tasks:                # rl@<name>: downstream env + the data set whose skill model it uses
-    block_collect: {env: ReSkill/BlockCollect-v0, skills: block}   # sanity check: the skills' own env
+                        # (+ `methods`: it runs only those of rl.methods listed; default all)
+    block_collect:      # sanity check (the ladder): the skills' own env, the ReSkill methods only
+      env: ReSkill/BlockCollect-v0
+      skills: block
+      methods: [reskill, reskill_no_prior, reskill_no_residual]
     slippery_push: {env: ReSkill/SlipperyPush-v0, skills: block}
     table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
     pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}

@@ -361,6 +361,9 @@ class RLTaskParams(Section):
     """Gymnasium id of the downstream task."""
     skills: str
     """Data set whose skill model the agent uses (models/skills/<skills>/)."""
+    methods: list[str] | None = None
+    """Registered methods this task's sweep may train: it trains those of ``rl.methods`` that are
+    listed here (null: all of ``rl.methods``)."""
 
 
 class RLEvaluationParams(Section):
@@ -374,7 +377,8 @@ class RLEvaluationParams(Section):
 
 class RLParams(Section):
     tasks: dict[str, RLTaskParams] = {
-        "block_collect": RLTaskParams(env="ReSkill/BlockCollect-v0", skills="block"),
+        "block_collect": RLTaskParams(env="ReSkill/BlockCollect-v0", skills="block",
+                                      methods=["reskill", "reskill_no_prior", "reskill_no_residual"]),
         "slippery_push": RLTaskParams(env="ReSkill/SlipperyPush-v0", skills="block"),
         "table_cleanup": RLTaskParams(env="ReSkill/TableCleanup-v0", skills="block"),
         "pyramid_stack": RLTaskParams(env="ReSkill/PyramidStack-v0", skills="block"),
@@ -423,6 +427,12 @@ class RLParams(Section):
     gate: GateParams = GateParams()
     high: PPOLevelParams = PPOLevelParams(lr=1e-3, minibatch_size=64, num_epochs=30)
     """The high level's PPO (methods ``reskill*``)."""
+
+    def methods_of(self, task: str) -> list[str]:
+        """The methods ``task``'s sweep trains, in ``methods``' order: those also in
+        ``tasks[task].methods`` (all where that is null)."""
+        chosen = self.tasks[task].methods
+        return [m for m in self.methods if chosen is None or m in chosen]
 
     def seeds_of(self, method: str) -> list[int]:
         """The seeds ``method`` runs with: ``method_seeds[method]``, else ``seeds``."""
@@ -504,6 +514,11 @@ class Params(Section):
             problems.append(("rl.bc_finetune.hidden", self.rl.bc_finetune.hidden,
                              f"must equal bc.hidden ({self.bc.hidden}): PPO fine-tunes the BC "
                              "policy"))
+        for task, spec in self.rl.tasks.items():
+            for method in spec.methods or []:
+                if method not in METHODS:
+                    problems.append((f"rl.tasks.{task}.methods", method,
+                                     f"unknown method; allowed: {', '.join(METHODS)}"))
         for method, seeds in self.rl.method_seeds.items():
             if method not in self.rl.methods:
                 problems.append((f"rl.method_seeds.{method}", seeds,

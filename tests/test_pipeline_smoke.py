@@ -102,9 +102,9 @@ def test_smoke_pipeline_writes_every_stage_output(smoke_repo):
 
 def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
     params = load_params(smoke_repo / "params.yaml")  # the copy's: scale smoke + its overlay
-    methods = set(params.rl.methods)
-    trials = {(m, s) for m in methods for s in params.rl.seeds_of(m)}
     for task in params.rl.tasks:
+        methods = set(params.rl.methods_of(task))  # block_collect: the ReSkill methods only
+        trials = {(m, s) for m in methods for s in params.rl.seeds_of(m)}
         records = json.loads((smoke_repo / "results" / f"{task}.json").read_text())
         assert {(r["method"], r["seed"]) for r in records} == trials
         assert all(0.0 <= r["success_rate"] <= 1.0 and r["env_steps"] > 0 for r in records)
@@ -203,7 +203,7 @@ def test_dvc_plots_show_draws_every_task_and_method(smoke_repo):
         (rendered,) = shown["data"][plot]
         values = rendered["content"]["data"]["values"]
         assert {(v["task"], v["method"]) for v in values} == {
-            (t, m) for t in params.rl.tasks for m in params.rl.methods}
+            (t, m) for t in params.rl.tasks for m in params.rl.methods_of(t)}
     html = smoke_repo / "plots-html"
     run(["dvc", "plots", "show", "-o", str(html)], smoke_repo, timeout=300)
     assert (html / "index.html").stat().st_size > 0

@@ -287,6 +287,27 @@ def test_plan_has_each_methods_own_seeds_and_rejects_seeds_of_absent_methods(tmp
         tiny(load_params(), ["reskill"], [0], method_seeds={"sac": [0]})
 
 
+def test_a_task_trains_only_the_methods_it_lists(tmp_path):
+    from pipeline.rl.sweep import plan_trials
+
+    params = tiny(load_params(), ["reskill", "ppo", "sac"], [0])
+    raw = params.model_dump(mode="json")
+    raw["rl"]["tasks"]["slippery_push"]["methods"] = ["sac", "reskill", "reskill_no_prior"]
+    listed = Params.model_validate(raw)
+    # rl.methods' order; reskill_no_prior is not in rl.methods, so it does not run
+    assert listed.rl.methods_of("slippery_push") == ["reskill", "sac"]
+    assert [t["method"] for t in plan_trials(listed, "slippery_push", tmp_path / "a", "0" * 64)] \
+        == ["reskill", "sac"]
+    everything = [t["method"] for t in plan_trials(params, "slippery_push", tmp_path / "b", "0" * 64)]
+    assert everything == ["reskill", "ppo", "sac"]
+    # which methods a task lists does not change its trials' fingerprints
+    assert {t["fingerprint"] for t in plan_trials(listed, "slippery_push", tmp_path / "a", "0" * 64)} \
+        < {t["fingerprint"] for t in plan_trials(params, "slippery_push", tmp_path / "b", "0" * 64)}
+    raw["rl"]["tasks"]["slippery_push"]["methods"] = ["bogus"]
+    with pytest.raises(ValueError, match=r"rl.tasks.slippery_push.methods = 'bogus': unknown method"):
+        Params.model_validate(raw)
+
+
 def test_the_costliest_trials_start_first_and_the_rest_keep_their_planned_order(tmp_path):
     from pipeline.rl.sweep import plan_trials, schedule
 

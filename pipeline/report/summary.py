@@ -175,11 +175,12 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
         results_file = REPO_ROOT / "results" / f"{task}.json"
         records = json.loads(results_file.read_text()) if results_file.exists() else []
         records_by_task[task] = records
-        final = summarize(records, methods)
+        task_methods = params.rl.methods_of(task)
+        final = summarize(records, task_methods)
         baseline = scripted_baseline(params, spec.env)
-        plot_task(task, records, methods, baseline, out_dir / f"{task}.png")
+        plot_task(task, records, task_methods, baseline, out_dir / f"{task}.png")
         summary[task] = {"methods": final, "scripted": baseline}
-        for method in methods:
+        for method in task_methods:
             entry = final.get(method)
             if entry is None:
                 lines.append(f"| {task} | {method} | 0 | - | - | - | - | - |")

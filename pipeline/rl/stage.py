@@ -55,7 +55,7 @@ def check_inputs(params: Params, task: str) -> Path:
     _check_skill_model(model, params.rl.tasks[task].skills)
     from pipeline.rl.methods import get_method
 
-    for method in params.rl.methods:
+    for method in params.rl.methods_of(task):
         for path, command in get_method(method).required_files(params, task):
             if not path.exists():
                 raise RLStageError(f"rl.methods has {method!r}, which needs {path}; run "
@@ -98,6 +98,6 @@ def run_rl_stage(params: Params, task: str) -> dict:
     records = run_sweep(params, task, model, run_dir, REPO_ROOT / "results" / f"{task}.json",
                         REPO_ROOT / "results" / "videos" / task,
                         policies_dir=policies_dir(task))
-    metrics = summarize(records, list(params.rl.methods))
+    metrics = summarize(records, params.rl.methods_of(task))
     write_json_atomic(REPO_ROOT / "metrics" / f"rl-{task}.json", metrics)
     return metrics

@@ -88,7 +88,8 @@ def shared_trial_params(params: Params, task: str, skills_sha256: str) -> dict[s
         "run.seed": params.run.seed,
         "envs": params.envs.model_dump(mode="json"),
         "task": task,
-        "rl.tasks": rl["tasks"][task],
+        # which methods the task runs is not something a trial depends on
+        "rl.tasks": {k: v for k, v in rl["tasks"][task].items() if k != "methods"},
         "rl": {k: v for k, v in rl.items() if k not in owned and k not in SHARED_EXCLUDED},
         "skill_model_sha256": skills_sha256,
     }
@@ -111,11 +112,11 @@ def trial_dir(run_dir: Path, method: str, seed: int) -> Path:
 
 
 def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str) -> list[dict]:
-    """Every trial of the grid (each of ``rl.methods`` x its seeds) with its folder, fingerprint and
+    """Every trial of the grid (each of the task's methods, ``rl.methods_of``, x its seeds) with its folder, fingerprint and
     whether it is already finished; clears the folders of trials whose fingerprint changed."""
     shared = shared_trial_params(params, task, skills_sha256)
     trials = []
-    for method in params.rl.methods:
+    for method in params.rl.methods_of(task):
         for seed in params.rl.seeds_of(method):
             folder = trial_dir(run_dir, method, seed)
             fingerprint = trial_fingerprint(shared, params, method, seed)
@@ -297,7 +298,7 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
     if pending:
         init_ray(params.run.num_cpus)
         blob = FrozenSkills.from_file(skills_file).to_config()
-        methods = {name: get_method(name) for name in params.rl.methods}
+        methods = {name: get_method(name) for name in params.rl.methods_of(task)}
         by_name = {trial_name(t["method"], t["seed"]): t for t in pending}
         trainable = tune.with_resources(
             tune.with_parameters(train_trial, trials=by_name, params=params.model_dump(mode="json"),
