@@ -6,6 +6,12 @@ Per task, seeded episodes in which a new skill is picked every H steps and execu
 - ``prior``: g ~ N(0, I), z = f^-1(g, s): what ReSkill's high level explores with at the start;
 - ``prior_mode``: g = 0, the prior's most likely skill in every state: what a deterministic
   high level whose mean starts at 0 executes;
+- ``search``: at every decision, ``--candidates`` skills drawn from the prior are each run for
+  H steps from a copy of the simulator's state, and the one that ends in success (else nearest
+  the goal, the object's xy distance) is executed: a greedy planner with the true simulator,
+  no residual. It bounds what a high level without residual can get out of these skills (a
+  one-skill lookahead, so not a strict upper bound): far above ``prior`` and a trained
+  ``reskill_no_residual``, the RL is what falls short; near them, the skills are;
 - ``replay``: the task's matching scripted controller (or ``--replay-controller``) runs an
   episode (no noise); each of its
   H-step windows is encoded (posterior mean) and the same episode (same reset seed) is run again
@@ -19,7 +25,8 @@ start (median and the share of episodes lifting it more than 5 cm). Success rate
 95% Wilson interval. It tells which tasks the skills alone can reach and what the residual must
 add (e.g. lift over a rim).
 
-    .venv/bin/python benchmarks/feasibility_probe.py [--episodes 200] [--tasks slippery_push ...]
+    .venv/bin/python benchmarks/feasibility_probe.py [--episodes 200] [--tasks slippery_push ...] \
+        [--strategies prior search ...] [--candidates 32]
 
 Reads the trained skill models (``models/skills/<data set>/skill_model.pt``, from
 ``dvc repro skills@block skills@hook``); writes ``benchmarks/results/feasibility.json``.
@@ -38,7 +45,7 @@ from pipeline.config import REPO_ROOT, load_params
 from pipeline.controllers.evaluate import wilson_interval
 from pipeline.rl.skill_policy import FrozenSkills
 
-STRATEGIES = ("prior", "prior_mode", "replay")
+STRATEGIES = ("prior", "prior_mode", "search", "replay")
 PROBE_TASKS = {"block_collect": ("ReSkill/BlockCollect-v0", "block")}
 """The ladder's task (the skills' own collection env) next to the downstream ``rl.tasks``."""
 LIFT = 0.05
@@ -68,8 +75,32 @@ def controller_skills(env, skills: FrozenSkills, controller: str, seed: int) -> 
     return list(mean.numpy())
 
 
+def search_skill(env, skills: FrozenSkills, obs: np.ndarray, rng, candidates: int) -> np.ndarray:
+    """The best of ``candidates`` prior skills from this state, each tried for H steps on the
+    task's own simulator (its whole ``MjData`` saved and restored: Fetch's mocap action reads
+    positions the last step computed; the time limit's count is not touched)."""
+    import mujoco
+
+    task = env.unwrapped
+    model, data = task.model, task.data
+    saved = mujoco.MjData(model)
+    mujoco.mj_copyData(saved, model, data)
+    best, best_score = None, None
+    for _ in range(candidates):
+        z = skills.prior_inverse(rng.standard_normal(skills.latent_dim).astype(np.float32), obs)
+        state, success = obs, False
+        for _ in range(skills.horizon):
+            state, _, _, _, info = task.step(skills.decode(state, z))
+            success = bool(info["is_success"])
+        score = (success, -task._object_xy_distance())
+        if best_score is None or score > best_score:
+            best, best_score = z, score
+        mujoco.mj_copyData(data, model, saved)
+    return best
+
+
 def probe(env_id: str, skills: FrozenSkills, strategy: str, episodes: int, seed: int,
-          envs_params, replay_controller: str | None = None) -> dict:
+          envs_params, replay_controller: str | None = None, candidates: int = 32) -> dict:
     import pipeline.envs as envs
     from pipeline.controllers import BASELINE_FOR
 
@@ -86,6 +117,8 @@ def probe(env_id: str, skills: FrozenSkills, strategy: str, episodes: int, seed:
         while not done:
             if strategy == "replay":
                 z = replayed[min(t // skills.horizon, len(replayed) - 1)]
+            elif strategy == "search" and t % skills.horizon == 0:
+                z = search_skill(env, skills, obs, rng, candidates)
             elif t % skills.horizon == 0:
                 g = (rng.standard_normal(skills.latent_dim) if strategy == "prior"
                      else np.zeros(skills.latent_dim))
@@ -123,6 +156,8 @@ def main() -> None:
     parser.add_argument("--replay-controller", default=None, metavar="NAME",
                         help="controller whose skills `replay` encodes (default: the task's "
                         "matching one, pipeline.controllers.BASELINE_FOR)")
+    parser.add_argument("--candidates", type=int, default=32,
+                        help="prior skills tried per decision by `search`")
     parser.add_argument("--out", type=Path, default=REPO_ROOT / "benchmarks" / "results" /
                         "feasibility.json")
     args = parser.parse_args()
@@ -153,7 +188,7 @@ def main() -> None:
         for strategy in args.strategies:
             started = time.perf_counter()
             r = probe(env_id, skills, strategy, args.episodes, args.seed, params.envs,
-                      args.replay_controller)
+                      args.replay_controller, args.candidates)
             r["seconds"] = time.perf_counter() - started
             results.setdefault(task, {})[strategy] = r
             low, high = r["success_ci95"]

@@ -219,3 +219,31 @@ def test_complex_hook_scenes_per_episode(envs):
     again = u.scene_index
     env.reset(seed=4)
     assert u.scene_index == again == picked[4]
+
+
+@pytest.mark.parametrize("env_id", ["ReSkill/SlipperyPush-v0", "ReSkill/PyramidStack-v0"])
+def test_the_feasibility_search_leaves_the_episode_as_it_found_it(env_id):
+    # benchmarks/feasibility_probe.py's `search` tries skills on the task's own simulator and
+    # restores it: the episode must then go on exactly as if nothing had been tried (Fetch's
+    # mocap action reads positions the last step computed, so qpos/qvel alone are not enough).
+    import torch
+
+    from benchmarks.feasibility_probe import search_skill
+    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.skills.model import SkillModel, model_config
+
+    torch.manual_seed(0)
+    skills = FrozenSkills(SkillModel(model_config(load_params().skills, 28, 4)))
+
+    def episode(search: bool) -> np.ndarray:
+        env = E.make_env(env_id)
+        obs, _ = env.reset(seed=3)
+        for _ in range(5):
+            obs, *_ = env.step(np.full(4, 0.3))
+        if search:
+            search_skill(env, skills, obs, np.random.default_rng(0), candidates=3)
+        trace = [env.step(np.array([0.5, -0.5, 0.2, 0.0]))[0] for _ in range(12)]
+        env.close()
+        return np.array(trace)
+
+    np.testing.assert_array_equal(episode(search=False), episode(search=True))
