@@ -533,3 +533,52 @@ def test_a_trial_starts_from_the_same_weights_whatever_the_string_hash_seed():
                              env={**os.environ, "PYTHONHASHSEED": hash_seed})
         weights.append(out.stdout.strip().splitlines()[-1])
     assert weights[0] == weights[1]
+
+
+_TRAINED_WEIGHTS = """
+import json, sys, torch
+from pipeline.config import Params, load_params
+from pipeline.rl.methods import get_method
+from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.runtime import init_ray
+from pipeline.skills.model import SkillModel, model_config
+torch.manual_seed(0)
+raw = load_params().model_dump(mode="json")
+rl = raw["rl"]
+rl.update(task_steps_per_iteration=200, num_envs_per_env_runner=2)
+rl["high"].update(minibatch_size=10, num_epochs=2)
+rl["residual"].update(minibatch_size=50, num_epochs=2)
+for section in ("sac", "reskill_sac"):
+    rl[section].update(batch_size=16, hidden=[16], learning_starts=0)
+params = Params.model_validate(raw)
+blob = FrozenSkills(SkillModel(model_config(params.skills, 28, 4))).to_config()
+init_ray(1)
+weights = {}
+for method in sys.argv[1:]:
+    algo = get_method(method).build_config(params, "slippery_push", 0, blob).build_algo()
+    for _ in range(2):
+        algo.train()
+    modules = algo.learner_group._learner.module
+    weights[method] = {k: float(sum(p.double().sum() for p in modules[k].parameters()))
+                       for k in sorted(modules.keys())}
+    algo.stop()
+print(json.dumps(weights))
+"""
+
+
+def test_a_trial_trains_the_same_weights_in_every_process():
+    # Two things made a seed train differently from process to process: both levels' random
+    # draws followed the order of a set of module ids (string hashes, salted per process: the
+    # PPO minibatch shuffles, SAC's replay sampling and its action samples), and RLlib's replay
+    # buffers draw from an unseeded generator. Two processes, two hash seeds, same weights.
+    import os
+    import subprocess
+    import sys
+
+    weights = []
+    for hash_seed in ("1", "2"):
+        out = subprocess.run([sys.executable, "-c", _TRAINED_WEIGHTS, "reskill", "reskill_sac",
+                              "sac"], capture_output=True, text=True, check=True, timeout=900,
+                             env={**os.environ, "PYTHONHASHSEED": hash_seed})
+        weights.append(out.stdout.strip().splitlines()[-1])
+    assert weights[0] == weights[1]

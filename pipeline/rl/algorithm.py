@@ -12,6 +12,8 @@ import math
 import tempfile
 from typing import Any
 
+import numpy as np
+
 from ray.rllib.algorithms.ppo import PPO, PPOConfig
 from ray.rllib.algorithms.sac import SAC
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
@@ -46,9 +48,35 @@ class ReSkillPPO(PPO):
 
 
 class ReSkillSAC(SAC):
-    """RLlib's SAC, with its log dir in the system temp dir (as ``ReSkillPPO``)."""
+    """RLlib's SAC, with its log dir in the system temp dir (as ``ReSkillPPO``) and a replay
+    buffer that samples the same transitions for the same trial seed.
+
+    RLlib's episode replay buffers draw from ``np.random.default_rng(seed=None)`` (Ray 2.60):
+    fresh entropy in every process, whatever ``debugging(seed=...)`` says, so no SAC trial
+    repeated. Here the buffer's generator is seeded from the trial's seed; for two levels the
+    buffer also visits the modules in a fixed order
+    (``pipeline.rl.sac_modules.SortedModuleReplayBuffer``).
+    """
 
     _setup_logdir = ReSkillPPO._setup_logdir
+
+    def setup(self, config) -> None:
+        from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import (
+            MultiAgentEpisodeReplayBuffer,
+        )
+
+        from pipeline.rl.sac_modules import SortedModuleReplayBuffer
+
+        super().setup(config)
+        buffer = self.local_replay_buffer
+        buffer.rng = np.random.default_rng([int(self.config.seed or 0), REPLAY_STREAM])
+        # SAC's config accepts only RLlib's own buffer names, so the subclass (one method
+        # more, no state of its own) is put in place once the empty buffer is built.
+        if type(buffer) is MultiAgentEpisodeReplayBuffer:
+            buffer.__class__ = SortedModuleReplayBuffer
+
+
+REPLAY_STREAM = 7  # the replay buffer's stream of a trial seed (SeedSequence entropy word)
 
 
 def module_spec(level, init_policy: dict | None = None) -> RLModuleSpec:

@@ -44,6 +44,9 @@ OVERRIDES: dict[str, list[tuple[str, str, str]]] = {
         ("ray.rllib.algorithms.algorithm", "Algorithm", "_setup_logdir"),
     ],
     "pipeline/rl/sac_modules.py": [
+        ("ray.rllib.core.learner.torch.torch_learner", "TorchLearner", "_update"),
+        ("ray.rllib.utils.replay_buffers.multi_agent_episode_buffer",
+         "MultiAgentEpisodeReplayBuffer", "_sample_independent"),
         ("ray.rllib.core.distribution.torch.torch_distribution", "TorchSquashedGaussian",
          "_squashed_logp"),
         ("ray.rllib.core.distribution.torch.torch_distribution", "TorchSquashedGaussian",

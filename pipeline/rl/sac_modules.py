@@ -23,6 +23,13 @@ BlockCollect's training success fell to 0 as w opened; docs/offpolicy.md). As re
 learning does (Silver et al. 2018: critic burn-in), ``ReSkillSACLearner`` trains only the
 residual's critics until w reaches ``learner_config_dict["residual_actor_from_weight"]``; the
 callbacks send it w after every iteration.
+
+The order of the modules. RLlib's ``MultiAgentEpisodeReplayBuffer`` draws every module's transitions from
+one generator, visiting the modules in the order of a set of their ids; a set of strings
+iterates in the order of their hashes, which Python salts per process, so the same trial seed
+replayed different batches from process to process, and its SAC learner samples the modules'
+actions in the order of a batch built the same way. ``SortedModuleReplayBuffer`` and
+``ReSkillSACLearner`` visit them in sorted order.
 """
 
 from __future__ import annotations
@@ -33,6 +40,7 @@ import torch
 from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import DefaultSACTorchRLModule
 from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
 from ray.rllib.core import ALL_MODULES
+from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
 from ray.rllib.core.distribution.torch.torch_distribution import (
     TorchDeterministic,
     TorchSquashedGaussian,
@@ -127,6 +135,14 @@ class FiniteSACLearner(FiniteLossLearner, SACTorchLearner):
 class ReSkillSACLearner(FiniteSACLearner):
     """RLlib's SAC learner; the ``residual`` module's actor and temperature wait for the gate."""
 
+    def _update(self, batch, **kwargs):
+        # SAC's forward pass samples each module's actions from torch's one global stream, in
+        # the order of the batch's modules, which RLlib builds from a set of their ids (string
+        # hashes, salted per process): in a fixed order, a seed trains the same from process
+        # to process.
+        return super()._update({module_id: batch[module_id] for module_id in sorted(batch)},
+                               **kwargs)
+
 
     def build(self) -> None:
         super().build()
@@ -157,3 +173,11 @@ class ReSkillSACLearner(FiniteSACLearner):
                               self.filter_param_dict_for_optimizer(self._params, optim).items()})
         assert not self._temp_losses
         return grads
+
+
+class SortedModuleReplayBuffer(MultiAgentEpisodeReplayBuffer):
+    """RLlib's multi-agent episode buffer, sampling the modules in sorted order (see above)."""
+
+    def sample(self, num_items=None, *, modules_to_sample=None, **kwargs):
+        modules = sorted(modules_to_sample or self._module_to_indices)
+        return super().sample(num_items, modules_to_sample=modules, **kwargs)
