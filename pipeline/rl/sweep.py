@@ -149,6 +149,10 @@ def _save_checkpoint(folder: Path, algo, state: dict) -> None:
     shutil.rmtree(old, ignore_errors=True)
 
 
+LAST_REPORT = "last_report"
+"""Checkpoint state key: the metrics of the checkpointed iteration, reported again on resume."""
+
+
 def _restore(folder: Path, algo) -> dict | None:
     checkpoint = folder / CHECKPOINT_DIR
     if not (checkpoint / STATE_FILE).exists():
@@ -190,6 +194,10 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         state = {"iteration": 0, "evaluations": [], "resumed_at_iterations": []}
     else:  # a killed stage run again, or Tune retrying a trial whose process died
         state.setdefault("resumed_at_iterations", []).append(state["iteration"])
+        if state.get(LAST_REPORT):
+            # A kill between the checkpoint and its report leaves the checkpointed iteration
+            # out of MLflow; the logger skips it if it did arrive (it logs each step once).
+            tune.report(state[LAST_REPORT])
     state["torch_threads"] = torch.get_num_threads()  # recorded with the result
 
     eval_config = method.env_config(params, task, rl.evaluation.seed, skills_blob)
@@ -222,6 +230,7 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
         state["evaluations"].append({"env_steps": metrics["env_steps"],
                                      "wall_s": state["wall_s"], **outcome})
+        state[LAST_REPORT] = metrics
         _save_checkpoint(folder, algo, state)
         if finished:
             export_policy(folder / POLICY_DIR, method.modules(algo), {
@@ -229,7 +238,8 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
                 "env_steps": metrics["env_steps"], "residual_weight": metrics["residual_weight"],
                 "skill_model": skill_model["path"], "skill_model_sha256": skill_model["sha256"],
                 "params": params.model_dump(mode="json")})
-            write_json_atomic(folder / RESULT_FILE, state)
+            write_json_atomic(folder / RESULT_FILE,
+                              {k: v for k, v in state.items() if k != LAST_REPORT})
         tune.report(metrics)
         if finished:
             break
