@@ -159,11 +159,13 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
   time_aware: false     # append 1 - t/T to both levels' inputs (paper, reference: no)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
+  high_mean_space: base   # high level's mean: base (paper: outputs g) | latent (outputs z, mean f(z, s) in g)
   checkpoint_every: 10  # iterations; every checkpoint is evaluated
   evaluation:
     episodes: 100       # seeded episodes per evaluation, each run deterministically and stochastically
     seed: 1000000       # evaluation seeds seed .. seed + episodes - 1
     video: true         # GIF of one episode of the final evaluation per method
+    stochastic: final   # also sample the episodes: at the final evaluation (final) or at every one (every)
   gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))
     centre: 10000       # paper 10k steps; reference code 18k (PyramidStack 45k)
     growth: 3.0e-4      # paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)

@@ -373,6 +373,10 @@ class RLEvaluationParams(Section):
     """Evaluation episodes use seeds seed .. seed + episodes - 1 (apart from training seeds)."""
     video: bool = True
     """Render the first episode of each trial's final evaluation to a GIF."""
+    stochastic: Literal["final", "every"] = "final"
+    """When the episodes are also run with sampled actions: at the trial's final evaluation
+    only (the report's stochastic rate), or at every one (a stochastic curve, at ~1.5x the
+    evaluation time). Evaluation is about half of a trial's wall time at the default scale."""
 
 
 class RLParams(Section):
@@ -421,6 +425,11 @@ class RLParams(Section):
     state with 5 steps left from one with 50 (Pardo et al. 2018). Paper and reference: no."""
     high_action_limit: PositiveFloat = 3.0
     """High-level actions are clipped to [-limit, limit] (in the flow's N(0, I) base space)."""
+    high_mean_space: Literal["base", "latent"] = "base"
+    """Where the high level's policy mean is computed (``reskill``, ``reskill_no_residual``).
+    ``base`` (paper, reference code): a Gaussian over g whose mean network outputs g.
+    ``latent``: the mean network outputs a skill z and the frozen prior maps it to the mean
+    f(z, s) in g; the noise (exploration) stays in g (``pipeline.rl.modules``)."""
     checkpoint_every: PositiveInt = 10
     """Training iterations between checkpoints (each one is evaluated)."""
     evaluation: RLEvaluationParams = RLEvaluationParams()

@@ -109,9 +109,14 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
         assert {(r["method"], r["seed"]) for r in records} == trials
         assert all(0.0 <= r["success_rate"] <= 1.0 and r["env_steps"] > 0 for r in records)
         episodes = params.rl.evaluation.episodes
-        assert all(len(r["successes"]) == len(r["stochastic_successes"]) == episodes and
+        assert all(len(r["successes"]) == episodes for r in records)
+        # rl.evaluation.stochastic "final": each trial samples at its last evaluation only
+        finals = {(r["method"], r["seed"]): r for r in sorted(records, key=lambda r: r["env_steps"])}
+        sampled = [r for r in records if "stochastic_successes" in r]
+        assert sorted(map(id, sampled)) == sorted(map(id, finals.values()))
+        assert all(len(r["stochastic_successes"]) == episodes and
                    r["stochastic_success_rate"] == sum(r["stochastic_successes"]) / episodes
-                   for r in records)
+                   for r in sampled)
         metrics = json.loads((smoke_repo / "metrics" / f"rl-{task}.json").read_text())
         for method in methods:
             for mode in ("deterministic", "stochastic"):

@@ -375,6 +375,39 @@ def test_policy_module_skips_the_mode_switch_only_when_the_mode_cannot_matter():
     assert with_dropout.training
 
 
+def test_a_latent_mean_high_level_acts_with_its_mean_networks_skill(skills_blob):
+    # rl.high_mean_space = latent: the mean of g is f(z_mu, s), so the env's f^-1 must give back
+    # z_mu itself; the frozen flow is not trained and not part of the module's weights.
+    from ray.rllib.core.columns import Columns
+
+    from pipeline.rl.algorithm import module_spec
+
+    model = SkillModel.from_file_dict(skills_blob)
+    torch.manual_seed(1)
+    with torch.no_grad():  # an untrained flow is the identity, which would prove nothing
+        for weight in model.flow.parameters():
+            weight.add_(0.01 * torch.randn_like(weight))
+    blob = FrozenSkills(model).to_config()
+    env = ReSkillEnv({"task": TASK, "envs_params": None, **wiring("reskill_no_residual"),
+                      "skills": blob, "high_action_limit": 3.0, "seed": 0,
+                      "normalize_observations": True})
+    level = load_params().rl.high.model_copy(update={"mean_init_scale": 0.3})
+    spec = module_spec(level, prior={"skills": blob, "obs_normalised": True})
+    spec.observation_space, spec.action_space = env.observation_spaces[HIGH], env.action_spaces[HIGH]
+    module = spec.build()
+    obs, _ = env.reset()
+    observation = torch.as_tensor(obs[HIGH])[None]
+    inputs = module.forward_inference({Columns.OBS: observation})[Columns.ACTION_DIST_INPUTS][0]
+    mean = inputs[: env.skills.latent_dim].detach().numpy()
+    z_mu = module.pi(observation)[0].detach().numpy()
+    assert np.abs(mean).max() < 3.0 and not np.allclose(mean, z_mu, atol=1e-2)
+    env._choose_skill(mean)
+    np.testing.assert_allclose(env.z, z_mu, atol=1e-4)
+    assert all(not name.startswith("_flow") for name in module.state_dict())
+    module._dist_inputs(observation).sum().backward()  # training: the gradient reaches pi through f
+    assert module.pi[0].weight.grad.abs().sum() > 0
+
+
 @pytest.fixture
 def small_algo(skills_blob):
     """A real PPO hierarchy with tiny batches; residual gamma 0 (targets = rewards) while the

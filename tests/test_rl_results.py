@@ -99,3 +99,19 @@ def test_final_summary_has_iqm_and_auc_with_intervals_over_seeds():
     for key in ("iqm", "auc"):
         low, high = entry[key]["ci95"]
         assert low <= entry[key]["value"] <= high and low < high
+
+
+def test_stochastic_rates_sampled_only_at_the_end_reach_the_summary_and_no_earlier_step(tmp_path):
+    # rl.evaluation.stochastic = "final": earlier evaluations carry no stochastic keys
+    from pipeline.report.summary import write_curves_csv
+
+    records = [record("m", seed, steps, [1] * 3 + [0] * 7) for seed in (0, 1) for steps in (100, 200)]
+    for r in records:
+        if r["env_steps"] == 100:
+            del r["stochastic_success_rate"], r["stochastic_successes"]
+    summary = final_summary(records, ["m"])["m"]
+    assert summary["stochastic"]["episodes"] == 20 and summary["stochastic"]["mean"] == 0.3
+    rows = (write_curves_csv({"t": records}, ["m"], tmp_path / "curves.csv")
+            .read_text().splitlines())
+    stochastic = {row.split(",")[3]: row.split(",")[-1] for row in rows[1:]}
+    assert stochastic == {"100": "", "200": "0.3000"}

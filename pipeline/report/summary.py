@@ -5,7 +5,8 @@ each task's matching scripted controller for the baseline line (the paper's "scr
 controller"), and writes to ``reports/``:
 
 - ``<task>.png``: success rate against task env steps, one colour per method: the deterministic
-  mean over seeds with a band from the lowest to the highest seed, the stochastic mean dotted;
+  mean over seeds with a band from the lowest to the highest seed, the stochastic mean as
+  squares where the trials sampled (``rl.evaluation.stochastic``: the final evaluation);
   the scripted controller dashed.
 - ``summary.md``: per task and method the final deterministic and stochastic success rates
   (pooled over seeds x episodes, 95% bootstrap intervals), the IQM and normalised AUC (95%
@@ -44,6 +45,17 @@ def curves(records: list[dict], method: str, key: str = "success_rate"):
     return grid, values.mean(0), values.min(0), values.max(0)
 
 
+def _sampled_points(records: list[dict], method: str) -> dict[float, float]:
+    """Task steps -> mean stochastic success over the seeds that sampled there: only the
+    evaluations ``rl.evaluation.stochastic`` ran with sampled actions (by default each seed's
+    last), so no seed's rate is carried to steps it was not sampled at."""
+    by_steps: dict[float, list[float]] = {}
+    for r in records:
+        if r["method"] == method and "stochastic_success_rate" in r:
+            by_steps.setdefault(float(r["env_steps"]), []).append(r["stochastic_success_rate"])
+    return {steps: float(np.mean(rates)) for steps, rates in sorted(by_steps.items())}
+
+
 CURVES_CSV = "curves.csv"
 CURVE_COLUMNS = ("task", "method", "seeds", "env_steps", "success_rate", "success_rate_min",
                  "success_rate_max", "stochastic_success_rate")
@@ -65,11 +77,12 @@ def write_curves_csv(records_by_task: dict[str, list[dict]], methods: list[str],
             curve = curves(records, method)
             if curve is None:
                 continue
-            stochastic = curves(records, method, "stochastic_success_rate")
+            stochastic = _sampled_points(records, method)
             seeds = len({r["seed"] for r in records if r["method"] == method})
             for i, steps in enumerate(curve[0]):
+                sampled = stochastic.get(float(steps))
                 writer.writerow([task, method, seeds, int(steps), *(f"{v[i]:.4f}" for v in curve[1:]),
-                                 f"{stochastic[1][i]:.4f}" if stochastic is not None else ""])
+                                 f"{sampled:.4f}" if sampled is not None else ""])
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_suffix(".csv.tmp")
     temporary.write_text(buffer.getvalue())
@@ -93,14 +106,15 @@ def plot_task(task: str, records: list[dict], methods: list[str], baseline: dict
         seeds = len({r["seed"] for r in records if r["method"] == method})
         (line,) = ax.plot(steps, mean, marker="o", markersize=3, label=f"{method} ({seeds} seeds)")
         ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
-        stochastic = curves(records, method, "stochastic_success_rate")
-        if stochastic is not None:
-            ax.plot(stochastic[0], stochastic[1], linestyle=":", color=line.get_color())
+        stochastic = _sampled_points(records, method)
+        if stochastic:  # by default the final evaluation only: a marker, no curve
+            ax.plot(list(stochastic), list(stochastic.values()), linestyle=":", marker="s",
+                    markersize=4, markerfacecolor="none", color=line.get_color())
     if baseline is not None:
         ax.axhline(baseline["success_rate"], color="black", linestyle="--",
                    label=f"scripted {baseline['controller']}")
     ax.set(title=task, xlabel="task env steps",
-           ylabel="success rate (solid: deterministic, dotted: stochastic)", ylim=(-0.02, 1.02))
+           ylabel="success rate (solid: deterministic, squares: stochastic)", ylim=(-0.02, 1.02))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -26,7 +26,7 @@ from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
 from pipeline.rl.learner import (KL_EARLY_STOP, MINIBATCH_SIZE, NUM_EPOCHS, VALUE_LR,
                                  TwoRatePPOLearner)
 from pipeline.rl.methods import get_method
-from pipeline.rl.modules import GaussianPolicyModule
+from pipeline.rl.modules import GaussianPolicyModule, LatentMeanPolicyModule
 from pipeline.rl.task_env import FlatTaskEnv
 from pipeline.rl.rllib_overrides import check_rllib
 
@@ -79,16 +79,18 @@ class ReSkillSAC(SAC):
 REPLAY_STREAM = 7  # the replay buffer's stream of a trial seed (SeedSequence entropy word)
 
 
-def module_spec(level, init_policy: dict | None = None) -> RLModuleSpec:
+def module_spec(level, init_policy: dict | None = None, prior: dict | None = None) -> RLModuleSpec:
     """The RLModule of one level (``rl.high``, ``rl.residual``, a flat method's section);
-    ``init_policy``: weights of its mean network to start from."""
+    ``init_policy``: weights of its mean network to start from; ``prior``: the high level's mean
+    lives in the skill space and goes through this prior (``LatentMeanPolicyModule``)."""
     return RLModuleSpec(
-        module_class=GaussianPolicyModule,
+        module_class=GaussianPolicyModule if prior is None else LatentMeanPolicyModule,
         model_config={
             "hidden": list(level.hidden),
             "log_std_init": level.log_std_init,
             "mean_init_scale": level.mean_init_scale,
             "init_policy": init_policy,
+            **({"prior": prior} if prior is not None else {}),
         },
     )
 
@@ -151,6 +153,8 @@ def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict) ->
     batch = rllib_batch_size(rl.task_steps_per_iteration, horizon, uses_residual)
     agents = [HIGH, RESIDUAL] if uses_residual else [HIGH]
     levels = {HIGH: rl.high, RESIDUAL: rl.residual}
+    priors = ({HIGH: {"skills": skills_blob, "obs_normalised": rl.normalize_observations}}
+              if method.uses_prior and rl.high_mean_space == "latent" else {})
     config = (
         PPOConfig(algo_class=ReSkillPPO)
         # Raw Gaussian actions reach the env, which clips them: RLlib's action normalisation
@@ -170,7 +174,8 @@ def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict) ->
         .multi_agent(policies=list(agents), policy_mapping_fn=agent_is_module)
         .rl_module(
             rl_module_spec=MultiRLModuleSpec(
-                rl_module_specs={agent: module_spec(levels[agent]) for agent in agents}
+                rl_module_specs={agent: module_spec(levels[agent], prior=priors.get(agent))
+                                 for agent in agents}
             )
         )
         .training(

@@ -81,28 +81,30 @@ def write_gif(path: Path, frames: list) -> None:
 
 
 def evaluate(method, env_config: dict, modules: dict, episodes: int, seed: int, gate: float,
-             video_path: Path | None = None) -> dict:
+             video_path: Path | None = None, stochastic: bool = True) -> dict:
     """Per-episode outcomes of ``episodes`` seeded episodes (seeds ``seed`` .. +episodes-1),
-    acting deterministically and stochastically; ``success_rate`` and
-    ``stochastic_success_rate`` are their means.
+    acting deterministically (``successes``, mean ``success_rate``) and, with ``stochastic``,
+    again with sampled actions (``stochastic_successes``, ``stochastic_success_rate``).
 
     ``gate`` is the residual weight used while evaluating (the trained agent's current w; a
     flat method's env ignores it). With ``video_path`` the first deterministic episode is
     rendered to it (GIF).
     """
     env = _eval_env(method, env_config, gate, render=video_path is not None)
-    outcomes: dict[str, list[int]] = {"successes": [], "stochastic_successes": []}
+    outcomes: dict[str, list[int]] = {"successes": []}
+    if stochastic:
+        outcomes["stochastic_successes"] = []
     for k in range(episodes):
         success, frames = run_episode(method, env, modules, seed + k,
                                       render=video_path is not None and k == 0)
         outcomes["successes"].append(int(success))
         if frames:
             write_gif(video_path, frames)
-        success, _ = run_episode(method, env, modules, seed + k, stochastic=True)
-        outcomes["stochastic_successes"].append(int(success))
+        if stochastic:
+            success, _ = run_episode(method, env, modules, seed + k, stochastic=True)
+            outcomes["stochastic_successes"].append(int(success))
     env.close()
-    return {
-        "success_rate": float(np.mean(outcomes["successes"])),
-        "stochastic_success_rate": float(np.mean(outcomes["stochastic_successes"])),
-        **outcomes,
-    }
+    rates = {"success_rate": float(np.mean(outcomes["successes"]))}
+    if stochastic:
+        rates["stochastic_success_rate"] = float(np.mean(outcomes["stochastic_successes"]))
+    return {**rates, **outcomes}

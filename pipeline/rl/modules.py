@@ -87,3 +87,32 @@ class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
 
     def compute_values(self, batch, embeddings=None):
         return self.vf(batch[Columns.OBS]).squeeze(-1)
+
+
+class LatentMeanPolicyModule(GaussianPolicyModule):
+    """The high level with its mean in the skill space (``rl.high_mean_space: latent``): the mean
+    network outputs a skill z_mu, and the frozen skill prior maps it into its base space,
+    mu = f(z_mu, s). The Gaussian, and with it exploration, PPO's ratios and the env's
+    z = f^-1(g, s), stays in g: sampled skills are the prior's shape around z_mu, and acting
+    deterministically executes z_mu itself.
+
+    ``model_config["prior"]``: ``skills`` (the skill model's file dict, as the env gets it) and
+    ``obs_normalised`` (whether the observations are already the model's normalised state; the
+    flow is conditioned on that, the first ``obs_dim`` entries of the observation).
+    """
+
+    def setup(self):
+        super().setup()
+        from pipeline.skills.model import SkillModel
+
+        prior = self.model_config["prior"]
+        model = SkillModel.from_file_dict(prior["skills"]).eval().requires_grad_(False)
+        # Kept out of the module's parameters and state dict (object.__setattr__ skips
+        # nn.Module's registration): the flow is frozen, and ~2M weights would otherwise travel
+        # with every weight sync and exported policy; it is rebuilt from model_config instead.
+        object.__setattr__(self, "_flow", model.flow if prior["obs_normalised"] else model.prior)
+        self._cond_dim = int(model.obs_dim)
+
+    def _dist_inputs(self, obs: torch.Tensor) -> torch.Tensor:
+        g, _ = self._flow(self.pi(obs), obs[..., :self._cond_dim])
+        return torch.cat([g, self.log_std.expand_as(g)], dim=-1)

@@ -2,7 +2,8 @@
 
 A record is one evaluation of one trial: ``method``, ``seed``, ``env_steps``, ``wall_s`` (training
 seconds so far), ``success_rate`` / ``stochastic_success_rate`` and the per-episode outcomes
-``successes`` / ``stochastic_successes`` (1 = success at the episode's last step).
+``successes`` / ``stochastic_successes`` (1 = success at the episode's last step; the stochastic
+keys only where that evaluation sampled, ``rl.evaluation.stochastic``: by default the final one).
 
 - ``final_summary``: per method, the last evaluation of every seed pooled: the success rate over
   seeds x episodes with a 95% confidence interval from a two-level bootstrap (seeds resampled,
@@ -87,7 +88,8 @@ def _rate_and_ci(finals: list[dict], rate_key: str, outcome_key: str) -> dict:
     per_seed = [r[rate_key] for r in finals if rate_key in r]
     if not per_seed:
         return {}
-    outcomes = [r[outcome_key] if outcome_key in r else [r[rate_key]] for r in finals]
+    outcomes = [r[outcome_key] if outcome_key in r else [r[rate_key]] for r in finals
+                if rate_key in r]
     pooled = np.concatenate([np.asarray(o, dtype=float) for o in outcomes])
     low, high = bootstrap_ci(outcomes)
     return {"mean": float(pooled.mean()), "ci95": [low, high],

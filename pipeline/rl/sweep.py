@@ -225,9 +225,11 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
             continue
         video = folder / VIDEO_NAME if finished and rl.evaluation.video else None
         outcome = evaluate(method, eval_config, method.modules(algo), rl.evaluation.episodes,
-                           rl.evaluation.seed, gate=metrics["residual_weight"], video_path=video)
+                           rl.evaluation.seed, gate=metrics["residual_weight"], video_path=video,
+                           stochastic=finished or rl.evaluation.stochastic == "every")
         metrics[EVAL_KEY] = outcome["success_rate"]
-        metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
+        if "stochastic_success_rate" in outcome:
+            metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
         state["evaluations"].append({"env_steps": metrics["env_steps"],
                                      "wall_s": state["wall_s"], **outcome})
         state[LAST_REPORT] = metrics

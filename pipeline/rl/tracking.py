@@ -152,8 +152,9 @@ def plot_curve(evaluations: list[dict], path: Path, title: str) -> Path:
     steps = [e["env_steps"] for e in evaluations]
     fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
     ax.plot(steps, [e["success_rate"] for e in evaluations], marker="o", label="deterministic")
-    ax.plot(steps, [e["stochastic_success_rate"] for e in evaluations], marker="o",
-            linestyle=":", label="stochastic")
+    sampled = [e for e in evaluations if "stochastic_success_rate" in e]  # rl.evaluation.stochastic
+    ax.plot([e["env_steps"] for e in sampled], [e["stochastic_success_rate"] for e in sampled],
+            marker="s", linestyle=":", label="stochastic")
     ax.set(xlabel="task env steps", ylabel="success rate", ylim=(-0.02, 1.02), title=title)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize=8)

@@ -7,7 +7,7 @@
 - ``reskill_no_residual``: skills from the prior as in ``reskill``, executed as decoded.
 
 Their params: ``rl.high`` (the high level's PPO), ``rl.residual`` and ``rl.gate`` (only for
-the two with a residual) and ``rl.high_action_limit``.
+the two with a residual), ``rl.high_action_limit`` and ``rl.high_mean_space`` (with the prior).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pipeline.rl.methods.base import Method, register
 
 
 class ReSkillMethod(Method):
-    owned_sections = ("high", "residual", "gate", "high_action_limit")
+    owned_sections = ("high", "residual", "gate", "high_action_limit", "high_mean_space")
 
     def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str):
         self.name = name
@@ -47,6 +47,8 @@ class ReSkillMethod(Method):
         rl = params.rl
         own = {"high": rl.high.model_dump(mode="json"), "high_action_limit": rl.high_action_limit,
                "uses_prior": self.uses_prior, "uses_residual": self.uses_residual}
+        if self.uses_prior:
+            own["high_mean_space"] = rl.high_mean_space
         if self.uses_residual:
             own |= {"residual": rl.residual.model_dump(mode="json"),
                     "gate": rl.gate.model_dump(mode="json")}
