@@ -101,7 +101,8 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   flow_layers: 4        # affine coupling layers, alternating halves
   flow_hidden: 512      # scale / shift nets: 2 hidden layers x 512
   flow_hidden_layers: 2
-  flow_scale_clamp: 3.0 # soft clamp of the log-scales
+  flow_scale_clamp: 3.0 # soft clamp of the log-scales (flow and Gaussian prior)
+  gaussian_prior_hidden: [128, 128, 128, 128, 128, 128]  # SPiRL's Gaussian p(z | s) beside the flow (SPiRL: 6 x 128)
   lr: 1.0e-3            # Adam; paper and reference: 1e-4 (measured worse at this budget, README)
   prior_lr: 1.0e-3      # paper: 1e-4; reference code: 1e-3 with exponential decay
   prior_lr_decay: 1.0   # per-epoch factor (1 = none)

@@ -49,7 +49,7 @@ def main() -> None:
     parser.add_argument("--task", default="block_collect", help="rl.tasks name")
     parser.add_argument("--method", default="reskill", choices=list(METHODS))
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--env-steps", type=int, default=None, help="default: rl.env_steps")
+    parser.add_argument("--env-steps", type=int, default=None, help="default: the task's rl.env_steps x env_steps_factor")
     parser.add_argument("--eval-every", type=int, default=10, help="iterations")
     parser.add_argument("--episodes", type=int, default=None, help="default: rl.evaluation.episodes")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -64,7 +64,7 @@ def main() -> None:
     params = Params.model_validate(raw)
     if args.task not in params.rl.tasks:
         parser.error(f"--task {args.task!r}: not in rl.tasks ({', '.join(params.rl.tasks)})")
-    budget = args.env_steps or params.rl.env_steps
+    budget = args.env_steps or params.rl.env_steps_of(args.task)
     episodes = args.episodes or params.rl.evaluation.episodes
 
     import torch

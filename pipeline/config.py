@@ -180,7 +180,12 @@ class SkillsParams(Section):
     flow_hidden_layers: PositiveInt = 2
     """Scale and shift nets: this many hidden layers of ``flow_hidden`` units each."""
     flow_scale_clamp: PositiveFloat = 3.0
-    """Log-scales are soft-clamped to (-c, c) with c * tanh(. / c) for stability."""
+    """Log-scales are soft-clamped to (-c, c) with c * tanh(. / c) for stability (the flow's
+    and the Gaussian prior's log standard deviations)."""
+    gaussian_prior_hidden: list[PositiveInt] = Field(default=[128] * 6, min_length=1)
+    """SPiRL's Gaussian skill prior p(z | s), trained beside the flow for a SPiRL agent: hidden
+    sizes of its MLP (LeakyReLU). SPiRL: 6 layers of 128 (``n_prior_net_layers``,
+    ``nz_mid_prior``)."""
     lr: PositiveFloat = 1e-3
     """Adam learning rate of the VAE. Paper and reference: 1e-4 (params/paper.yaml, with 200
     epochs); 1e-3 reached a lower validation loss within the laptop budget (README)."""
@@ -364,6 +369,9 @@ class RLTaskParams(Section):
     methods: list[str] | None = None
     """Registered methods this task's sweep may train: it trains those of ``rl.methods`` that are
     listed here (null: all of ``rl.methods``)."""
+    env_steps_factor: PositiveFloat = 1.0
+    """This task's trials train for ``rl.env_steps`` x this task steps (a factor rather than a
+    count, so that every scale's budget applies to it in proportion)."""
 
 
 class RLEvaluationParams(Section):
@@ -436,6 +444,10 @@ class RLParams(Section):
     gate: GateParams = GateParams()
     high: PPOLevelParams = PPOLevelParams(lr=1e-3, minibatch_size=64, num_epochs=30)
     """The high level's PPO (methods ``reskill*``)."""
+
+    def env_steps_of(self, task: str) -> int:
+        """Task env steps per trial of ``task``: ``env_steps`` x its ``env_steps_factor``."""
+        return max(1, round(self.env_steps * self.tasks[task].env_steps_factor))
 
     def methods_of(self, task: str) -> list[str]:
         """The methods ``task``'s sweep trains, in ``methods``' order: those also in

@@ -66,10 +66,10 @@ def test_a_bit_flipped_skill_model_is_named_before_ray_starts(skill_model, monke
 
 def test_a_skill_model_of_another_format_version_is_named(skill_model, monkeypatch, capsys):
     blob = torch.load(skill_model, weights_only=True)
-    torch.save(dict(blob, format_version=99), skill_model)
+    torch.save(dict(blob, format_version=1), skill_model)  # before SPiRL's Gaussian prior
     code, err = run_rl_stage(monkeypatch, skill_model, capsys)
     assert code == 2 and f"{skill_model}: not a usable skill model" in err
-    assert "format version 99 is not supported" in err
+    assert "format version 1 is not supported" in err and "`dvc repro skills@" in err
 
 
 def test_a_missing_skill_model_names_the_command_that_makes_it(tmp_path, monkeypatch, capsys):

@@ -308,6 +308,21 @@ def test_a_task_trains_only_the_methods_it_lists(tmp_path):
         Params.model_validate(raw)
 
 
+def test_a_tasks_budget_factor_scales_its_trials_and_their_fingerprints(skills_file, tmp_path,
+                                                                        mlflow_store):
+    from pipeline.rl.sweep import plan_trials
+
+    base = tiny(load_params(), ["reskill_no_residual"], [0])
+    raw = base.model_dump(mode="json")
+    raw["rl"]["tasks"][TASK]["env_steps_factor"] = 1.5
+    longer = Params.model_validate(raw)
+    assert (base.rl.env_steps_of(TASK), longer.rl.env_steps_of(TASK)) == (400, 600)
+    assert {t["fingerprint"] for t in plan_trials(longer, TASK, tmp_path / "a", "0" * 64)}.isdisjoint(
+        t["fingerprint"] for t in plan_trials(base, TASK, tmp_path / "b", "0" * 64))
+    records = run_tiny_sweep(longer, skills_file, tmp_path)
+    assert max(r["env_steps"] for r in records) >= 600  # three 200-step iterations, not two
+
+
 def test_the_costliest_trials_start_first_and_the_rest_keep_their_planned_order(tmp_path):
     from pipeline.rl.sweep import plan_trials, schedule
 

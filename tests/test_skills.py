@@ -17,6 +17,7 @@ from pipeline.skills import SkillModel, synthetic
 from pipeline.skills import windows as W
 from pipeline.skills.exploration import InteractionCounter, object_moved
 from pipeline.skills.flow import ConditionalRealNVP
+from pipeline.skills.gaussian_prior import GaussianSkillPrior
 from pipeline.skills.train import stage_seeds, train_skill_model
 
 torch.set_num_threads(1)
@@ -101,7 +102,54 @@ def test_flow_sample_shapes():
     assert flow.log_prob(torch.randn(7, 4), s).shape == (7,)
 
 
+def _random_gaussian_prior(cond_dim=6, dim=4):
+    torch.manual_seed(0)
+    return GaussianSkillPrior(dim, cond_dim, [16, 16], log_std_clamp=3.0).double()
+
+
+def test_gaussian_prior_kl_and_density_are_the_textbook_ones():
+    prior = _random_gaussian_prior()
+    s = torch.randn(64, 6, dtype=torch.float64)
+    mu, logvar = torch.randn(64, 4, dtype=torch.float64), torch.randn(64, 4, dtype=torch.float64)
+    mean, log_std = prior.distribution(s)
+    p = torch.distributions.Normal(mean, log_std.exp())
+    q = torch.distributions.Normal(mu, (0.5 * logvar).exp())
+    expected = torch.distributions.kl_divergence(q, p).sum(-1)
+    assert torch.allclose(prior.kl_from_posterior(mu, logvar, s), expected, atol=1e-10)
+    z = torch.randn(64, 4, dtype=torch.float64)
+    assert torch.allclose(prior.log_prob(z, s), p.log_prob(z).sum(-1), atol=1e-10)
+
+
+def test_gaussian_prior_is_a_bijection_onto_the_standard_normal():
+    prior = _random_gaussian_prior()
+    z, s = torch.randn(128, 4, dtype=torch.float64), torch.randn(128, 6, dtype=torch.float64)
+    g, _ = prior(z, s)
+    assert torch.allclose(prior.inverse(g, s), z, atol=1e-10)
+    for k in range(3):
+        jac = torch.autograd.functional.jacobian(lambda x: prior(x[None], s[k:k + 1])[0][0], z[k])
+        assert torch.allclose(prior(z[k:k + 1], s[k:k + 1])[1][0],
+                              torch.linalg.slogdet(jac).logabsdet, atol=1e-10)
+
+
 # --- training --------------------------------------------------------------------------------
+
+
+def test_gaussian_prior_nll_beats_standard_normal_on_embedded_skills(trained):
+    s = trained.summary
+    assert s["val_gaussian_prior_nll"] < s["val_normal_nll"], s
+
+
+def test_the_gaussian_prior_leaves_the_vae_and_the_flow_as_they_train_without_it(dataset):
+    # its loss sees q detached, it is built on a forked RNG and has its own Adam group: so its
+    # size (here 8 units against 6 x 128) must not change a single weight of the others
+    trajs = W.load_trajectories(dataset)
+    base = {**TINY, "epochs": 1, "windows_per_trajectory": 2}
+    small, large = (train_skill_model(trajs, SkillsParams(**base, gaussian_prior_hidden=hidden),
+                                      stage_seeds(0, "syn")).model.state_dict()
+                    for hidden in ([8], [128] * 6))
+    shared = [k for k in small if not k.startswith("gaussian_prior.")]
+    assert shared and all(torch.equal(small[k], large[k]) for k in shared)
+    assert small["gaussian_prior.net.0.weight"].shape != large["gaussian_prior.net.0.weight"].shape
 
 
 def test_prior_nll_beats_standard_normal_on_embedded_skills(trained):
@@ -139,7 +187,8 @@ def test_model_file_round_trips(trained, tmp_path):
     with torch.no_grad():
         for fn in (lambda m: m.encode(obs, act)[0], lambda m: m.decode(obs[:, 0], g),
                    lambda m: m.prior.inverse(g, obs[:, 0]),
-                   lambda m: m.prior.forward(g, obs[:, 0])[1]):
+                   lambda m: m.prior.forward(g, obs[:, 0])[1],
+                   lambda m: m.raw_gaussian_prior.inverse(g, obs[:, 0])):
             assert torch.equal(fn(model), fn(loaded))
     # the prior's inverse is what an RL high level calls: raw observations, a bijection
     z = loaded.prior.inverse(g, obs[:, 0])

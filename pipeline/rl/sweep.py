@@ -219,7 +219,7 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         state["wall_s"] = state.get("wall_s", 0.0) + metrics["time_this_iter_s"]
         steps = metrics["env_steps"]
         state["iteration"] += 1
-        finished = metrics["env_steps"] >= rl.env_steps
+        finished = metrics["env_steps"] >= rl.env_steps_of(task)
         if not (finished or state["iteration"] % rl.checkpoint_every == 0):
             tune.report(metrics)
             continue

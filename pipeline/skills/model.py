@@ -9,6 +9,7 @@ What the downstream RL agent calls (raw observations in, normalisation happens i
     a = model.decode(obs_t, z)             # closed-loop decoder: state at step t + z -> action
     z = model.prior.sample(obs)            # a skill from p(z | s)
     g, log_det = model.prior.forward(z, obs)
+    z = model.raw_gaussian_prior.inverse(g, obs)   # SPiRL's Gaussian p(z | s), the same API
     mu, logvar = model.encode(obs_window, act_window)   # (B, H, obs), (B, H, act)
 
 Model file format (``torch.save`` of a plain dict; read with ``torch.load(path,
@@ -16,18 +17,20 @@ weights_only=True)``, no pickled classes)::
 
     {
       "format": "reskill.skill_model",     # identifies the file
-      "format_version": 1,
+      "format_version": 2,                 # 2: + SPiRL's Gaussian prior (1 is refused)
       "config": {                          # everything needed to rebuild the networks
         "obs_dim": int, "act_dim": int, "latent_dim": int, "horizon": int,
         "encoder_lstm_hidden": int, "encoder_mlp": [int], "decoder_mlp": [int],
         "activation": "relu" | "leaky_relu", "batch_norm": bool,
         "flow_layers": int, "flow_hidden": int, "flow_hidden_layers": int,
         "flow_scale_clamp": float, "normalize_observations": bool,
+        "gaussian_prior_hidden": [int],
       },
       "normalization": {"mean": [float] * obs_dim, "std": [float] * obs_dim},
                                             # states are fed as (obs - mean) / std
                                             # (mean 0 / std 1 when normalisation is off)
-      "state_dict": {name: tensor},        # SkillModel.state_dict() (VAE, flow, the stats)
+      "state_dict": {name: tensor},        # SkillModel.state_dict() (VAE, flow, Gaussian prior,
+                                            # the stats)
       "state_sha256": str,                 # state_digest(state_dict): checked on load
       "dataset": {                         # what it was trained on
         "name": str, "manifest_sha256": str,     # sha256 of the data set's manifest.json file
@@ -46,16 +49,17 @@ import torch
 from torch import nn
 
 from pipeline.skills.flow import ConditionalRealNVP, standard_normal_log_prob
+from pipeline.skills.gaussian_prior import GaussianSkillPrior
 from pipeline.skills.vae import SkillVAE, kl_to_standard_normal
 
 FORMAT = "reskill.skill_model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MODEL_FILE = "skill_model.pt"
 
 CONFIG_KEYS = (
     "obs_dim", "act_dim", "latent_dim", "horizon", "encoder_lstm_hidden", "encoder_mlp",
     "decoder_mlp", "activation", "batch_norm", "flow_layers", "flow_hidden",
-    "flow_hidden_layers", "flow_scale_clamp", "normalize_observations",
+    "flow_hidden_layers", "flow_scale_clamp", "normalize_observations", "gaussian_prior_hidden",
 )
 
 
@@ -70,6 +74,7 @@ def model_config(skills_params, obs_dim: int, act_dim: int) -> dict[str, Any]:
         "flow_hidden": p.flow_hidden, "flow_hidden_layers": p.flow_hidden_layers,
         "flow_scale_clamp": float(p.flow_scale_clamp),
         "normalize_observations": p.normalize_observations,
+        "gaussian_prior_hidden": list(p.gaussian_prior_hidden),
     }
 
 
@@ -88,26 +93,28 @@ class ObsNormalizer(nn.Module):
 
 
 class RawStatePrior:
-    """The skill prior on raw observations: ``model.prior``. Same API as ``ConditionalRealNVP``."""
+    """A skill prior on raw observations: ``model.prior`` (the flow) and
+    ``model.raw_gaussian_prior`` (SPiRL's Gaussian). Same API as ``ConditionalRealNVP``."""
 
-    def __init__(self, model: "SkillModel"):
+    def __init__(self, model: "SkillModel", prior: nn.Module):
         self._m = model
+        self._prior = prior
 
     def forward(self, z: torch.Tensor, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(z, raw state) -> (g, log |det dg/dz|)."""
-        return self._m.flow(z, self._m.normalizer(s))
+        return self._prior(z, self._m.normalizer(s))
 
     __call__ = forward
 
     def inverse(self, g: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
         """(g, raw state) -> z = f^-1(g, s)."""
-        return self._m.flow.inverse(g, self._m.normalizer(s))
+        return self._prior.inverse(g, self._m.normalizer(s))
 
     def sample(self, s: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        return self._m.flow.sample(self._m.normalizer(s), generator=generator)
+        return self._prior.sample(self._m.normalizer(s), generator=generator)
 
     def log_prob(self, z: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-        return self._m.flow.log_prob(z, self._m.normalizer(s))
+        return self._prior.log_prob(z, self._m.normalizer(s))
 
 
 def state_digest(state_dict: dict[str, torch.Tensor]) -> str:
@@ -142,7 +149,13 @@ class SkillModel(nn.Module):
             c["latent_dim"], c["obs_dim"], c["flow_layers"], c["flow_hidden"],
             c["flow_hidden_layers"], c["flow_scale_clamp"],
         )
-        self.prior = RawStatePrior(self)
+        # Built on a forked RNG: the VAE's and the flow's initialisation and training noise are
+        # the same as in a model without it (format 1).
+        with torch.random.fork_rng(devices=[]):
+            self.gaussian_prior = GaussianSkillPrior(
+                c["latent_dim"], c["obs_dim"], c["gaussian_prior_hidden"], c["flow_scale_clamp"])
+        self.prior = RawStatePrior(self, self.flow)
+        self.raw_gaussian_prior = RawStatePrior(self, self.gaussian_prior)
         self.dataset: dict[str, Any] = {}
         self.training_info: dict[str, Any] = {}
 
@@ -159,8 +172,9 @@ class SkillModel(nn.Module):
     def losses(self, obs: torch.Tensor, act: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
         """The joint training objective on a batch of raw windows.
 
-        ``loss = recon_mse + beta * kl + prior_nll``; the prior sees the sampled z detached, so
-        its loss moves only the flow (the paper's stopped gradient into z).
+        ``loss = recon_mse + beta * kl + prior_nll + gaussian_prior_kl``; the flow sees the
+        sampled z detached, so its loss moves only the flow (the paper's stopped gradient into z);
+        SPiRL's Gaussian prior sees the posterior detached: KL(q || p(z | s_0)) moves only it.
         """
         s = self.normalizer(obs)
         mu, logvar = self.vae.encode(s, act)
@@ -169,17 +183,22 @@ class SkillModel(nn.Module):
         recon_mse = (recon - act).pow(2).mean()
         kl = kl_to_standard_normal(mu, logvar).mean()
         prior_nll = -self.flow.log_prob(z.detach(), s[:, 0]).mean()
-        loss = recon_mse + beta * kl + prior_nll
-        return {"loss": loss, "recon_mse": recon_mse, "kl": kl, "prior_nll": prior_nll}
+        gaussian_prior_kl = self.gaussian_prior.kl_from_posterior(
+            mu.detach(), logvar.detach(), s[:, 0]).mean()
+        loss = recon_mse + beta * kl + prior_nll + gaussian_prior_kl
+        return {"loss": loss, "recon_mse": recon_mse, "kl": kl, "prior_nll": prior_nll,
+                "gaussian_prior_kl": gaussian_prior_kl}
 
     @torch.no_grad()
     def evaluate(self, obs: torch.Tensor, act: torch.Tensor, batch_size: int = 1024) -> dict:
         """Validation metrics (eval mode; z = posterior mean), averaged over windows:
-        ``recon_mse``, ``prior_nll`` (-log p(mu | s_0) under the flow) and ``normal_nll``
-        (-log N(mu; 0, I), the same skills under the VAE's fixed prior), ``kl``."""
+        ``recon_mse``, ``prior_nll`` (-log p(mu | s_0) under the flow), ``gaussian_prior_nll``
+        (the same under SPiRL's Gaussian prior) and ``normal_nll`` (-log N(mu; 0, I), the same
+        skills under the VAE's fixed prior), ``kl``."""
         was_training = self.training
         self.eval()
-        sums = {"recon_mse": 0.0, "prior_nll": 0.0, "normal_nll": 0.0, "kl": 0.0}
+        sums = {"recon_mse": 0.0, "prior_nll": 0.0, "gaussian_prior_nll": 0.0, "normal_nll": 0.0,
+                "kl": 0.0}
         n = obs.shape[0]
         for i in range(0, n, batch_size):
             o, a = obs[i:i + batch_size], act[i:i + batch_size]
@@ -188,6 +207,7 @@ class SkillModel(nn.Module):
             recon = self.vae.decode_window(s, mu)
             sums["recon_mse"] += (recon - a).pow(2).mean(dim=(1, 2)).sum().item()
             sums["prior_nll"] += -self.flow.log_prob(mu, s[:, 0]).sum().item()
+            sums["gaussian_prior_nll"] += -self.gaussian_prior.log_prob(mu, s[:, 0]).sum().item()
             sums["normal_nll"] += -standard_normal_log_prob(mu).sum().item()
             sums["kl"] += kl_to_standard_normal(mu, logvar).sum().item()
         self.train(was_training)
@@ -226,7 +246,9 @@ class SkillModel(nn.Module):
             raise ValueError(f"not a skill model file (format = {blob.get('format')!r})")
         if blob.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"skill model format version {blob.get('format_version')} "
-                             f"is not supported (this code reads {FORMAT_VERSION})")
+                             f"is not supported (this code reads {FORMAT_VERSION}: version 2 "
+                             f"added SPiRL's Gaussian prior); train it again with "
+                             f"`dvc repro skills@<data set>`")
         # files written before the checksum existed have none; any other file must match it
         if "state_sha256" in blob and state_digest(blob["state_dict"]) != blob["state_sha256"]:
             raise ValueError("its weights do not match the checksum stored with them "

@@ -171,6 +171,7 @@ def run_skills_stage(
             "val_recon_mse": result.summary["val_recon_mse"],
             "val_mean_action_mse": result.summary["val_mean_action_mse"],
             "val_prior_nll": result.summary["val_prior_nll"],
+            "val_gaussian_prior_nll": result.summary["val_gaussian_prior_nll"],
             "val_normal_nll": result.summary["val_normal_nll"],
             "val_kl": result.summary["val_kl"],
         }

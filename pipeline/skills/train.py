@@ -2,10 +2,11 @@
 
     loss = MSE(decoded actions, actions) + beta * KL(q(z | s, a) || N(0, I))     # the VAE
          + NLL of the sampled z under the flow, conditioned on s_0, z detached   # the prior
+         + KL(q(z | s, a) || p_Gauss(z | s_0)), q detached                      # SPiRL's prior
 
-Two Adam optimisers (VAE: ``lr``; prior: ``prior_lr`` with optional per-epoch exponential decay)
-step on one backward pass: the prior's loss reaches only the flow (z is detached) and the VAE's
-loss only the VAE. Everything random is seeded from ``seeds`` (``stage_seeds``): torch's
+Two Adam optimisers (VAE: ``lr``; priors: ``prior_lr`` with optional per-epoch exponential decay)
+step on one backward pass: each prior's loss reaches only that prior (z and q are detached) and
+the VAE's loss only the VAE. Everything random is seeded from ``seeds`` (``stage_seeds``): torch's
 initialisation and reparameterisation noise, the split, the fixed validation windows and the
 order of training windows.
 
@@ -34,7 +35,7 @@ from pipeline.skills.model import SkillModel, model_config
 
 STAGE_KEY = zlib.crc32(b"skills")
 CHECKPOINT_FORMAT = "reskill-skills-checkpoint"
-LOSS_NAMES = ("loss", "recon_mse", "kl", "prior_nll")
+LOSS_NAMES = ("loss", "recon_mse", "kl", "prior_nll", "gaussian_prior_kl")
 
 
 class NonFiniteLoss(FloatingPointError):
@@ -67,9 +68,11 @@ class TrainResult:
 
 
 def make_optimisers(model: SkillModel, p) -> tuple[torch.optim.Adam, torch.optim.Adam]:
-    """The VAE's and the flow prior's Adam, at their own learning rates."""
+    """The VAE's Adam, and the priors' (the flow, then SPiRL's Gaussian prior: one parameter
+    group each, so the flow's steps are those of an Adam of its own) at their learning rate."""
     return (torch.optim.Adam(model.vae.parameters(), lr=p.lr),
-            torch.optim.Adam(model.flow.parameters(), lr=p.prior_lr))
+            torch.optim.Adam([{"params": model.flow.parameters()},
+                              {"params": model.gaussian_prior.parameters()}], lr=p.prior_lr))
 
 
 def train_step(model: SkillModel, vae_opt, prior_opt, obs: torch.Tensor, act: torch.Tensor,
@@ -140,7 +143,7 @@ def train_skill_model(
     for epoch in epochs:
         model.train()
         starts = W.sample_starts(train_t, H, p.windows_per_trajectory, order_rng)
-        sums = {"loss": 0.0, "recon_mse": 0.0, "kl": 0.0, "prior_nll": 0.0}
+        sums = dict.fromkeys(LOSS_NAMES, 0.0)
         n_epoch = 0
         t0 = time.perf_counter()
         for i in range(0, len(starts), p.batch_size):
@@ -191,6 +194,7 @@ def train_skill_model(
         "val_recon_mse": last["val_recon_mse"],
         "val_mean_action_mse": mean_action_mse,
         "val_prior_nll": last["val_prior_nll"],
+        "val_gaussian_prior_nll": last["val_gaussian_prior_nll"],
         "val_normal_nll": last["val_normal_nll"],
         "val_kl": last["val_kl"],
         "train_windows": windows_seen,
