@@ -237,6 +237,19 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     residual_log_std_init: -2.5    # std 0.08 and mean ~0 at the start, as rl.residual
     residual_actor_from_weight: 0.5  # residual actor waits for the gate (critic burn-in)
     residual_fixed_std: false      # true: the residual's std stays at its initial value
+  spirl:                # method `spirl`: SAC over SPiRL's Gaussian skill prior, no residual (pipeline/rl/methods/spirl.py)
+    actor_lr: 3.0e-4    # SPiRL: 3e-4
+    critic_lr: 3.0e-4
+    alpha_lr: 3.0e-4
+    gamma: 0.99         # per decision
+    tau: 5.0e-3
+    batch_size: 256
+    hidden: [256, 256]
+    buffer_size: 1000000
+    learning_starts: 1500  # task steps
+    updates_per_decision: 1.0
+    target_divergence: 5.0 # SPiRL kitchen: 5
+    high_initial_alpha: 0.1  # SPiRL: 0.1
   bc_finetune:          # method `bc_finetune`: PPO from the BC policy of the task's data set
     lr: 3.0e-4
     vf_lr: 1.0e-3

@@ -303,9 +303,9 @@ class SACParams(Section):
     rl_throughput.py); the update-to-data ratio is set by updates_per_step either way."""
 
 
-class ReSkillSACParams(Section):
-    """Off-policy ReSkill (method ``reskill_sac``): both levels trained by RLlib's SAC in one
-    Algorithm; the high level regularised towards the skill prior (``pipeline.rl.sac_modules``)."""
+class SkillSACParams(Section):
+    """A SAC high level over a skill prior's base space, regularised towards the prior (methods
+    ``spirl``; ``reskill_sac*`` extend it with a residual, ``pipeline.rl.sac_modules``)."""
 
     actor_lr: PositiveFloat = 3e-4
     """SAC paper 3e-4 (actor, critics and temperature); RLlib's default actor lr: 3e-5."""
@@ -333,6 +333,12 @@ class ReSkillSACParams(Section):
     SPiRL's target divergence on its kitchen tasks: 5)."""
     high_initial_alpha: PositiveFloat = 0.1
     """Initial weight of the high level's KL term (SPiRL: 0.1)."""
+
+
+class ReSkillSACParams(SkillSACParams):
+    """Off-policy ReSkill (method ``reskill_sac``): both levels trained by RLlib's SAC in one
+    Algorithm; the high level regularised towards the skill prior (``pipeline.rl.sac_modules``)."""
+
     residual_target_entropy: float | None = None
     """The residual's SAC target entropy; null = RLlib's -action_dim."""
     residual_initial_alpha: PositiveFloat = 0.01
@@ -464,6 +470,9 @@ class RLParams(Section):
     """The flat SAC baseline (method ``sac``)."""
     reskill_sac: ReSkillSACParams = ReSkillSACParams()
     """Off-policy ReSkill (method ``reskill_sac``)."""
+    spirl: SkillSACParams = SkillSACParams()
+    """The SPiRL baseline (method ``spirl``): SAC over SPiRL's Gaussian skill prior, KL-regularised
+    towards it, decoded skills as they are (no residual)."""
     bc_finetune: PPOLevelParams = PPOLevelParams(log_std_init=-1.0)
     """PPO of the ``bc_finetune`` baseline (its hidden sizes are ``bc.hidden``'s); log-std -1
     (std 0.37): exploration around the cloned policy rather than from scratch."""

@@ -217,6 +217,12 @@ def test_numpy_inference_matches_the_torch_skill_model():
         np.testing.assert_allclose(z, z_torch.numpy(), rtol=1e-4, atol=1e-5)
         np.testing.assert_allclose(skills.decode(obs, z), a_torch.numpy(), rtol=1e-4, atol=1e-5)
         assert z.dtype == np.float32 and skills.decode(obs, z).dtype == np.float32
+        z = skills.gaussian_prior_inverse(g, obs)  # SPiRL's prior, as its env calls it
+        with torch.no_grad():
+            z_torch = model.raw_gaussian_prior.inverse(torch.as_tensor(g)[None],
+                                                       torch.as_tensor(obs)[None])[0]
+        np.testing.assert_allclose(z, z_torch.numpy(), rtol=1e-4, atol=1e-5)
+        assert z.dtype == np.float32
 
 
 @pytest.mark.parametrize("high_minibatch", [8, 4, 64])

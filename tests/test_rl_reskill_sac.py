@@ -136,3 +136,20 @@ def test_a_fixed_std_residual_learns_its_mean_only():
         mean, log_std = module.forward_inference({"obs": obs})["action_dist_inputs"].chunk(2, -1)
     assert mean.abs().max() > 0.05
     torch.testing.assert_close(log_std, torch.full_like(log_std, -2.5))
+
+
+def test_spirl_acts_through_the_gaussian_prior_and_trains_through_the_sweep(  # noqa: F811
+        skills_blob, skills_file, tmp_path, mlflow_store):
+    base = load_params()
+    own = dict(base.rl.spirl.model_dump(), batch_size=16, hidden=[16], learning_starts=0)
+    params = tiny(base, ["spirl"], [0], spirl=own)
+    method = get_method("spirl")
+    env = method.make_env(method.env_config(params, TASK, 0, skills_blob))
+    env.reset()
+    state, g = env.state.copy(), np.full(4, 0.5, np.float32)
+    env.step({HIGH: g})  # no residual: the whole skill runs
+    np.testing.assert_allclose(env.z, env.skills.gaussian_prior_inverse(g, state), rtol=1e-6)
+    assert not np.allclose(env.z, env.skills.prior_inverse(g, state), atol=1e-3)
+    records = run_tiny_sweep(params, skills_file, tmp_path)
+    assert [(r["method"], r["seed"]) for r in records] == [("spirl", 0)]
+    assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1

@@ -116,13 +116,14 @@ def _loss_settings(level) -> dict[str, Any]:
 
 
 def env_config(params, task: str, uses_prior: bool, uses_residual: bool, seed: int,
-               skills_blob: dict) -> dict[str, Any]:
+               skills_blob: dict, prior: str = "flow") -> dict[str, Any]:
     """The ``ReSkillEnv`` config of one trial."""
     rl = params.rl
     return {
         "task": rl.tasks[task].env,
         "envs_params": params.envs.model_dump(),
         "uses_prior": uses_prior,
+        "prior": prior,
         "uses_residual": uses_residual,
         "skills": skills_blob,
         "high_action_limit": rl.high_action_limit,

@@ -33,12 +33,14 @@ from pipeline.rl.task_env import make_task
 
 HIGH = "high"
 RESIDUAL = "residual"
+PRIORS = ("flow", "gaussian")
 
 
 class ReSkillEnv(MultiAgentEnv):
     """``env_config`` keys: ``task`` (env id), ``envs_params`` (dict or None), ``uses_prior``
-    (z = f^-1(g, s); else z = g), ``uses_residual`` (a residual agent corrects every decoded
-    action; else one high-level step runs the whole skill),
+    (z = f^-1(g, s); else z = g), ``prior`` (``flow``, the default: ReSkill's flow; ``gaussian``:
+    SPiRL's Gaussian prior, z = mu(s) + sigma(s) g), ``uses_residual`` (a residual agent corrects
+    every decoded action; else one high-level step runs the whole skill),
     ``skills`` (``FrozenSkills.to_config()``), ``high_action_limit``, ``normalize_observations``
     (the levels see the state normalised by the skill model's statistics), ``time_aware`` (they
     also see the share of the episode left), ``seed``,
@@ -47,6 +49,9 @@ class ReSkillEnv(MultiAgentEnv):
     def __init__(self, env_config: dict[str, Any]):
         super().__init__()
         self.uses_prior = bool(env_config["uses_prior"])
+        self.prior = env_config.get("prior", "flow")
+        if self.prior not in PRIORS:
+            raise ValueError(f"env_config prior = {self.prior!r}: expected one of {PRIORS}")
         self.uses_residual = bool(env_config["uses_residual"])
         self.task = make_task(env_config)
         self.skills = FrozenSkills.from_config(env_config["skills"])
@@ -103,7 +108,12 @@ class ReSkillEnv(MultiAgentEnv):
 
     def _choose_skill(self, g: np.ndarray) -> None:
         g = np.clip(g, -self.high_action_limit, self.high_action_limit)
-        self.z = self.skills.prior_inverse(g, self.state) if self.uses_prior else g
+        if not self.uses_prior:
+            self.z = g
+        elif self.prior == "gaussian":
+            self.z = self.skills.gaussian_prior_inverse(g, self.state)
+        else:
+            self.z = self.skills.prior_inverse(g, self.state)
         self.skill_step = 0
 
     def _task_step(self, action: np.ndarray) -> tuple[float, bool, bool]:

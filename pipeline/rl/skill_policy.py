@@ -51,9 +51,10 @@ def _mlp_layers(net: nn.Sequential) -> list[Layer]:
     return [_linear(m) for m in net if isinstance(m, nn.Linear)]
 
 
-def _relu_mlp(layers: list[Layer], x: np.ndarray) -> np.ndarray:
+def _relu_mlp(layers: list[Layer], x: np.ndarray, negative_slope: float = 0.0) -> np.ndarray:
     for weight, bias in layers[:-1]:
-        x = np.maximum(x @ weight + bias, 0.0)
+        x = x @ weight + bias
+        x = np.where(x > 0.0, x, negative_slope * x)
     weight, bias = layers[-1]
     return x @ weight + bias
 
@@ -75,6 +76,9 @@ class FrozenSkills:
              _mlp_layers(layer.shift_net), float(layer.scale_clamp))
             for layer in model.flow.layers
         ]
+        gaussian = model.gaussian_prior
+        self.gaussian = (_mlp_layers(gaussian.net), gaussian.log_std_clamp,
+                         next(m.negative_slope for m in gaussian.net if isinstance(m, nn.LeakyReLU)))
 
     @classmethod
     def from_file(cls, path: str | Path) -> "FrozenSkills":
@@ -109,3 +113,10 @@ class FrozenSkills:
             log_scale = clamp * np.tanh(_relu_mlp(scale_net, h) / clamp)
             z[~keep] = (z[~keep] - _relu_mlp(shift_net, h)) * np.exp(-log_scale)
         return z
+
+    def gaussian_prior_inverse(self, g: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """z = mu(s) + sigma(s) g of SPiRL's Gaussian prior for one base-space action and raw state."""
+        layers, clamp, negative_slope = self.gaussian
+        mean, log_std = np.split(_relu_mlp(layers, self.normalise(obs), negative_slope), 2)
+        log_std = clamp * np.tanh(log_std / clamp)
+        return (mean + np.exp(log_std) * np.asarray(g, dtype=np.float32)).astype(np.float32)

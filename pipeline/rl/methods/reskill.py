@@ -20,6 +20,9 @@ from pipeline.rl.methods.base import Method, register
 class ReSkillMethod(Method):
     owned_sections = ("high", "residual", "gate", "high_action_limit", "high_mean_space")
 
+    prior = "flow"
+    """Which of the skill model's priors high-level actions go through (``ReSkillEnv``)."""
+
     def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str):
         self.name = name
         self.uses_prior = uses_prior
@@ -31,7 +34,8 @@ class ReSkillMethod(Method):
     def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
         from pipeline.rl.algorithm import env_config
 
-        return env_config(params, task, self.uses_prior, self.uses_residual, seed, skills_blob)
+        return env_config(params, task, self.uses_prior, self.uses_residual, seed, skills_blob,
+                          self.prior)
 
     def make_env(self, env_config: dict[str, Any]):
         from pipeline.rl.hierarchy import ReSkillEnv

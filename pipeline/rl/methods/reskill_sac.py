@@ -27,8 +27,15 @@ from pipeline.rl.methods.reskill import ReSkillMethod
 
 
 class ReSkillSACMethod(ReSkillMethod):
-    owned_sections = ("reskill_sac",)
     relative_cost = 8.0  # ~40-50 s per 2,000-step iteration beside a make run, PPO's ~3-5 s
+
+    def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str,
+                 section: str = "reskill_sac", prior: str = "flow"):
+        super().__init__(name, uses_prior, uses_residual, summary)
+        self.section = section
+        """Its params, ``rl.<section>``: ``SkillSACParams`` (+ the residual's: ``ReSkillSACParams``)."""
+        self.owned_sections = (section,)
+        self.prior = prior
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from ray.rllib.algorithms.sac import SACConfig
@@ -43,7 +50,7 @@ class ReSkillSACMethod(ReSkillMethod):
         from pipeline.rl.sac_modules import (FIXED_STD, LOG_STD_INIT, PRIOR_LIMIT, RESIDUAL_ACTOR_FROM_WEIGHT,
                                             HierarchySACModule, ReSkillSACLearner)
 
-        rl, p = params.rl, params.rl.reskill_sac
+        rl, p = params.rl, getattr(params.rl, self.section)
         horizon = int(skills_blob["config"]["horizon"])
         task_steps = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
         residual = self.uses_residual
@@ -84,23 +91,25 @@ class ReSkillSACMethod(ReSkillMethod):
                            rl.task_steps_per_iteration, horizon, uses_residual=residual),
                        min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
             .learners(learner_class=ReSkillSACLearner,
-                      learner_config_dict={RESIDUAL_ACTOR_FROM_WEIGHT: p.residual_actor_from_weight})
+                      learner_config_dict={RESIDUAL_ACTOR_FROM_WEIGHT:
+                                           p.residual_actor_from_weight if residual else 0.0})
             .callbacks(make_callbacks(rl.gate if residual else None, success_window=100))
             .debugging(seed=seed)
         )
-        overrides = {
-            HIGH: {"target_entropy": -p.target_divergence, "initial_alpha": p.high_initial_alpha},
-            RESIDUAL: {"target_entropy": ("auto" if p.residual_target_entropy is None
-                                          else p.residual_target_entropy),
-                       "initial_alpha": p.residual_initial_alpha},
-        }
-        config.algorithm_config_overrides_per_module = {m: overrides[m] for m in modules}
+        overrides = {HIGH: {"target_entropy": -p.target_divergence,
+                            "initial_alpha": p.high_initial_alpha}}
+        if residual:
+            overrides[RESIDUAL] = {"target_entropy": ("auto" if p.residual_target_entropy is None
+                                                      else p.residual_target_entropy),
+                                   "initial_alpha": p.residual_initial_alpha}
+        config.algorithm_config_overrides_per_module = overrides
         return config
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         rl = params.rl
-        own = {"reskill_sac": rl.reskill_sac.model_dump(mode="json"),
-               "high_action_limit": rl.high_action_limit, "uses_residual": self.uses_residual}
+        own = {self.section: getattr(rl, self.section).model_dump(mode="json"),
+               "high_action_limit": rl.high_action_limit, "uses_residual": self.uses_residual,
+               "prior": self.prior}
         if self.uses_residual:
             own["gate"] = rl.gate.model_dump(mode="json")
         return own
