@@ -103,6 +103,7 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   flow_hidden_layers: 2
   flow_scale_clamp: 3.0 # soft clamp of the log-scales (flow and Gaussian prior)
   gaussian_prior_hidden: [128, 128, 128, 128, 128, 128]  # SPiRL's Gaussian p(z | s) beside the flow (SPiRL: 6 x 128)
+  action_prior_hidden: 128  # PaRRot's single-step flow p(a | s) beside the skill flow (method parrot)
   lr: 1.0e-3            # Adam; paper and reference: 1e-4 (measured worse at this budget, README)
   prior_lr: 1.0e-3      # paper: 1e-4; reference code: 1e-3 with exponential decay
   prior_lr_decay: 1.0   # per-epoch factor (1 = none)
@@ -163,7 +164,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   high_mean_space: base   # high level's mean: base (paper: outputs g) | latent (outputs z, mean f(z, s) in g)
   checkpoint_every: 10  # iterations; every checkpoint is evaluated
   evaluation:
-    episodes: 100       # seeded episodes per evaluation, each run deterministically and stochastically
+    episodes: 100       # seeded episodes per evaluation, each run deterministically (and see stochastic)
     seed: 1000000       # evaluation seeds seed .. seed + episodes - 1
     video: true         # GIF of one episode of the final evaluation per method
     stochastic: final   # also sample the episodes: at the final evaluation (final) or at every one (every)
@@ -237,6 +238,20 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     residual_log_std_init: -2.5    # std 0.08 and mean ~0 at the start, as rl.residual
     residual_actor_from_weight: 0.5  # residual actor waits for the gate (critic burn-in)
     residual_fixed_std: false      # true: the residual's std stays at its initial value
+  parrot:               # method `parrot`: flat SAC through PaRRot's single-step action prior (pipeline/rl/methods/parrot.py)
+    actor_lr: 3.0e-4    # as rl.sac
+    critic_lr: 3.0e-4
+    alpha_lr: 3.0e-4
+    gamma: 0.99
+    tau: 5.0e-3
+    initial_alpha: 1.0
+    batch_size: 256
+    hidden: [256, 256]
+    buffer_size: 1000000
+    learning_starts: 1500
+    updates_per_step: 0.05
+    rollout_fragment_length: 25
+    base_action_limit: 3.0  # |u| bound in the action prior's N(0, I) base space
   spirl:                # method `spirl`: SAC over SPiRL's Gaussian skill prior, no residual (pipeline/rl/methods/spirl.py)
     actor_lr: 3.0e-4    # SPiRL: 3e-4
     critic_lr: 3.0e-4

@@ -183,9 +183,14 @@ class SkillsParams(Section):
     """Log-scales are soft-clamped to (-c, c) with c * tanh(. / c) for stability (the flow's
     and the Gaussian prior's log standard deviations)."""
     gaussian_prior_hidden: list[PositiveInt] = Field(default=[128] * 6, min_length=1)
-    """SPiRL's Gaussian skill prior p(z | s), trained beside the flow for a SPiRL agent: hidden
+    """SPiRL's Gaussian skill prior p(z | s), trained beside the flow (method ``spirl``): hidden
     sizes of its MLP (LeakyReLU). SPiRL: 6 layers of 128 (``n_prior_net_layers``,
     ``nz_mid_prior``)."""
+    action_prior_hidden: PositiveInt = 128
+    """PaRRot's behaviour prior p(a | s), a conditional real NVP over single actions trained
+    beside the flow on every step of the windows (method ``parrot``): units of its scale and
+    shift nets (``flow_layers`` couplings, ``flow_hidden_layers`` hidden layers each). Smaller
+    than the skill flow's 512: it sees H times the samples per batch."""
     lr: PositiveFloat = 1e-3
     """Adam learning rate of the VAE. Paper and reference: 1e-4 (params/paper.yaml, with 200
     epochs); 1e-3 reached a lower validation loss within the laptop budget (README)."""
@@ -301,6 +306,15 @@ class SACParams(Section):
     """Env steps per sub-env between two rounds of updates. RLlib's SAC default, 1, pays an
     iteration's fixed overhead every num_envs steps (the throughput cap, benchmarks/
     rl_throughput.py); the update-to-data ratio is set by updates_per_step either way."""
+
+
+class ParrotParams(SACParams):
+    """The PaRRot baseline (method ``parrot``): the flat SAC's settings, acting in the base space
+    of the skill model's single-step action prior."""
+
+    base_action_limit: PositiveFloat = 3.0
+    """The agent's actions u are squashed to [-limit, limit] in the prior's N(0, I) base space
+    (as ``rl.high_action_limit`` for a skill prior); PaRRot's paper does not bound them."""
 
 
 class SkillSACParams(Section):
@@ -470,6 +484,8 @@ class RLParams(Section):
     """The flat SAC baseline (method ``sac``)."""
     reskill_sac: ReSkillSACParams = ReSkillSACParams()
     """Off-policy ReSkill (method ``reskill_sac``)."""
+    parrot: ParrotParams = ParrotParams()
+    """The PaRRot baseline (method ``parrot``): flat SAC through a behaviour prior over actions."""
     spirl: SkillSACParams = SkillSACParams()
     """The SPiRL baseline (method ``spirl``): SAC over SPiRL's Gaussian skill prior, KL-regularised
     towards it, decoded skills as they are (no residual)."""

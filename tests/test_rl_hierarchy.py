@@ -223,6 +223,12 @@ def test_numpy_inference_matches_the_torch_skill_model():
                                                        torch.as_tensor(obs)[None])[0]
         np.testing.assert_allclose(z, z_torch.numpy(), rtol=1e-4, atol=1e-5)
         assert z.dtype == np.float32
+        a = skills.action_prior_inverse(g, obs)  # PaRRot's prior over actions (act_dim = 4)
+        with torch.no_grad():
+            a_torch = model.raw_action_prior.inverse(torch.as_tensor(g)[None],
+                                                     torch.as_tensor(obs)[None])[0]
+        np.testing.assert_allclose(a, a_torch.numpy(), rtol=1e-4, atol=1e-5)
+        assert a.dtype == np.float32
 
 
 @pytest.mark.parametrize("high_minibatch", [8, 4, 64])

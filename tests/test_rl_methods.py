@@ -167,6 +167,44 @@ def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills
         algo.stop()
 
 
+def test_parrot_acts_through_the_action_prior_and_trains_through_the_sweep(
+        skills_blob, skills_file, tmp_path, mlflow_store):
+    from pipeline.rl.task_env import BehaviourPriorActions
+    from pipeline.skills.model import SkillModel
+
+    base = load_params()
+    own = dict(base.rl.parrot.model_dump(), batch_size=32, hidden=[16], learning_starts=100)
+    params = tiny(base, ["parrot"], [0], parrot=own)
+    parrot, sac = get_method("parrot"), get_method("sac")
+    model = SkillModel.from_file_dict(skills_blob)
+    torch.manual_seed(2)
+    with torch.no_grad():  # an untrained action prior is the identity: perturb it
+        for weight in model.action_prior.parameters():
+            weight.add_(0.05 * torch.randn_like(weight))
+    blob = model.to_file_dict()
+    env = parrot.make_env(parrot.env_config(params, TASK, 0, blob))
+    bare = sac.make_env(sac.env_config(params, TASK, 0, blob))
+    assert np.allclose(env.action_space.high, params.rl.parrot.base_action_limit)
+    env.reset(seed=5)
+    bare.reset(seed=5)
+    u = np.array([0.5, -0.3, 0.2, 0.1], np.float32)
+    inner = env
+    while not isinstance(inner, BehaviourPriorActions):  # under the normalisation: raw states
+        inner = inner.env
+    for _ in range(3):  # the same states, the prior's action for each
+        state = inner._state
+        with torch.no_grad():
+            a = model.raw_action_prior.inverse(torch.as_tensor(u)[None],
+                                               torch.as_tensor(state, dtype=torch.float32)[None])[0].numpy()
+        assert not np.allclose(a, u, atol=1e-2)
+        obs, *_ = env.step(u)
+        expected, *_ = bare.step(np.clip(a, -1.0, 1.0))
+        np.testing.assert_allclose(obs, expected, rtol=1e-4, atol=1e-5)
+    records = run_tiny_sweep(params, skills_file, tmp_path)
+    assert [(r["method"], r["seed"]) for r in records] == [("parrot", 0)]
+    assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
+
+
 def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
     import pipeline.rl.methods.bc_finetune as bc_finetune
     from pipeline.rl.bc import load_policy, run_bc_stage

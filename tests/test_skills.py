@@ -139,17 +139,25 @@ def test_gaussian_prior_nll_beats_standard_normal_on_embedded_skills(trained):
     assert s["val_gaussian_prior_nll"] < s["val_normal_nll"], s
 
 
-def test_the_gaussian_prior_leaves_the_vae_and_the_flow_as_they_train_without_it(dataset):
-    # its loss sees q detached, it is built on a forked RNG and has its own Adam group: so its
-    # size (here 8 units against 6 x 128) must not change a single weight of the others
+def test_action_prior_nll_beats_standard_normal_on_held_out_actions(trained):
+    s = trained.summary
+    assert s["val_action_prior_nll"] < s["val_action_normal_nll"], s
+
+
+def test_the_baselines_priors_leave_the_vae_and_the_flow_as_they_train_without_them(dataset):
+    # SPiRL's and PaRRot's priors see only detached inputs, are built on a forked RNG and have
+    # their own Adam groups: so their sizes must not change a single weight of the others
     trajs = W.load_trajectories(dataset)
     base = {**TINY, "epochs": 1, "windows_per_trajectory": 2}
-    small, large = (train_skill_model(trajs, SkillsParams(**base, gaussian_prior_hidden=hidden),
+    small, large = (train_skill_model(trajs, SkillsParams(**base, gaussian_prior_hidden=gaussian,
+                                                          action_prior_hidden=action),
                                       stage_seeds(0, "syn")).model.state_dict()
-                    for hidden in ([8], [128] * 6))
-    shared = [k for k in small if not k.startswith("gaussian_prior.")]
+                    for gaussian, action in (([8], 8), ([128] * 6, 64)))
+    own = ("gaussian_prior.", "action_prior.")
+    shared = [k for k in small if not k.startswith(own)]
     assert shared and all(torch.equal(small[k], large[k]) for k in shared)
     assert small["gaussian_prior.net.0.weight"].shape != large["gaussian_prior.net.0.weight"].shape
+    assert any(small[k].shape != large[k].shape for k in small if k.startswith("action_prior."))
 
 
 def test_prior_nll_beats_standard_normal_on_embedded_skills(trained):
@@ -188,12 +196,16 @@ def test_model_file_round_trips(trained, tmp_path):
         for fn in (lambda m: m.encode(obs, act)[0], lambda m: m.decode(obs[:, 0], g),
                    lambda m: m.prior.inverse(g, obs[:, 0]),
                    lambda m: m.prior.forward(g, obs[:, 0])[1],
-                   lambda m: m.raw_gaussian_prior.inverse(g, obs[:, 0])):
+                   lambda m: m.raw_gaussian_prior.inverse(g, obs[:, 0]),
+                   lambda m: m.raw_action_prior.inverse(g, obs[:, 0])):
             assert torch.equal(fn(model), fn(loaded))
     # the prior's inverse is what an RL high level calls: raw observations, a bijection
     z = loaded.prior.inverse(g, obs[:, 0])
     assert torch.allclose(loaded.prior.forward(z, obs[:, 0])[0], g, atol=1e-4)
     assert loaded.decode(obs[0, 0], z[0]).shape == (4,)  # unbatched single step
+    # PaRRot's action prior is what its agent calls at every step: a bijection as well
+    a = loaded.raw_action_prior.inverse(g, obs[:, 0])
+    assert torch.allclose(loaded.raw_action_prior.forward(a, obs[:, 0])[0], g, atol=1e-4)
 
 
 # --- exploration -----------------------------------------------------------------------------

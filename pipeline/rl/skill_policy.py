@@ -59,6 +59,24 @@ def _relu_mlp(layers: list[Layer], x: np.ndarray, negative_slope: float = 0.0) -
     return x @ weight + bias
 
 
+Coupling = tuple[np.ndarray, list[Layer], list[Layer], float]  # keep mask, scale, shift, clamp
+
+
+def _couplings(flow: nn.Module) -> list[Coupling]:
+    return [(layer.keep.numpy().copy(), _mlp_layers(layer.scale_net),
+             _mlp_layers(layer.shift_net), float(layer.scale_clamp)) for layer in flow.layers]
+
+
+def _flow_inverse(couplings: list[Coupling], g: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """x = f^-1(g, s) of a ``ConditionalRealNVP`` for one point and one normalised state."""
+    x = np.asarray(g, dtype=np.float32).copy()
+    for keep, scale_net, shift_net, clamp in reversed(couplings):
+        h = np.concatenate([x[keep], s])
+        log_scale = clamp * np.tanh(_relu_mlp(scale_net, h) / clamp)
+        x[~keep] = (x[~keep] - _relu_mlp(shift_net, h)) * np.exp(-log_scale)
+    return x
+
+
 class FrozenSkills:
     def __init__(self, model: SkillModel):
         self.model = model.eval().requires_grad_(False)
@@ -71,11 +89,8 @@ class FrozenSkills:
         self.negative_slope = next(  # ReLU: 0
             (m.negative_slope for m in vae.decoder_mlp.body if isinstance(m, nn.LeakyReLU)), 0.0
         )
-        self.couplings = [
-            (layer.keep.numpy().copy(), _mlp_layers(layer.scale_net),
-             _mlp_layers(layer.shift_net), float(layer.scale_clamp))
-            for layer in model.flow.layers
-        ]
+        self.couplings = _couplings(model.flow)
+        self.action_couplings = _couplings(model.action_prior)
         gaussian = model.gaussian_prior
         self.gaussian = (_mlp_layers(gaussian.net), gaussian.log_std_clamp,
                          next(m.negative_slope for m in gaussian.net if isinstance(m, nn.LeakyReLU)))
@@ -106,13 +121,11 @@ class FrozenSkills:
 
     def prior_inverse(self, g: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """z = f^-1(g, s) of the skill prior for one base-space action g (latent,) and raw state."""
-        s = self.normalise(obs)
-        z = np.asarray(g, dtype=np.float32).copy()
-        for keep, scale_net, shift_net, clamp in reversed(self.couplings):
-            h = np.concatenate([z[keep], s])
-            log_scale = clamp * np.tanh(_relu_mlp(scale_net, h) / clamp)
-            z[~keep] = (z[~keep] - _relu_mlp(shift_net, h)) * np.exp(-log_scale)
-        return z
+        return _flow_inverse(self.couplings, g, self.normalise(obs))
+
+    def action_prior_inverse(self, u: np.ndarray, obs: np.ndarray) -> np.ndarray:
+        """a = f^-1(u, s) of PaRRot's action prior for one base-space action u (act,), raw state."""
+        return _flow_inverse(self.action_couplings, u, self.normalise(obs))
 
     def gaussian_prior_inverse(self, g: np.ndarray, obs: np.ndarray) -> np.ndarray:
         """z = mu(s) + sigma(s) g of SPiRL's Gaussian prior for one base-space action and raw state."""

@@ -103,10 +103,38 @@ def flat_env_config(params, task: str, seed: int, skills_blob: dict) -> dict[str
     }
 
 
+class BehaviourPriorActions(gym.Wrapper):
+    """PaRRot's action space (Singh et al. 2020): the agent acts with u in the base space of the
+    skill model's single-step action prior, clipped to +-``limit``, and the task executes
+    a = clip(f^-1(u, s), -1, 1) for the current (raw) state s."""
+
+    def __init__(self, env: gym.Env, skills_blob: dict, limit: float):
+        from pipeline.rl.skill_policy import FrozenSkills
+
+        super().__init__(env)
+        self.skills = FrozenSkills.from_config(skills_blob)
+        self.limit = float(limit)
+        self.action_space = gym.spaces.Box(-self.limit, self.limit, env.action_space.shape,
+                                           np.float32)
+        self._state: np.ndarray | None = None
+
+    def reset(self, **kwargs):
+        self._state, info = self.env.reset(**kwargs)
+        return self._state, info
+
+    def step(self, action):
+        u = np.clip(np.asarray(action, dtype=np.float32), -self.limit, self.limit)
+        a = np.clip(self.skills.action_prior_inverse(u, self._state), -1.0, 1.0)
+        self._state, reward, terminated, truncated, info = self.env.step(a)
+        return self._state, reward, terminated, truncated, info
+
+
 class FlatTaskEnv(gym.Wrapper):
     """A flat method's env: the counted task, normalised when ``normalize_observations`` (with
     ``obs_mean`` / ``obs_std``, the task's skill model statistics, as the hierarchy's levels
-    see it) and time-aware when ``time_aware``.
+    see it) and time-aware when ``time_aware``; with ``action_prior`` (``skills``: the skill
+    model's file dict, ``limit``) the agent acts in its action prior's base space
+    (``BehaviourPriorActions``).
 
     ``env_config`` keys: those of ``make_task`` and ``flat_env_config``; ``seed`` is the first
     reset's seed when none is given. Extra keys (``residual_weight``) are ignored.
@@ -114,6 +142,9 @@ class FlatTaskEnv(gym.Wrapper):
 
     def __init__(self, env_config: dict[str, Any]):
         env: gym.Env = make_task(env_config)
+        prior = env_config.get("action_prior")
+        if prior is not None:  # inside the normalisation: the prior is conditioned on raw states
+            env = BehaviourPriorActions(env, prior["skills"], prior["limit"])
         if env_config.get("normalize_observations", False):
             env = NormalizedObservation(env, env_config["obs_mean"], env_config["obs_std"])
         if env_config.get("time_aware", False):

@@ -10,6 +10,7 @@ What the downstream RL agent calls (raw observations in, normalisation happens i
     z = model.prior.sample(obs)            # a skill from p(z | s)
     g, log_det = model.prior.forward(z, obs)
     z = model.raw_gaussian_prior.inverse(g, obs)   # SPiRL's Gaussian p(z | s), the same API
+    a = model.raw_action_prior.inverse(u, obs)     # PaRRot's behaviour prior p(a | s): one step
     mu, logvar = model.encode(obs_window, act_window)   # (B, H, obs), (B, H, act)
 
 Model file format (``torch.save`` of a plain dict; read with ``torch.load(path,
@@ -17,20 +18,20 @@ weights_only=True)``, no pickled classes)::
 
     {
       "format": "reskill.skill_model",     # identifies the file
-      "format_version": 2,                 # 2: + SPiRL's Gaussian prior (1 is refused)
+      "format_version": 2,                 # 2: + SPiRL's and PaRRot's priors (1 is refused)
       "config": {                          # everything needed to rebuild the networks
         "obs_dim": int, "act_dim": int, "latent_dim": int, "horizon": int,
         "encoder_lstm_hidden": int, "encoder_mlp": [int], "decoder_mlp": [int],
         "activation": "relu" | "leaky_relu", "batch_norm": bool,
         "flow_layers": int, "flow_hidden": int, "flow_hidden_layers": int,
         "flow_scale_clamp": float, "normalize_observations": bool,
-        "gaussian_prior_hidden": [int],
+        "gaussian_prior_hidden": [int], "action_prior_hidden": int,
       },
       "normalization": {"mean": [float] * obs_dim, "std": [float] * obs_dim},
                                             # states are fed as (obs - mean) / std
                                             # (mean 0 / std 1 when normalisation is off)
       "state_dict": {name: tensor},        # SkillModel.state_dict() (VAE, flow, Gaussian prior,
-                                            # the stats)
+                                            # action prior, the stats)
       "state_sha256": str,                 # state_digest(state_dict): checked on load
       "dataset": {                         # what it was trained on
         "name": str, "manifest_sha256": str,     # sha256 of the data set's manifest.json file
@@ -60,6 +61,7 @@ CONFIG_KEYS = (
     "obs_dim", "act_dim", "latent_dim", "horizon", "encoder_lstm_hidden", "encoder_mlp",
     "decoder_mlp", "activation", "batch_norm", "flow_layers", "flow_hidden",
     "flow_hidden_layers", "flow_scale_clamp", "normalize_observations", "gaussian_prior_hidden",
+    "action_prior_hidden",
 )
 
 
@@ -75,6 +77,7 @@ def model_config(skills_params, obs_dim: int, act_dim: int) -> dict[str, Any]:
         "flow_scale_clamp": float(p.flow_scale_clamp),
         "normalize_observations": p.normalize_observations,
         "gaussian_prior_hidden": list(p.gaussian_prior_hidden),
+        "action_prior_hidden": p.action_prior_hidden,
     }
 
 
@@ -149,13 +152,17 @@ class SkillModel(nn.Module):
             c["latent_dim"], c["obs_dim"], c["flow_layers"], c["flow_hidden"],
             c["flow_hidden_layers"], c["flow_scale_clamp"],
         )
-        # Built on a forked RNG: the VAE's and the flow's initialisation and training noise are
-        # the same as in a model without it (format 1).
+        # The baselines' priors are built on a forked RNG: the VAE's and the flow's
+        # initialisation and training noise are the same as in a model without them (format 1).
         with torch.random.fork_rng(devices=[]):
-            self.gaussian_prior = GaussianSkillPrior(
+            self.gaussian_prior = GaussianSkillPrior(  # SPiRL's p(z | s)
                 c["latent_dim"], c["obs_dim"], c["gaussian_prior_hidden"], c["flow_scale_clamp"])
+            self.action_prior = ConditionalRealNVP(  # PaRRot's single-step p(a | s)
+                c["act_dim"], c["obs_dim"], c["flow_layers"], c["action_prior_hidden"],
+                c["flow_hidden_layers"], c["flow_scale_clamp"])
         self.prior = RawStatePrior(self, self.flow)
         self.raw_gaussian_prior = RawStatePrior(self, self.gaussian_prior)
+        self.raw_action_prior = RawStatePrior(self, self.action_prior)
         self.dataset: dict[str, Any] = {}
         self.training_info: dict[str, Any] = {}
 
@@ -172,9 +179,10 @@ class SkillModel(nn.Module):
     def losses(self, obs: torch.Tensor, act: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
         """The joint training objective on a batch of raw windows.
 
-        ``loss = recon_mse + beta * kl + prior_nll + gaussian_prior_kl``; the flow sees the
-        sampled z detached, so its loss moves only the flow (the paper's stopped gradient into z);
-        SPiRL's Gaussian prior sees the posterior detached: KL(q || p(z | s_0)) moves only it.
+        ``loss = recon_mse + beta * kl + prior_nll + gaussian_prior_kl + action_prior_nll``; the
+        flow sees the sampled z detached, so its loss moves only the flow (the paper's stopped
+        gradient into z); SPiRL's Gaussian prior sees the posterior detached: KL(q || p(z | s_0))
+        moves only it; PaRRot's action prior fits every (s_t, a_t) of the windows, -log p(a | s).
         """
         s = self.normalizer(obs)
         mu, logvar = self.vae.encode(s, act)
@@ -185,20 +193,22 @@ class SkillModel(nn.Module):
         prior_nll = -self.flow.log_prob(z.detach(), s[:, 0]).mean()
         gaussian_prior_kl = self.gaussian_prior.kl_from_posterior(
             mu.detach(), logvar.detach(), s[:, 0]).mean()
-        loss = recon_mse + beta * kl + prior_nll + gaussian_prior_kl
+        action_prior_nll = -self.action_prior.log_prob(act, s).mean()
+        loss = recon_mse + beta * kl + prior_nll + gaussian_prior_kl + action_prior_nll
         return {"loss": loss, "recon_mse": recon_mse, "kl": kl, "prior_nll": prior_nll,
-                "gaussian_prior_kl": gaussian_prior_kl}
+                "gaussian_prior_kl": gaussian_prior_kl, "action_prior_nll": action_prior_nll}
 
     @torch.no_grad()
     def evaluate(self, obs: torch.Tensor, act: torch.Tensor, batch_size: int = 1024) -> dict:
         """Validation metrics (eval mode; z = posterior mean), averaged over windows:
         ``recon_mse``, ``prior_nll`` (-log p(mu | s_0) under the flow), ``gaussian_prior_nll``
         (the same under SPiRL's Gaussian prior) and ``normal_nll`` (-log N(mu; 0, I), the same
-        skills under the VAE's fixed prior), ``kl``."""
+        skills under the VAE's fixed prior), ``kl``; per step, ``action_prior_nll`` (-log p(a | s)
+        under PaRRot's action prior) and ``action_normal_nll`` (the same actions under N(0, I))."""
         was_training = self.training
         self.eval()
         sums = {"recon_mse": 0.0, "prior_nll": 0.0, "gaussian_prior_nll": 0.0, "normal_nll": 0.0,
-                "kl": 0.0}
+                "kl": 0.0, "action_prior_nll": 0.0, "action_normal_nll": 0.0}
         n = obs.shape[0]
         for i in range(0, n, batch_size):
             o, a = obs[i:i + batch_size], act[i:i + batch_size]
@@ -208,6 +218,9 @@ class SkillModel(nn.Module):
             sums["recon_mse"] += (recon - a).pow(2).mean(dim=(1, 2)).sum().item()
             sums["prior_nll"] += -self.flow.log_prob(mu, s[:, 0]).sum().item()
             sums["gaussian_prior_nll"] += -self.gaussian_prior.log_prob(mu, s[:, 0]).sum().item()
+            # per window: the mean over its H steps, so that every sum is over windows
+            sums["action_prior_nll"] += -self.action_prior.log_prob(a, s).mean(-1).sum().item()
+            sums["action_normal_nll"] += -standard_normal_log_prob(a).mean(-1).sum().item()
             sums["normal_nll"] += -standard_normal_log_prob(mu).sum().item()
             sums["kl"] += kl_to_standard_normal(mu, logvar).sum().item()
         self.train(was_training)

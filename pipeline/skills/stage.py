@@ -172,6 +172,8 @@ def run_skills_stage(
             "val_mean_action_mse": result.summary["val_mean_action_mse"],
             "val_prior_nll": result.summary["val_prior_nll"],
             "val_gaussian_prior_nll": result.summary["val_gaussian_prior_nll"],
+            "val_action_prior_nll": result.summary["val_action_prior_nll"],
+            "val_action_normal_nll": result.summary["val_action_normal_nll"],
             "val_normal_nll": result.summary["val_normal_nll"],
             "val_kl": result.summary["val_kl"],
         }

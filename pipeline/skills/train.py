@@ -3,6 +3,7 @@
     loss = MSE(decoded actions, actions) + beta * KL(q(z | s, a) || N(0, I))     # the VAE
          + NLL of the sampled z under the flow, conditioned on s_0, z detached   # the prior
          + KL(q(z | s, a) || p_Gauss(z | s_0)), q detached                      # SPiRL's prior
+         + NLL of every (s_t, a_t) under a single-step flow p(a | s)             # PaRRot's prior
 
 Two Adam optimisers (VAE: ``lr``; priors: ``prior_lr`` with optional per-epoch exponential decay)
 step on one backward pass: each prior's loss reaches only that prior (z and q are detached) and
@@ -35,7 +36,7 @@ from pipeline.skills.model import SkillModel, model_config
 
 STAGE_KEY = zlib.crc32(b"skills")
 CHECKPOINT_FORMAT = "reskill-skills-checkpoint"
-LOSS_NAMES = ("loss", "recon_mse", "kl", "prior_nll", "gaussian_prior_kl")
+LOSS_NAMES = ("loss", "recon_mse", "kl", "prior_nll", "gaussian_prior_kl", "action_prior_nll")
 
 
 class NonFiniteLoss(FloatingPointError):
@@ -68,11 +69,13 @@ class TrainResult:
 
 
 def make_optimisers(model: SkillModel, p) -> tuple[torch.optim.Adam, torch.optim.Adam]:
-    """The VAE's Adam, and the priors' (the flow, then SPiRL's Gaussian prior: one parameter
-    group each, so the flow's steps are those of an Adam of its own) at their learning rate."""
+    """The VAE's Adam, and the priors' (the flow, then SPiRL's Gaussian prior and PaRRot's action
+    prior: one parameter group each, so the flow's steps are those of an Adam of its own) at
+    their learning rate."""
     return (torch.optim.Adam(model.vae.parameters(), lr=p.lr),
             torch.optim.Adam([{"params": model.flow.parameters()},
-                              {"params": model.gaussian_prior.parameters()}], lr=p.prior_lr))
+                              {"params": model.gaussian_prior.parameters()},
+                              {"params": model.action_prior.parameters()}], lr=p.prior_lr))
 
 
 def train_step(model: SkillModel, vae_opt, prior_opt, obs: torch.Tensor, act: torch.Tensor,
@@ -195,6 +198,8 @@ def train_skill_model(
         "val_mean_action_mse": mean_action_mse,
         "val_prior_nll": last["val_prior_nll"],
         "val_gaussian_prior_nll": last["val_gaussian_prior_nll"],
+        "val_action_prior_nll": last["val_action_prior_nll"],
+        "val_action_normal_nll": last["val_action_normal_nll"],
         "val_normal_nll": last["val_normal_nll"],
         "val_kl": last["val_kl"],
         "train_windows": windows_seen,

@@ -25,6 +25,13 @@ class FlatSAC(FlatTaskMethod):
     summary = "flat SAC on the bare task (no skills)"
     owned_sections = ("sac",)
     relative_cost = 6.5  # training wall time per trial: ~950 s against ~145 s (make run)
+    normalize_actions = False
+    """The task's actions are [-1, 1], the squashed Gaussian's own range; a subclass whose env
+    has other bounds sets True and RLlib maps [-1, 1] onto them (``act`` does the same)."""
+
+    def section(self, params):
+        """This method's params (``rl.sac``)."""
+        return params.rl.sac
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from ray.rllib.algorithms.sac import SACConfig
@@ -35,13 +42,13 @@ class FlatSAC(FlatTaskMethod):
         from pipeline.rl.sac_modules import FiniteSACLearner
         from pipeline.rl.task_env import FlatTaskEnv
 
-        rl, p = params.rl, params.rl.sac
+        rl, p = params.rl, self.section(params)
         hidden = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
                   "head_fcnet_hiddens": [], "head_fcnet_activation": None}
         return (
             SACConfig(algo_class=ReSkillSAC)
             .environment(FlatTaskEnv, env_config=self.env_config(params, task, seed, skills_blob),
-                         normalize_actions=False, clip_actions=False)
+                         normalize_actions=self.normalize_actions, clip_actions=False)
             .env_runners(env_runner_cls=FlatEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
                          rollout_fragment_length=p.rollout_fragment_length)
@@ -64,19 +71,25 @@ class FlatSAC(FlatTaskMethod):
         )
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
-        return {"sac": params.rl.sac.model_dump(mode="json")}
-
+        return {self.owned_sections[0]: self.section(params).model_dump(mode="json")}
 
     def act(self, module, obs, stochastic: bool):
         if stochastic:
-            return super().act(module, obs, stochastic)
-        import torch
-        from ray.rllib.core.columns import Columns
+            action = super().act(module, obs, stochastic)
+        else:
+            import torch
+            from ray.rllib.core.columns import Columns
 
-        with torch.no_grad():
-            out = module.forward_inference({Columns.OBS: torch.as_tensor(obs[None], dtype=torch.float32)})
-            mean, _ = out[Columns.ACTION_DIST_INPUTS].chunk(2, dim=-1)
-            return torch.tanh(mean)[0].numpy()  # the task's actions are in [-1, 1]
+            with torch.no_grad():
+                out = module.forward_inference(
+                    {Columns.OBS: torch.as_tensor(obs[None], dtype=torch.float32)})
+                mean, _ = out[Columns.ACTION_DIST_INPUTS].chunk(2, dim=-1)
+                action = torch.tanh(mean)[0].numpy()  # in [-1, 1], the task's own actions
+        if not self.normalize_actions:
+            return action
+        from ray.rllib.utils.spaces.space_utils import unsquash_action
+
+        return unsquash_action(action, module.action_space)
 
 
 SAC = register(FlatSAC())

@@ -1,0 +1,38 @@
+"""``parrot``: the PaRRot baseline (Singh et al. 2020), the paper's single-step behaviour prior.
+
+PaRRot learns a state-conditioned real NVP over single actions from the demonstrations and
+trains its agent in that flow's base space: the agent's action u becomes a = f^-1(u, s), so even
+a random policy acts like the data. Here the flow is trained in the skills stage on every
+(s_t, a_t) of the same windows as the skill model (``skills.action_prior_hidden``; the file's
+``action_prior``), and the agent is the flat SAC baseline (PaRRot's RL algorithm) on
+``FlatTaskEnv`` with ``BehaviourPriorActions``: one action per task step, sparse reward.
+
+Where it departs from PaRRot's paper: its prior is conditioned on images and its actions are not
+bounded; here the state vector is the condition (as for every method), and u is squashed to
++-``rl.parrot.base_action_limit`` by SAC's tanh and the env's bounds. Its params: ``rl.parrot``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pipeline.rl.methods.base import register
+from pipeline.rl.methods.sac import FlatSAC
+
+
+class Parrot(FlatSAC):
+    name = "parrot"
+    summary = "PaRRot: flat SAC in the base space of a single-step behaviour prior"
+    owned_sections = ("parrot",)
+    normalize_actions = True  # RLlib maps SAC's [-1, 1] onto +-base_action_limit
+
+    def section(self, params):
+        return params.rl.parrot
+
+    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+        return {**super().env_config(params, task, seed, skills_blob),
+                "action_prior": {"skills": skills_blob,
+                                 "limit": params.rl.parrot.base_action_limit}}
+
+
+PARROT = register(Parrot())
