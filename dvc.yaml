@@ -133,6 +133,33 @@ stages:
         - metrics/rl-${key}.json:
             cache: false
 
+  # exploration: the paper's Table 1 and Figure 6 from the methods' own untrained policies
+  # (exploration.strategies) on exploration.tasks; the report draws them (pipeline/rl/exploration.py).
+  exploration:
+    cmd: python -m stages.exploration
+    deps:
+      - stages/exploration.py
+      - pipeline/config.py
+      - pipeline/sections.py
+      - pipeline/runtime.py
+      - pipeline/rl
+      - pipeline/skills
+      - pipeline/data/shards.py
+      - pipeline/envs
+      - models/skills
+    params:
+      - scale
+      - exploration
+      - skills.exploration
+      - rl
+      - envs
+      - params/${scale}.yaml:
+    outs:
+      - results/exploration.json
+    metrics:
+      - metrics/exploration.json:
+          cache: false
+
   # report: success-rate curves per task (mean and spread over seeds, one line per method, the
   # scripted controller dashed), the exploration table, reports/summary.md. The scripted baseline
   # runs the controllers in the task envs, hence their code and params.
@@ -154,6 +181,7 @@ stages:
     params:
       - scale
       - report
+      - exploration
       - rl.methods
       - rl.tasks
       - envs

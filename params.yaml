@@ -300,6 +300,18 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     log_std_init: -0.5  # std 0.61 (reference code's Gaussian policies)
     mean_init_scale: 1.0
 
+exploration:            # Table 1 and Figure 6 from the agents' own untrained policies (pipeline/rl/exploration.py; dvc stage exploration)
+  strategies:           # strategy: the method whose untrained policy explores that way
+    skill_prior: reskill          # high level through the flow (residual gate shut at the start)
+    skill_space: reskill_no_prior # high level over z
+    behaviour_prior: parrot       # PaRRot's flow over single actions
+    gaussian: sac                 # a flat policy
+  tasks: [slippery_push, table_cleanup, pyramid_stack, complex_hook]  # the steps are spread evenly over these
+  steps: 20000          # task steps per strategy (paper: the first 20k steps of training)
+  seed: 0               # untrained networks and episode seeds (the same start states for every strategy)
+  figure_task: slippery_push  # Figure 6 (reports/exploration.png): this task's first episodes
+  figure_episodes: 4
+
 report:                 # report stage (pipeline/report)
   baseline_episodes: 200  # seeded episodes of the matching scripted controller per task
   baseline_seed: 0

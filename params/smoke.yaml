@@ -43,5 +43,8 @@ rl:
     learning_starts: 100
   evaluation:
     episodes: 2
+exploration:
+  steps: 200
+  figure_episodes: 1
 report:
   baseline_episodes: 10

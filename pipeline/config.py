@@ -502,6 +502,30 @@ class RLParams(Section):
 # ---------------------------------------------------------------------------------------------
 
 
+class ExplorationParams(Section):
+    """The paper's exploration evidence from the agents' own untrained policies (dvc stage
+    ``exploration``, ``pipeline.rl.exploration``): Table 1 and Figure 6."""
+
+    strategies: dict[str, str] = {"skill_prior": "reskill", "skill_space": "reskill_no_prior",
+                                  "behaviour_prior": "parrot", "gaussian": "sac"}
+    """Table 1's four strategies, each the method whose untrained policy explores as it does in
+    training: the skill prior is ``reskill``'s high level through the flow (its residual's gate
+    starts shut), skill space a high level over z (``reskill_no_prior``), the behaviour prior
+    PaRRot's flow over actions (``parrot``), Gaussian a flat policy (``sac``)."""
+    tasks: list[str] = Field(default=["slippery_push", "table_cleanup", "pyramid_stack",
+                                      "complex_hook"], min_length=1)
+    """``rl.tasks`` names the steps are spread over (evenly); the paper's Table 1: its four."""
+    steps: PositiveInt = 20_000
+    """Task steps per strategy, over all ``tasks`` (the paper: the first 20k steps of training)."""
+    seed: NonNegativeInt = 0
+    """Seeds the untrained networks and the episodes (seed, seed + 1, ...: the same start states
+    for every strategy)."""
+    figure_task: str = "slippery_push"
+    """The task whose start states Figure 6 (``reports/exploration.png``) draws."""
+    figure_episodes: PositiveInt = 4
+    """Start states (the first episodes of every strategy on ``figure_task``) in Figure 6."""
+
+
 class ReportParams(Section):
     baseline_episodes: PositiveInt = 200
     """Seeded episodes of each task's matching scripted controller (the paper's baseline)."""
@@ -522,6 +546,7 @@ class Params(Section):
     skills: SkillsParams = SkillsParams()
     bc: BCParams = BCParams()
     rl: RLParams = RLParams()
+    exploration: ExplorationParams = ExplorationParams()
     report: ReportParams = ReportParams()
 
     @model_validator(mode="after")
@@ -571,6 +596,15 @@ class Params(Section):
                                  f"not in rl.methods ({', '.join(self.rl.methods)})"))
             elif not seeds:
                 problems.append((f"rl.method_seeds.{method}", seeds, "needs at least one seed"))
+        for strategy, method in self.exploration.strategies.items():
+            if method not in METHODS:
+                problems.append((f"exploration.strategies.{strategy}", method,
+                                 f"unknown method; allowed: {', '.join(METHODS)}"))
+        for task in [*self.exploration.tasks, self.exploration.figure_task]:
+            if task not in self.rl.tasks:
+                problems.append(("exploration.tasks" if task in self.exploration.tasks
+                                 else "exploration.figure_task", task,
+                                 f"unknown task; allowed: {', '.join(self.rl.tasks)}"))
         if problems:
             # one problem per line: the messages themselves contain "; allowed: ..."
             raise ValueError("\n".join(f"{k} = {v!r}: {why}" for k, v, why in problems))

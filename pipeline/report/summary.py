@@ -11,7 +11,9 @@ controller"), and writes to ``reports/``:
 - ``summary.md``: per task and method the final deterministic and stochastic success rates
   (pooled over seeds x episodes, 95% bootstrap intervals), the IQM and normalised AUC (95%
   intervals over seeds), the task steps and wall time to 0.5 success, the scripted baseline (95% Wilson interval), the exploration table of the skill
-  models and links to the figures and videos.
+  models, Table 1 from the agents' own untrained policies (``results/exploration.json``, dvc stage
+  ``exploration``) with the paper's numbers, and links to the figures and videos;
+- ``exploration.png``: Figure 6, the strategies' exploratory paths from the same start states;
 - ``curves.csv``: the mean curve over seeds of every task and method, for ``dvc plots``;
 and ``metrics/report.json``: the same numbers for ``dvc metrics``.
 """
@@ -218,9 +220,25 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
             lines.append(f"Videos of one evaluated episode: {links}.")
         lines.append("")
 
-    lines += ["## Exploration with the skill models (the paper's Table 1)", "",
+    exploration_file = REPO_ROOT / "results" / "exploration.json"
+    if exploration_file.exists():
+        from pipeline.report.exploration import FIGURE, plot_exploration, table_lines
+
+        exploration = json.loads(exploration_file.read_text())
+        lines += ["## Exploration of the agents' own untrained policies (the paper's Table 1)", "",
+                  *table_lines(exploration), ""]
+        if plot_exploration(exploration, out_dir / FIGURE) is not None:
+            lines += [f"![exploration]({FIGURE})", "",
+                      "Figure 6 of the paper: the exploratory paths of the four strategies from "
+                      "the same start states.", ""]
+        summary["exploration_agents"] = {
+            strategy: {"method": entry["method"], "share": entry["share"],
+                       "paper_share": entry["paper_share"]}
+            for strategy, entry in exploration["strategies"].items()}
+    lines += ["## Exploration by random sampling from the skill models", "",
               "Share of env steps that move a task object, from reset states of the downstream "
-              "tasks (paper, block tasks: prior 45.4 %, skill space 9.39 %, Gaussian 0.56 %).", "",
+              "tasks, sampling at random (the skills stage's measure; paper, block tasks: prior "
+              "45.4 %, skill space 9.39 %, Gaussian 0.56 %).", "",
               "| skill model | prior | skill space | Gaussian |", "| --- | --- | --- | --- |"]
     for dataset in params.collect.datasets:
         metrics_file = REPO_ROOT / "models" / "skills" / dataset / "metrics.json"

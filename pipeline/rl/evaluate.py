@@ -23,8 +23,9 @@ SINGLE_AGENT = "default_policy"
 
 
 def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
-                render: bool = False):
-    """One seeded episode; returns (success at the last step, frames)."""
+                render: bool = False, on_step=None):
+    """One seeded episode; returns (success at the last step, frames). ``on_step()`` is called
+    after every env step (``pipeline.rl.exploration`` reads the task's state there)."""
     multi_agent = isinstance(env, MultiAgentEnv)
     obs, _ = env.reset(seed=seed)
     frames, success, done = [], False, False
@@ -42,6 +43,8 @@ def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
                 obs, _, terminated, truncated, info = env.step(action)
                 success = bool(info.get("is_success", False))
                 done = terminated or truncated
+            if on_step is not None:
+                on_step()
             if render:
                 frames.append(env.render())
     return success, frames

@@ -52,7 +52,7 @@ def check_inputs(params: Params, task: str) -> Path:
     if not model.exists():
         raise RLStageError(f"rl.tasks.{task}.skills = {params.rl.tasks[task].skills!r}: no skill "
                            f"model at {model}; run `dvc repro skills@{params.rl.tasks[task].skills}`")
-    _check_skill_model(model, params.rl.tasks[task].skills)
+    check_skill_model(model, params.rl.tasks[task].skills)
     from pipeline.rl.methods import get_method
 
     for method in params.rl.methods_of(task):
@@ -63,7 +63,7 @@ def check_inputs(params: Params, task: str) -> Path:
     return model
 
 
-def _check_skill_model(path: Path, dataset: str) -> None:
+def check_skill_model(path: Path, dataset: str) -> None:
     """Read the whole skill model file now: a truncated, corrupt or other-format file stops the
     stage here, naming the file, instead of as a traceback in every Ray worker."""
     from pipeline.skills.model import SkillModel

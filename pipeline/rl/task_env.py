@@ -20,18 +20,29 @@ from pipeline.rl.faults import check_action
 
 
 class TaskStepCounter(gym.Wrapper):
-    """Counts the task steps taken; ``take_task_steps`` hands over the count since its last call."""
+    """Counts the task steps taken; ``take_task_steps`` hands over the count since its last call.
+    ``observation`` and ``previous_observation`` are the task's raw observations after and before
+    its latest step (``None`` before the first): what ``pipeline.rl.exploration`` reads, whatever
+    wrappers or hierarchy sit above."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
         self._untaken = 0
         self._steps = 0
+        self.observation = self.previous_observation = None
+
+    def reset(self, **kwargs):
+        self.observation, info = self.env.reset(**kwargs)
+        self.previous_observation = None
+        return self.observation, info
 
     def step(self, action):
         self._untaken += 1
         self._steps += 1
         check_action(action, self._steps)  # a nan reaching MuJoCo would poison every state after
-        return self.env.step(action)
+        self.previous_observation = self.observation
+        self.observation, *rest = self.env.step(action)
+        return (self.observation, *rest)
 
     def take_task_steps(self) -> int:
         steps, self._untaken = self._untaken, 0

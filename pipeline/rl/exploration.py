@@ -1,0 +1,159 @@
+"""The paper's exploration evidence from the agents' own untrained policies: Table 1 and Figure 6.
+
+Table 1 of the paper is the share of the first 20k training steps in which a task object moves,
+per exploration strategy (skill prior 45.4 %, skill space 9.39 %, behaviour prior 4.72 %,
+Gaussian 0.56 %). Here each strategy is a method (``exploration.strategies``) whose untrained
+policy acts as it does in training, stochastically, for ``exploration.steps`` task steps spread
+evenly over ``exploration.tasks``. Every strategy sees the same start states (episode seeds
+``seed``, ``seed + 1``, ...). "A task object moves" is the skills stage's measure
+(``pipeline.skills.exploration.object_moved``: any object listed in
+``skills.exploration.objects`` for the task's data set moves more than
+``skills.exploration.threshold`` in one step).
+
+The untrained policies are the methods' own modules, built from their RLlib configs without an
+algorithm and seeded; a step is read from the task itself (``TaskStepCounter.observation``),
+below whatever hierarchy or wrappers the method puts around it. With the skill prior the
+residual's gate starts shut (w = 0), so what moves is the skills drawn through the flow.
+
+For Figure 6 the first ``figure_episodes`` episodes on ``figure_task`` keep the gripper's and the
+objects' positions at every step (``traces``); the report draws them over the table.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+PAPER_SHARES = {"skill_prior": 0.454, "skill_space": 0.0939, "behaviour_prior": 0.0472,
+                "gaussian": 0.0056}
+"""The paper's Table 1 (share of the first 20k steps that move an object, over its tasks)."""
+
+GRIPPER = "grip_pos"
+
+
+def untrained_modules(method, params, task: str, seed: int, skills_blob: dict) -> dict:
+    """The method's modules as its trial starts them (seeded by ``seed``), in eval mode."""
+    config = method.build_config(params, task, seed, skills_blob)
+    env = method.make_env(method.env_config(params, task, seed, skills_blob))
+    try:
+        with torch.random.fork_rng():
+            torch.manual_seed(seed)
+            built = config.get_multi_rl_module_spec(env=env, inference_only=True).build()
+    finally:
+        env.close()
+    return {module_id: built[module_id].eval() for module_id in built.keys()}
+
+
+def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed: int,
+                 traced_episodes: int = 0) -> dict[str, Any]:
+    """``steps`` task steps of ``method``'s untrained policy on ``task``: the steps that moved
+    an object, and the gripper / object paths of the first ``traced_episodes`` episodes."""
+    from pipeline.rl.evaluate import run_episode
+    from pipeline.rl.task_env import task_step_counters
+    from pipeline.skills.exploration import object_moved, object_slices
+
+    env_id = params.rl.tasks[task].env
+    dataset = params.rl.tasks[task].skills
+    explore = params.skills.exploration
+    objects = explore.objects.get(dataset, ["object_pos"])
+    slices = object_slices(env_id, objects)
+    gripper = object_slices(env_id, [GRIPPER])[0]
+    modules = untrained_modules(method, params, task, seed, skills_blob)
+    env = method.make_env(method.env_config(params, task, seed, skills_blob))
+    (counter,) = task_step_counters(env)
+    tally = {"steps": 0, "moving_steps": 0}
+    traces: list[dict[str, Any]] = []
+
+    def on_step() -> None:
+        taken = counter.take_task_steps()
+        if taken > 1:
+            raise ValueError(f"exploration.strategies: {method.name} runs {taken} task steps in "
+                             "one env step (a whole skill); the measure needs every task step "
+                             "(a method with a residual, or a flat one)")
+        if not taken or tally["steps"] >= steps:  # a high-level decision, or enough steps
+            return
+        before, after = counter.previous_observation, counter.observation
+        tally["steps"] += 1
+        tally["moving_steps"] += bool(object_moved(before, after, slices, explore.threshold))
+        if len(traces) > episode:  # this episode is traced
+            if not traces[episode]["gripper"]:
+                _append(traces[episode], before, gripper, slices)
+            _append(traces[episode], after, gripper, slices)
+
+    episode = 0
+    try:
+        while tally["steps"] < steps:
+            if episode < traced_episodes:
+                traces.append({"seed": seed + episode, "gripper": [], "objects": []})
+            run_episode(method, env, modules, seed + episode, stochastic=True, on_step=on_step)
+            episode += 1
+    finally:
+        env.close()
+    return {"env": env_id, "objects": list(objects), "episodes": episode, **tally,
+            "share": tally["moving_steps"] / max(tally["steps"], 1), "traces": traces}
+
+
+def _append(trace: dict, observation: np.ndarray, gripper: slice, slices: list[slice]) -> None:
+    trace["gripper"].append(np.asarray(observation[gripper]).tolist())
+    trace["objects"].append([np.asarray(observation[sl]).tolist() for sl in slices])
+
+
+def measure_exploration(params, skills_blobs: dict[str, dict], progress: bool = False) -> dict:
+    """Every strategy on every task of ``params.exploration``; ``skills_blobs``: data set ->
+    its skill model's file dict. Returns per strategy the overall share, its method, the
+    paper's share and the per-task results (with traces on ``figure_task``)."""
+    from pipeline.rl.methods import get_method
+
+    ex = params.exploration
+    tasks = list(ex.tasks)
+    per_task_steps = [ex.steps // len(tasks) + (i < ex.steps % len(tasks)) for i in range(len(tasks))]
+    jobs = [(strategy, task, n) for strategy in ex.strategies for task, n in zip(tasks, per_task_steps)]
+    if progress:
+        from tqdm import tqdm
+
+        jobs = tqdm(jobs, desc="exploration", unit="task")
+    results: dict[str, Any] = {}
+    for strategy, task, n in jobs:
+        method = get_method(ex.strategies[strategy])
+        blob = skills_blobs[params.rl.tasks[task].skills]
+        traced = ex.figure_episodes if task == ex.figure_task else 0
+        entry = results.setdefault(strategy, {"method": method.name, "tasks": {}})
+        entry["tasks"][task] = explore_task(method, params, task, blob, n, ex.seed, traced)
+    for strategy, entry in results.items():
+        steps = sum(r["steps"] for r in entry["tasks"].values())
+        moving = sum(r["moving_steps"] for r in entry["tasks"].values())
+        entry.update(steps=steps, moving_steps=moving, share=moving / max(steps, 1),
+                     paper_share=PAPER_SHARES.get(strategy))
+    return results
+
+
+def run_exploration_stage(params, results_path: Path, metrics_path: Path,
+                          progress: bool = True) -> dict:
+    """dvc stage ``exploration``: ``results_path`` gets every number and trace (the report draws
+    Table 1 and Figure 6 from it), ``metrics_path`` the shares (``dvc metrics``)."""
+    from pipeline.config import REPO_ROOT
+    from pipeline.data.shards import write_json_atomic
+    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.rl.stage import RLStageError, check_skill_model
+
+    blobs = {}
+    for task in params.exploration.tasks:
+        dataset = params.rl.tasks[task].skills
+        path = REPO_ROOT / "models" / "skills" / dataset / "skill_model.pt"
+        if dataset not in blobs:
+            if not path.exists():
+                raise RLStageError(f"exploration.tasks has {task!r}, whose skill model {path} "
+                                   f"does not exist; run `dvc repro skills@{dataset}`")
+            check_skill_model(path, dataset)
+            blobs[dataset] = FrozenSkills.from_file(path).to_config()
+    results = measure_exploration(params, blobs, progress=progress)
+    write_json_atomic(results_path, {"params": params.exploration.model_dump(mode="json"),
+                                     "strategies": results})
+    metrics = {strategy: {"share": entry["share"], "paper_share": entry["paper_share"],
+                          **{f"share_{task}": r["share"] for task, r in entry["tasks"].items()}}
+               for strategy, entry in results.items()}
+    write_json_atomic(metrics_path, metrics)
+    return metrics
