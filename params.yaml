@@ -52,7 +52,8 @@ envs:                   # the six MuJoCo Fetch tasks (pipeline/envs); defaults: 
   complex_hook:         # unseen procedural objects + rigid bumps (generated, seeded)
     max_episode_steps: 100
     distance_threshold: 0.05
-    object_set: held_out          # train | held_out (disjoint sets from scene_seed)
+    object_set: train             # train | held_out (disjoint sets from scene_seed): RL trains on train,
+                                  # rl.tasks.complex_hook.evaluate_on adds held_out
     n_objects: 24                 # scenes (object + its bumps) per set
     scene_seed: 0
     object_size_range: [0.02, 0.04]   # half-extent of each primitive (m)
@@ -146,7 +147,10 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     slippery_push: {env: ReSkill/SlipperyPush-v0, skills: block}
     table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
     pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}
-    complex_hook: {env: ReSkill/ComplexHook-v0, skills: hook}
+    complex_hook:       # trained on the train objects (envs.complex_hook.object_set), also evaluated on the held-out ones
+      env: ReSkill/ComplexHook-v0
+      skills: hook
+      evaluate_on: {held_out: {object_set: held_out}}
   methods: [reskill, reskill_no_prior, reskill_no_residual, ppo, sac, bc_finetune]  # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
   method_seeds:         # a method's own seeds instead of `seeds`: the flat baselines run one

@@ -389,6 +389,11 @@ class RLTaskParams(Section):
     methods: list[str] | None = None
     """Registered methods this task's sweep may train: it trains those of ``rl.methods`` that are
     listed here (null: all of ``rl.methods``)."""
+    evaluate_on: dict[str, dict[str, Any]] = {}
+    """Named extra evaluations of each trial's final policy, each a change to this task's own
+    ``envs`` section for that evaluation only, e.g. ``{held_out: {object_set: held_out}}`` on
+    ComplexHook: success on objects the agent never trained on, beside the usual evaluation
+    in the training env. Same episodes and modes as the final evaluation."""
     env_steps_factor: PositiveFloat = 1.0
     """This task's trials train for ``rl.env_steps`` x this task steps (a factor rather than a
     count, so that every scale's budget applies to it in proportion)."""
@@ -414,7 +419,8 @@ class RLParams(Section):
         "slippery_push": RLTaskParams(env="ReSkill/SlipperyPush-v0", skills="block"),
         "table_cleanup": RLTaskParams(env="ReSkill/TableCleanup-v0", skills="block"),
         "pyramid_stack": RLTaskParams(env="ReSkill/PyramidStack-v0", skills="block"),
-        "complex_hook": RLTaskParams(env="ReSkill/ComplexHook-v0", skills="hook"),
+        "complex_hook": RLTaskParams(env="ReSkill/ComplexHook-v0", skills="hook",
+                                     evaluate_on={"held_out": {"object_set": "held_out"}}),
     }
     """The RL tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task. ``block_collect`` is the
     sanity check: the skills' own collection env, where the agent must match the controllers."""
@@ -569,6 +575,16 @@ class Params(Section):
                     problems.append((f"skills.exploration.{field}.{name}", value,
                                      f"unknown data set; allowed: {', '.join(sorted(datasets))}"))
         for task, spec in self.rl.tasks.items():
+            for variant, changes in spec.evaluate_on.items():
+                try:
+                    import pipeline.envs
+
+                    pipeline.envs.with_task_params(self.envs, spec.env, changes)
+                except (ValueError, KeyError) as err:
+                    reason = str(err).strip().splitlines()
+                    problems.append((f"rl.tasks.{task}.evaluate_on.{variant}", changes,
+                                     f"not a valid change of {spec.env}'s env params "
+                                     f"({' '.join(reason[:3])})"))
             if spec.skills not in datasets:
                 problems.append((f"rl.tasks.{task}.skills", spec.skills,
                                  f"unknown data set; allowed: {', '.join(sorted(datasets))}"))

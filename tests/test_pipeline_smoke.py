@@ -128,6 +128,26 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
     summary = (smoke_repo / "reports" / "summary.md").read_text()
     assert all(task in summary for task in params.rl.tasks)
     assert "stochastic" in summary and "steps to 0.5" in summary
+    # ComplexHook trains on the train objects and is evaluated on the held-out ones too
+    hook = json.loads((smoke_repo / "results" / "complex_hook.json").read_text())
+    finals = {(r["method"], r["seed"]): r for r in sorted(hook, key=lambda r: r["env_steps"])}
+    assert all(len(r["variants"]["held_out"]["successes"]) == params.rl.evaluation.episodes
+               for r in finals.values())
+    assert "## Generalisation: complex_hook" in summary and "held_out" in summary
+
+
+def test_the_exploration_stage_gives_table_1_and_figure_6(smoke_repo):
+    params = load_params(smoke_repo / "params.yaml")
+    results = json.loads((smoke_repo / "results" / "exploration.json").read_text())
+    strategies = results["strategies"]
+    assert list(strategies) == list(params.exploration.strategies)
+    assert all(entry["steps"] == params.exploration.steps and 0 <= entry["share"] <= 1
+               for entry in strategies.values())
+    summary = (smoke_repo / "reports" / "summary.md").read_text()
+    assert "the paper's Table 1" in summary and "45.40%" in summary
+    assert (smoke_repo / "reports" / "exploration.png").stat().st_size > 10_000
+    metrics = json.loads((smoke_repo / "metrics" / "exploration.json").read_text())
+    assert set(metrics) == set(params.exploration.strategies)
 
 
 def test_dvc_metrics_show_reads_every_stage(smoke_repo):

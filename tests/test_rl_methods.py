@@ -346,19 +346,35 @@ def test_a_task_trains_only_the_methods_it_lists(tmp_path):
         Params.model_validate(raw)
 
 
-def test_a_tasks_budget_factor_scales_its_trials_and_their_fingerprints(skills_file, tmp_path,
+def test_a_tasks_budget_factor_and_evaluation_variants_reach_its_trials(skills_file, tmp_path,
                                                                         mlflow_store):
+    from pipeline.rl.results import final_summary
     from pipeline.rl.sweep import plan_trials
 
     base = tiny(load_params(), ["reskill_no_residual"], [0])
     raw = base.model_dump(mode="json")
     raw["rl"]["tasks"][TASK]["env_steps_factor"] = 1.5
+    raw["rl"]["tasks"][TASK]["evaluate_on"] = {"grippy": {"sliding_friction": 1.0}}
+    raw["rl"]["evaluation"]["episodes"] = 2
     longer = Params.model_validate(raw)
     assert (base.rl.env_steps_of(TASK), longer.rl.env_steps_of(TASK)) == (400, 600)
     assert {t["fingerprint"] for t in plan_trials(longer, TASK, tmp_path / "a", "0" * 64)}.isdisjoint(
         t["fingerprint"] for t in plan_trials(base, TASK, tmp_path / "b", "0" * 64))
     records = run_tiny_sweep(longer, skills_file, tmp_path)
-    assert max(r["env_steps"] for r in records) >= 600  # three 200-step iterations, not two
+    final = max(records, key=lambda r: r["env_steps"])
+    assert final["env_steps"] >= 600  # three 200-step iterations, not two
+    # the final policy, evaluated again with the variant's env params, on the same seeds
+    grippy = final["variants"]["grippy"]
+    assert len(grippy["successes"]) == len(grippy["stochastic_successes"]) == 2
+    assert all("variants" not in r for r in records if r is not final)
+    summary = final_summary(records, ["reskill_no_residual"])["reskill_no_residual"]
+    assert summary["variants"]["grippy"]["deterministic"]["episodes"] == 2
+    runs = mlflow_runs(mlflow_store)
+    assert "eval_success_rate.grippy" in runs[0].data.metrics  # MLflow: "/" becomes "."
+    raw["rl"]["tasks"][TASK]["evaluate_on"] = {"grippy": {"sliding_frictions": 1.0}}
+    with pytest.raises(ValueError, match=r"rl.tasks.slippery_push.evaluate_on.grippy = .*"
+                                         r"sliding_frictions"):
+        Params.model_validate(raw)
 
 
 def test_the_costliest_trials_start_first_and_the_rest_keep_their_planned_order(tmp_path):

@@ -118,6 +118,16 @@ def task_params(env_id: str, envs_params: EnvsParams | None = None):
     return getattr(envs_params if envs_params is not None else _DEFAULTS, _BY_ID[env_id].params_field)
 
 
+def with_task_params(envs_params: EnvsParams, env_id: str, changes: dict[str, Any]) -> EnvsParams:
+    """``envs_params`` with ``changes`` applied to ``env_id``'s own section, validated (a key the
+    section does not have, or a value out of range, raises naming it)."""
+    _check_id(env_id)
+    field = _BY_ID[env_id].params_field
+    raw = envs_params.model_dump(mode="json")
+    raw[field] = {**raw[field], **changes}
+    return EnvsParams.model_validate(raw)
+
+
 def layout(env_id: str):
     """The observation layout (index ranges) of ``env_id``."""
     _check_id(env_id)

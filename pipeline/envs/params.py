@@ -105,8 +105,9 @@ class HookCollectParams(EnvTaskParams):
 class ComplexHookParams(HookCollectParams):
     """Hook with procedurally generated unseen objects and rigid bumps on the table."""
 
-    object_set: Literal["train", "held_out"] = "held_out"
-    """Which of the two disjoint object sets episodes draw from."""
+    object_set: Literal["train", "held_out"] = "train"
+    """Which of the two disjoint object sets episodes draw from: RL trains on ``train``, and
+    ``rl.tasks.complex_hook.evaluate_on`` evaluates on ``held_out`` as well."""
     n_objects: PositiveInt = 24
     """Objects (each with its own bumps) per set."""
     scene_seed: NonNegativeInt = 0

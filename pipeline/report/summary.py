@@ -137,6 +137,52 @@ def scripted_baseline(params: Params, env_id: str) -> dict:
             "episodes": result["episodes"], "ci95": list(result["success_rate_ci95"])}
 
 
+def generalisation_lines(params: Params, summary: dict) -> list[str]:
+    """Per task with ``rl.tasks.<task>.evaluate_on``: every method's final deterministic /
+    stochastic success in the training env and in each variant, the scripted controller's in
+    each (added to ``summary[task]["scripted_variants"]``)."""
+    import pipeline.envs
+
+    lines: list[str] = []
+    for task, spec in params.rl.tasks.items():
+        if not spec.evaluate_on or task not in summary:
+            continue
+        variants = list(spec.evaluate_on)
+        trained = pipeline.envs.task_params(spec.env, params.envs)
+        changed = ", ".join(f"{k} = {getattr(trained, k)!r}" for k in
+                            sorted({k for c in spec.evaluate_on.values() for k in c}))
+        lines += ["", f"## Generalisation: {task}", "",
+                  f"Final success in the training env ({changed}) and in each of "
+                  "`rl.tasks." + task + ".evaluate_on` (" + "; ".join(
+                      f"{v}: {', '.join(f'{k} = {x!r}' for k, x in c.items())}"
+                      for v, c in spec.evaluate_on.items()) + "), the same episode seeds, "
+                  "deterministic / stochastic.", "",
+                  "| method | seeds | trained env | " + " | ".join(variants) + " |",
+                  "| --- | --- | --- | " + " | ".join("---" for _ in variants) + " |"]
+        for method, entry in summary[task]["methods"].items():
+            cells = [f"{_fmt_rate(entry['deterministic'])} / {_fmt_rate(entry['stochastic'])}"]
+            for variant in variants:
+                result = entry.get("variants", {}).get(variant)
+                cells.append(f"{_fmt_rate(result['deterministic'])} / "
+                             f"{_fmt_rate(result['stochastic'])}" if result else "-")
+            lines.append(f"| {method} | {entry['seeds']} | " + " | ".join(cells) + " |")
+        scripted = {}
+        for variant, changes in spec.evaluate_on.items():
+            envs = pipeline.envs.with_task_params(params.envs, spec.env, changes)
+            scripted[variant] = scripted_baseline(params.model_copy(update={"envs": envs}),
+                                                  spec.env)
+        summary[task]["scripted_variants"] = scripted
+        baseline = summary[task]["scripted"]
+        lines.append(f"| scripted {baseline['controller']} | - | {_fmt_wilson(baseline)} | "
+                     + " | ".join(_fmt_wilson(scripted[v]) for v in variants) + " |")
+    return lines
+
+
+def _fmt_wilson(baseline: dict) -> str:
+    low, high = baseline["ci95"]
+    return f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}]"
+
+
 def _fmt_rate(entry: dict) -> str:
     if not entry:
         return "-"
@@ -210,6 +256,7 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
                      f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}] | - | - | - | - |")
 
     write_curves_csv(records_by_task, methods, out_dir / CURVES_CSV)
+    lines += generalisation_lines(params, summary)
 
     lines += ["", "## Success-rate curves", ""]
     for task in params.rl.tasks:

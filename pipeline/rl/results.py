@@ -3,7 +3,8 @@
 A record is one evaluation of one trial: ``method``, ``seed``, ``env_steps``, ``wall_s`` (training
 seconds so far), ``success_rate`` / ``stochastic_success_rate`` and the per-episode outcomes
 ``successes`` / ``stochastic_successes`` (1 = success at the episode's last step; the stochastic
-keys only where that evaluation sampled, ``rl.evaluation.stochastic``: by default the final one).
+keys only where that evaluation sampled, ``rl.evaluation.stochastic``: by default the final one);
+a final record may carry ``variants`` (``rl.tasks.<task>.evaluate_on``), each with the same keys.
 
 - ``final_summary``: per method, the last evaluation of every seed pooled: the success rate over
   seeds x episodes with a 95% confidence interval from a two-level bootstrap (seeds resampled,
@@ -97,6 +98,17 @@ def _rate_and_ci(finals: list[dict], rate_key: str, outcome_key: str) -> dict:
             "episodes": int(sum(len(o) for o in outcomes))}
 
 
+def _variants(finals: list[dict]) -> dict:
+    """Per ``rl.tasks.<task>.evaluate_on`` variant evaluated at every seed's end: its pooled
+    deterministic and stochastic success (as the final evaluation's)."""
+    names = set.intersection(*(set(r.get("variants", {})) for r in finals)) if finals else set()
+    return {name: {"deterministic": _rate_and_ci([r["variants"][name] for r in finals],
+                                                 "success_rate", "successes"),
+                   "stochastic": _rate_and_ci([r["variants"][name] for r in finals],
+                                              "stochastic_success_rate", "stochastic_successes")}
+            for name in sorted(names)}
+
+
 def steps_to_reach(records: list[dict], method: str, threshold: float,
                    key: str = "success_rate") -> dict | None:
     """First evaluation point where the mean over seeds reaches ``threshold`` (each seed's curve
@@ -141,6 +153,7 @@ def final_summary(records: list[dict], methods: list[str]) -> dict:
             "env_steps": float(np.mean([r["env_steps"] for r in finals])),
             "deterministic": deterministic,
             "stochastic": _rate_and_ci(finals, "stochastic_success_rate", "stochastic_successes"),
+            "variants": _variants(finals),
             "steps_to_0.5": steps_to_reach(records, method, 0.5),
             "iqm": seed_bootstrap([r["success_rate"] for r in finals], interquartile_mean),
             "auc": seed_bootstrap(

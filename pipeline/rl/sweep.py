@@ -230,6 +230,11 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         metrics[EVAL_KEY] = outcome["success_rate"]
         if "stochastic_success_rate" in outcome:
             metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
+        if finished and rl.tasks[task].evaluate_on:
+            outcome["variants"] = evaluate_variants(params, task, method, algo, eval_config,
+                                                    metrics["residual_weight"])
+            for variant, result in outcome["variants"].items():
+                metrics[f"{EVAL_KEY}/{variant}"] = result["success_rate"]  # an MLflow metric
         state["evaluations"].append({"env_steps": metrics["env_steps"],
                                      "wall_s": state["wall_s"], **outcome})
         state[LAST_REPORT] = metrics
@@ -246,6 +251,26 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         if finished:
             break
     algo.stop()
+
+
+def evaluate_variants(params: Params, task: str, method, algo, eval_config: dict,
+                      gate: float) -> dict[str, dict]:
+    """The final policy on every ``rl.tasks.<task>.evaluate_on`` variant of the task's env: the
+    same episode seeds and modes as the final evaluation, the env params changed."""
+    import pipeline.envs
+
+    rl = params.rl
+    spec = rl.tasks[task]
+    if "envs_params" not in eval_config:
+        raise ValueError(f"rl.tasks.{task}.evaluate_on: method {method.name}'s env config has no "
+                         "envs_params to change")
+    results = {}
+    for variant, changes in spec.evaluate_on.items():
+        envs = pipeline.envs.with_task_params(params.envs, spec.env, changes)
+        config = dict(eval_config, envs_params=envs.model_dump(mode="json"))
+        results[variant] = evaluate(method, config, method.modules(algo), rl.evaluation.episodes,
+                                    rl.evaluation.seed, gate=gate)
+    return results
 
 
 def trial_resources(params: Params) -> tune.PlacementGroupFactory:
