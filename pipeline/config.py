@@ -576,15 +576,18 @@ class Params(Section):
                                      f"unknown data set; allowed: {', '.join(sorted(datasets))}"))
         for task, spec in self.rl.tasks.items():
             for variant, changes in spec.evaluate_on.items():
-                try:
-                    import pipeline.envs
+                import pipeline.envs
 
+                try:
                     pipeline.envs.with_task_params(self.envs, spec.env, changes)
-                except (ValueError, KeyError) as err:
-                    reason = str(err).strip().splitlines()
-                    problems.append((f"rl.tasks.{task}.evaluate_on.{variant}", changes,
-                                     f"not a valid change of {spec.env}'s env params "
-                                     f"({' '.join(reason[:3])})"))
+                except ValidationError as err:  # named as the key inside evaluate_on
+                    for error in err.errors():
+                        inside = ".".join(str(part) for part in error["loc"][1:])
+                        problems.append((f"rl.tasks.{task}.evaluate_on.{variant}.{inside}",
+                                         error.get("input"), f"{error['msg']} (as an env "
+                                         f"param of {spec.env})"))
+                except ValueError as err:
+                    problems.append((f"rl.tasks.{task}.evaluate_on.{variant}", changes, str(err)))
             if spec.skills not in datasets:
                 problems.append((f"rl.tasks.{task}.skills", spec.skills,
                                  f"unknown data set; allowed: {', '.join(sorted(datasets))}"))

@@ -372,8 +372,8 @@ def test_a_tasks_budget_factor_and_evaluation_variants_reach_its_trials(skills_f
     runs = mlflow_runs(mlflow_store)
     assert "eval_success_rate.grippy" in runs[0].data.metrics  # MLflow: "/" becomes "."
     raw["rl"]["tasks"][TASK]["evaluate_on"] = {"grippy": {"sliding_frictions": 1.0}}
-    with pytest.raises(ValueError, match=r"rl.tasks.slippery_push.evaluate_on.grippy = .*"
-                                         r"sliding_frictions"):
+    with pytest.raises(ValueError, match=r"rl.tasks.slippery_push.evaluate_on.grippy."
+                                         r"sliding_frictions = 1.0: Extra inputs"):
         Params.model_validate(raw)
 
 
