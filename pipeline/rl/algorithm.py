@@ -55,7 +55,9 @@ class ReSkillSAC(SAC):
     fresh entropy in every process, whatever ``debugging(seed=...)`` says, so no SAC trial
     repeated. Here the buffer's generator is seeded from the trial's seed; for two levels the
     buffer also visits the modules in a fixed order
-    (``pipeline.rl.sac_modules.SortedModuleReplayBuffer``).
+    (``pipeline.rl.sac_modules.SortedModuleReplayBuffer``); a single-agent one samples its
+    transitions without slicing episodes (``pipeline.rl.replay.FastEpisodeReplayBuffer``: the
+    same transitions, ~4x faster).
     """
 
     _setup_logdir = ReSkillPPO._setup_logdir
@@ -65,6 +67,9 @@ class ReSkillSAC(SAC):
             MultiAgentEpisodeReplayBuffer,
         )
 
+        from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
+
+        from pipeline.rl.replay import FastEpisodeReplayBuffer
         from pipeline.rl.sac_modules import SortedModuleReplayBuffer
 
         super().setup(config)
@@ -74,6 +79,8 @@ class ReSkillSAC(SAC):
         # more, no state of its own) is put in place once the empty buffer is built.
         if type(buffer) is MultiAgentEpisodeReplayBuffer:
             buffer.__class__ = SortedModuleReplayBuffer
+        elif type(buffer) is EpisodeReplayBuffer:
+            buffer.__class__ = FastEpisodeReplayBuffer
 
 
 REPLAY_STREAM = 7  # the replay buffer's stream of a trial seed (SeedSequence entropy word)

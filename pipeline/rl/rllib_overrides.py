@@ -1,6 +1,6 @@
 """The private RLlib methods this package overrides, and the Ray version they were checked against.
 
-``env_runner.py``, ``learner.py``, ``algorithm.py`` and ``sac_modules.py`` replace or extend
+``env_runner.py``, ``learner.py``, ``algorithm.py``, ``sac_modules.py`` and ``replay.py`` replace or extend
 methods RLlib does not promise to keep (leading underscore, or a signature it changes between
 releases). A Ray upgrade could rename one (the override would silently stop being called) or
 change what it must do (the override would train differently). So each of those modules calls
@@ -42,6 +42,12 @@ OVERRIDES: dict[str, list[tuple[str, str, str]]] = {
     ],
     "pipeline/rl/algorithm.py": [
         ("ray.rllib.algorithms.algorithm", "Algorithm", "_setup_logdir"),
+    ],
+    "pipeline/rl/replay.py": [
+        ("ray.rllib.utils.replay_buffers.episode_replay_buffer", "EpisodeReplayBuffer",
+         "_sample_episodes"),
+        ("ray.rllib.utils.replay_buffers.episode_replay_buffer", "EpisodeReplayBuffer",
+         "_update_sample_metrics"),
     ],
     "pipeline/rl/sac_modules.py": [
         ("ray.rllib.core.learner.torch.torch_learner", "TorchLearner", "_update"),
