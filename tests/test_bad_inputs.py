@@ -219,3 +219,14 @@ def test_a_shard_that_does_not_match_the_manifest_stops_the_skills_stage(tmp_pat
     assert str(shard) in result.stderr and expected in result.stderr
     assert "dvc repro -f collect@block" in result.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_the_exploration_stage_names_a_missing_skill_model(tmp_path, monkeypatch, capsys):
+    import pipeline.config
+    from stages.exploration import main
+
+    monkeypatch.setattr(pipeline.config, "REPO_ROOT", tmp_path)  # a checkout without models
+    code = main([])
+    err = capsys.readouterr().err
+    missing = tmp_path / "models" / "skills" / "block" / "skill_model.pt"
+    assert code == 2 and str(missing) in err and "`dvc repro skills@block`" in err
