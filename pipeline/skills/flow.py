@@ -69,7 +69,24 @@ class ConditionalCoupling(nn.Module):
         return x
 
 
-class ConditionalRealNVP(nn.Module):
+class StandardNormalBase:
+    """The density and the sampler of a conditional bijection g = f(z, s) onto N(0, I), from its
+    ``forward`` (g and log |det dg/dz|), ``inverse`` and ``dim`` (the flow here, SPiRL's Gaussian
+    prior in ``pipeline.skills.gaussian_prior``)."""
+
+    def log_prob(self, z: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+        """log p(z | s) under the N(0, I) base (nats)."""
+        g, log_det = self(z, s)
+        return standard_normal_log_prob(g) + log_det
+
+    def sample(self, s: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """One z ~ p(z | s) per state in ``s`` (..., cond)."""
+        g = torch.randn(*s.shape[:-1], self.dim, generator=generator, dtype=s.dtype,
+                        device=s.device)
+        return self.inverse(g, s)
+
+
+class ConditionalRealNVP(StandardNormalBase, nn.Module):
     """f(z, s) = g: ``n_layers`` conditional affine couplings with alternating halves."""
 
     def __init__(self, dim: int, cond_dim: int, n_layers: int = 4, hidden: int = 512,
@@ -99,16 +116,6 @@ class ConditionalRealNVP(nn.Module):
             z = layer.inverse(z, s)
         return z
 
-    def log_prob(self, z: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-        """log p(z | s) under the flow with a N(0, I) base (nats)."""
-        g, log_det = self(z, s)
-        return standard_normal_log_prob(g) + log_det
-
-    def sample(self, s: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """One skill z ~ p(z | s) per state in ``s`` (..., cond)."""
-        g = torch.randn(*s.shape[:-1], self.dim, generator=generator, dtype=s.dtype,
-                        device=s.device)
-        return self.inverse(g, s)
 
 
 def standard_normal_log_prob(x: torch.Tensor) -> torch.Tensor:

@@ -17,10 +17,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from pipeline.skills.flow import standard_normal_log_prob
+from pipeline.skills.flow import StandardNormalBase
 
 
-class GaussianSkillPrior(nn.Module):
+class GaussianSkillPrior(StandardNormalBase, nn.Module):
     """p(z | s) = N(mu(s), diag(sigma(s)^2)); log sigma soft-clamped to (-c, c)."""
 
     def __init__(self, dim: int, cond_dim: int, hidden: list[int], log_std_clamp: float):
@@ -60,15 +60,3 @@ class GaussianSkillPrior(nn.Module):
         """g (..., dim), s (..., cond) -> z = mu(s) + sigma(s) * g."""
         mean, log_std = self.distribution(s)
         return mean + torch.exp(log_std) * g
-
-    def log_prob(self, z: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-        """log p(z | s) (nats)."""
-        g, log_det = self(z, s)
-        return standard_normal_log_prob(g) + log_det
-
-    def sample(self, s: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """One skill z ~ p(z | s) per state in ``s`` (..., cond)."""
-        g = torch.randn(*s.shape[:-1], self.dim, generator=generator, dtype=s.dtype,
-                        device=s.device)
-        return self.inverse(g, s)
-
