@@ -619,11 +619,13 @@ class Params(Section):
             if method not in METHODS:
                 problems.append((f"exploration.strategies.{strategy}", method,
                                  f"unknown method; allowed: {', '.join(METHODS)}"))
-        for task in [*self.exploration.tasks, self.exploration.figure_task]:
+        for task in self.exploration.tasks:
             if task not in self.rl.tasks:
-                problems.append(("exploration.tasks" if task in self.exploration.tasks
-                                 else "exploration.figure_task", task,
+                problems.append(("exploration.tasks", task,
                                  f"unknown task; allowed: {', '.join(self.rl.tasks)}"))
+        if self.exploration.figure_task not in self.exploration.tasks:
+            problems.append(("exploration.figure_task", self.exploration.figure_task,
+                             f"not in exploration.tasks ({', '.join(self.exploration.tasks)})"))
         if problems:
             # one problem per line: the messages themselves contain "; allowed: ..."
             raise ValueError("\n".join(f"{k} = {v!r}: {why}" for k, v, why in problems))

@@ -58,8 +58,9 @@ def test_a_strategy_that_hides_task_steps_is_refused_by_name(skills_blob):  # no
 def test_exploration_params_name_unknown_methods_and_tasks():
     with pytest.raises(ValueError, match=r"exploration.strategies.gaussian = 'bogus': unknown method"):
         exploration_params(strategies={"gaussian": "bogus"})
-    with pytest.raises(ValueError, match=r"exploration.figure_task = 'nowhere': unknown task"):
-        exploration_params(figure_task="nowhere")
+    with pytest.raises(ValueError, match=r"exploration.figure_task = 'complex_hook': not in "
+                                         r"exploration.tasks \(slippery_push, table_cleanup\)"):
+        exploration_params(figure_task="complex_hook")
 
 
 def test_the_report_draws_table_1_and_figure_6_from_the_measure(measured, tmp_path):
