@@ -103,7 +103,8 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   flow_hidden: 512      # scale / shift nets: 2 hidden layers x 512
   flow_hidden_layers: 2
   flow_scale_clamp: 3.0 # soft clamp of the log-scales (flow and Gaussian prior)
-  gaussian_prior_hidden: [128, 128, 128, 128, 128, 128]  # SPiRL's Gaussian p(z | s) beside the flow (SPiRL: 6 x 128)
+  gaussian_prior_hidden: [128, 128, 128, 128, 128, 128, 128]  # SPiRL's Gaussian p(z | s) beside the flow (SPiRL's "6 layers" = 7 hidden)
+  gaussian_prior_loss: nll  # nll of the detached z (SPiRL's default) | kl: KL(sg(q) || p) (its alternative)
   action_prior_hidden: 128  # PaRRot's single-step flow p(a | s) beside the skill flow (method parrot)
   lr: 1.0e-3            # Adam; paper and reference: 1e-4 (measured worse at this budget, README)
   prior_lr: 1.0e-3      # paper: 1e-4; reference code: 1e-3 with exponential decay
@@ -236,7 +237,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     learning_starts: 1500  # task steps
     updates_per_decision: 1.0  # each update trains both levels
     target_divergence: 5.0     # KL(pi_HL || prior) the temperature steers to (SPiRL kitchen: 5)
-    high_initial_alpha: 0.1    # SPiRL: 0.1
+    high_initial_alpha: 0.1    # SPiRL: 1 (REFERENCE.md section 8)
     residual_target_entropy: null  # null = -action_dim (RLlib)
     residual_initial_alpha: 0.01   # RLlib's 1.0: entropy bonus >> sparse reward, skills wrecked
     residual_log_std_init: -2.5    # std 0.08 and mean ~0 at the start, as rl.residual
@@ -265,10 +266,10 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     batch_size: 256
     hidden: [256, 256]
     buffer_size: 1000000
-    learning_starts: 1500  # task steps
-    updates_per_decision: 1.0
+    learning_starts: 1500  # task steps (SPiRL: 5,000 decisions, ~50k steps: most of this budget)
+    updates_per_decision: 1.0  # SPiRL: 1
     target_divergence: 5.0 # SPiRL kitchen: 5
-    high_initial_alpha: 0.1  # SPiRL: 0.1
+    high_initial_alpha: 1.0  # SPiRL: 1, learned towards the target
   bc_finetune:          # method `bc_finetune`: PPO from the BC policy of the task's data set
     lr: 3.0e-4
     vf_lr: 1.0e-3

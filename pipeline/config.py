@@ -182,10 +182,13 @@ class SkillsParams(Section):
     flow_scale_clamp: PositiveFloat = 3.0
     """Log-scales are soft-clamped to (-c, c) with c * tanh(. / c) for stability (the flow's
     and the Gaussian prior's log standard deviations)."""
-    gaussian_prior_hidden: list[PositiveInt] = Field(default=[128] * 6, min_length=1)
+    gaussian_prior_hidden: list[PositiveInt] = Field(default=[128] * 7, min_length=1)
     """SPiRL's Gaussian skill prior p(z | s), trained beside the flow (method ``spirl``): hidden
-    sizes of its MLP (LeakyReLU). SPiRL: 6 layers of 128 (``n_prior_net_layers``,
-    ``nz_mid_prior``)."""
+    sizes of its MLP (LeakyReLU). SPiRL: ``n_prior_net_layers`` 6 of ``nz_mid_prior`` 128, which
+    in its code means 8 linear layers, i.e. 7 hidden ones (../shared/REFERENCE.md section 8)."""
+    gaussian_prior_loss: Literal["nll", "kl"] = "nll"
+    """How the Gaussian prior is fitted to the encoder's posterior q (detached either way): the
+    NLL of the sampled z (SPiRL's default) or KL(sg(q) || p) (SPiRL's alternative)."""
     action_prior_hidden: PositiveInt = 128
     """PaRRot's behaviour prior p(a | s), a conditional real NVP over single actions trained
     beside the flow on every step of the windows (method ``parrot``): units of its scale and
@@ -346,7 +349,8 @@ class SkillSACParams(Section):
     """KL(pi_HL(g | s) || N(0, I)) the high level's learned temperature steers towards (nats;
     SPiRL's target divergence on its kitchen tasks: 5)."""
     high_initial_alpha: PositiveFloat = 0.1
-    """Initial weight of the high level's KL term (SPiRL: 0.1)."""
+    """Initial weight of the high level's KL term (SPiRL starts it at 1, ../shared/REFERENCE.md
+    section 8; ``rl.spirl`` does, ``rl.reskill_sac`` starts at 0.1)."""
 
 
 class ReSkillSACParams(SkillSACParams):
@@ -492,7 +496,7 @@ class RLParams(Section):
     """Off-policy ReSkill (method ``reskill_sac``)."""
     parrot: ParrotParams = ParrotParams()
     """The PaRRot baseline (method ``parrot``): flat SAC through a behaviour prior over actions."""
-    spirl: SkillSACParams = SkillSACParams()
+    spirl: SkillSACParams = SkillSACParams(high_initial_alpha=1.0)
     """The SPiRL baseline (method ``spirl``): SAC over SPiRL's Gaussian skill prior, KL-regularised
     towards it, decoded skills as they are (no residual)."""
     bc_finetune: PPOLevelParams = PPOLevelParams(log_std_init=-1.0)

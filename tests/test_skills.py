@@ -150,9 +150,10 @@ def test_the_baselines_priors_leave_the_vae_and_the_flow_as_they_train_without_t
     trajs = W.load_trajectories(dataset)
     base = {**TINY, "epochs": 1, "windows_per_trajectory": 2}
     small, large = (train_skill_model(trajs, SkillsParams(**base, gaussian_prior_hidden=gaussian,
+                                                          gaussian_prior_loss=loss,
                                                           action_prior_hidden=action),
                                       stage_seeds(0, "syn")).model.state_dict()
-                    for gaussian, action in (([8], 8), ([128] * 6, 64)))
+                    for gaussian, loss, action in (([8], "nll", 8), ([128] * 7, "kl", 64)))
     own = ("gaussian_prior.", "action_prior.")
     shared = [k for k in small if not k.startswith(own)]
     assert shared and all(torch.equal(small[k], large[k]) for k in shared)

@@ -2,8 +2,9 @@
 
 An MLP on the (normalised) first state of a skill window gives the mean and log standard
 deviation of every latent dimension. It is trained as SPiRL trains it, next to the flow and on
-the same windows: minimise KL(q(z | s, a) || p(z | s)) with the posterior q detached, so that the
-prior follows the encoder and never moves it.
+the same windows, from the encoder's posterior q detached, so that the prior follows the encoder
+and never moves it: by the NLL of the sampled skill (SPiRL's default) or by KL(sg(q) || p)
+(``skills.gaussian_prior_loss``; ``pipeline.skills.model.SkillModel.losses``).
 
 It also has the flow's interface (``pipeline.skills.flow.ConditionalRealNVP``): as the affine
 bijection g = (z - mu(s)) / sigma(s) it maps p(z | s) onto N(0, I), so whatever acts in a prior's

@@ -176,13 +176,16 @@ class SkillModel(nn.Module):
         """Closed-loop decoder: state(s) (..., obs) and skill(s) (..., latent) -> action(s)."""
         return self.vae.decode(self.normalizer(obs), z)
 
-    def losses(self, obs: torch.Tensor, act: torch.Tensor, beta: float) -> dict[str, torch.Tensor]:
+    def losses(self, obs: torch.Tensor, act: torch.Tensor, beta: float,
+               gaussian_prior_loss: str = "nll") -> dict[str, torch.Tensor]:
         """The joint training objective on a batch of raw windows.
 
-        ``loss = recon_mse + beta * kl + prior_nll + gaussian_prior_kl + action_prior_nll``; the
-        flow sees the sampled z detached, so its loss moves only the flow (the paper's stopped
-        gradient into z); SPiRL's Gaussian prior sees the posterior detached: KL(q || p(z | s_0))
-        moves only it; PaRRot's action prior fits every (s_t, a_t) of the windows, -log p(a | s).
+        ``loss = recon_mse + beta * kl + prior_nll + gaussian_prior_loss + action_prior_nll``;
+        the flow sees the sampled z detached, so its loss moves only the flow (the paper's
+        stopped gradient into z); SPiRL's Gaussian prior sees the posterior detached, fitted by
+        the NLL of the detached sample (``gaussian_prior_loss = "nll"``, SPiRL's default) or by
+        KL(sg(q) || p(z | s_0)) (``"kl"``, its alternative): either moves only it; PaRRot's
+        action prior fits every (s_t, a_t) of the windows, -log p(a | s).
         """
         s = self.normalizer(obs)
         mu, logvar = self.vae.encode(s, act)
@@ -191,12 +194,17 @@ class SkillModel(nn.Module):
         recon_mse = (recon - act).pow(2).mean()
         kl = kl_to_standard_normal(mu, logvar).mean()
         prior_nll = -self.flow.log_prob(z.detach(), s[:, 0]).mean()
-        gaussian_prior_kl = self.gaussian_prior.kl_from_posterior(
-            mu.detach(), logvar.detach(), s[:, 0]).mean()
+        if gaussian_prior_loss == "nll":
+            gaussian = -self.gaussian_prior.log_prob(z.detach(), s[:, 0]).mean()
+        elif gaussian_prior_loss == "kl":
+            gaussian = self.gaussian_prior.kl_from_posterior(mu.detach(), logvar.detach(),
+                                                             s[:, 0]).mean()
+        else:
+            raise ValueError(f"gaussian_prior_loss = {gaussian_prior_loss!r}: expected nll or kl")
         action_prior_nll = -self.action_prior.log_prob(act, s).mean()
-        loss = recon_mse + beta * kl + prior_nll + gaussian_prior_kl + action_prior_nll
+        loss = recon_mse + beta * kl + prior_nll + gaussian + action_prior_nll
         return {"loss": loss, "recon_mse": recon_mse, "kl": kl, "prior_nll": prior_nll,
-                "gaussian_prior_kl": gaussian_prior_kl, "action_prior_nll": action_prior_nll}
+                "gaussian_prior_loss": gaussian, "action_prior_nll": action_prior_nll}
 
     @torch.no_grad()
     def evaluate(self, obs: torch.Tensor, act: torch.Tensor, batch_size: int = 1024) -> dict:

@@ -2,7 +2,7 @@
 
     loss = MSE(decoded actions, actions) + beta * KL(q(z | s, a) || N(0, I))     # the VAE
          + NLL of the sampled z under the flow, conditioned on s_0, z detached   # the prior
-         + KL(q(z | s, a) || p_Gauss(z | s_0)), q detached                      # SPiRL's prior
+         + NLL of the detached z under p_Gauss(z | s_0) (or KL(sg(q) || p_Gauss)) # SPiRL's prior
          + NLL of every (s_t, a_t) under a single-step flow p(a | s)             # PaRRot's prior
 
 Two Adam optimisers (VAE: ``lr``; priors: ``prior_lr`` with optional per-epoch exponential decay)
@@ -36,7 +36,7 @@ from pipeline.skills.model import SkillModel, model_config
 
 STAGE_KEY = zlib.crc32(b"skills")
 CHECKPOINT_FORMAT = "reskill-skills-checkpoint"
-LOSS_NAMES = ("loss", "recon_mse", "kl", "prior_nll", "gaussian_prior_kl", "action_prior_nll")
+LOSS_NAMES = ("loss", "recon_mse", "kl", "prior_nll", "gaussian_prior_loss", "action_prior_nll")
 
 
 class NonFiniteLoss(FloatingPointError):
@@ -79,9 +79,9 @@ def make_optimisers(model: SkillModel, p) -> tuple[torch.optim.Adam, torch.optim
 
 
 def train_step(model: SkillModel, vae_opt, prior_opt, obs: torch.Tensor, act: torch.Tensor,
-               beta: float) -> dict[str, torch.Tensor]:
+               beta: float, gaussian_prior_loss: str = "nll") -> dict[str, torch.Tensor]:
     """One SGD step on a batch of windows: the joint loss, one backward pass, both Adams."""
-    losses = model.losses(obs, act, beta)
+    losses = model.losses(obs, act, beta, gaussian_prior_loss)
     if not torch.isfinite(losses["loss"]):  # the sum of the others: one check per batch
         raise NonFiniteLoss(", ".join(f"{name} = {losses[name].item()}" for name in LOSS_NAMES
                                       if not torch.isfinite(losses[name])))
@@ -155,7 +155,8 @@ def train_skill_model(
                 continue
             obs, act = (torch.from_numpy(x) for x in W.gather(train_t, batch, H))
             try:
-                losses = train_step(model, vae_opt, prior_opt, obs, act, p.beta)
+                losses = train_step(model, vae_opt, prior_opt, obs, act, p.beta,
+                                    p.gaussian_prior_loss)
             except NonFiniteLoss as err:
                 kept = f"; the checkpoint of epoch {done} is kept" if done and checkpoint else ""
                 raise NonFiniteLoss(f"skill training, epoch {epoch}, batch "

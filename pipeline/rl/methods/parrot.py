@@ -7,9 +7,10 @@ a random policy acts like the data. Here the flow is trained in the skills stage
 ``action_prior``), and the agent is the flat SAC baseline (PaRRot's RL algorithm) on
 ``FlatTaskEnv`` with ``BehaviourPriorActions``: one action per task step, sparse reward.
 
-Where it departs from PaRRot's paper: its prior is conditioned on images and its actions are not
-bounded; here the state vector is the condition (as for every method), and u is squashed to
-+-``rl.parrot.base_action_limit`` by SAC's tanh and the env's bounds. Its params: ``rl.parrot``.
+PaRRot has no official code and the ReSkill paper gives no RL settings for it (../shared/REFERENCE.md
+section 8), so these are ours: the flat SAC's (``rl.parrot`` = ``rl.sac``'s settings) with u
+squashed to +-``rl.parrot.base_action_limit`` by SAC's tanh; the prior is conditioned on the
+state vector, as every method's inputs here (PaRRot's paper: images).
 """
 
 from __future__ import annotations

@@ -9,11 +9,10 @@ SPiRL's objective: KL(q(z | s, a) || p(z | s)) with the posterior detached).
 
 The agent is ``reskill_sac_no_residual`` with that Gaussian as the bijection: the policy acts on
 g, the env executes z = mu(s) + sigma(s) g, and the KL of the policy over g to N(0, I) is exactly
-its KL over z to p(z | s) (``pipeline.rl.sac_modules``). Where it differs from SPiRL's code: the
-policy over g is tanh-squashed to +-``rl.high_action_limit`` (SPiRL's Gaussian over z is not
-squashed), and SPiRL starts its policy from the prior's weights, which through the bijection is
-N(0, I) in g, where RLlib's initialisation gives a mean near 0 and a std near 1 before the squash.
-Its params: ``rl.spirl``.
+its KL over z to p(z | s) (``pipeline.rl.sac_modules``). Its params: ``rl.spirl``, SPiRL's
+settings where they fit this budget; where it departs from SPiRL's code (its tanh bound of 2 on z,
+a Monte Carlo KL, a policy initialised from the prior, a 5 x 256 critic, a 50k-step warm-up,
+time-outs as terminal) is listed in docs/baselines.md.
 """
 
 from __future__ import annotations
