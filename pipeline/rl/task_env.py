@@ -115,7 +115,7 @@ def flat_env_config(params, task: str, seed: int, skills_blob: dict) -> dict[str
 
 
 class BehaviourPriorActions(gym.Wrapper):
-    """PaRRot's action space (Singh et al. 2020): the agent acts with u in the base space of the
+    """PaRRot's action space (Singh et al. 2021): the agent acts with u in the base space of the
     skill model's single-step action prior, clipped to +-``limit``, and the task executes
     a = clip(f^-1(u, s), -1, 1) for the current (raw) state s."""
 

@@ -1,4 +1,4 @@
-"""``parrot``: the PaRRot baseline (Singh et al. 2020), the paper's single-step behaviour prior.
+"""``parrot``: the PaRRot baseline (Singh et al. 2021), the paper's single-step behaviour prior.
 
 PaRRot learns a state-conditioned real NVP over single actions from the demonstrations and
 trains its agent in that flow's base space: the agent's action u becomes a = f^-1(u, s), so even
