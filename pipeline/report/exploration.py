@@ -41,7 +41,7 @@ def plot_exploration(results: dict, path: Path) -> Path | None:
     strategies = results["strategies"]
     if not strategies:
         return None
-    fig, axes = plt.subplots(1, len(strategies), figsize=(3.2 * len(strategies), 3.6), dpi=120,
+    fig, axes = plt.subplots(1, len(strategies), figsize=(3.2 * len(strategies), 4.0), dpi=120,
                              squeeze=False)
     points = [p[:2] for entry in strategies.values()
               for trace in entry["tasks"].get(task, {}).get("traces", [])
