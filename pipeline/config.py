@@ -578,10 +578,10 @@ class Params(Section):
                 if name not in datasets:
                     problems.append((f"skills.exploration.{field}.{name}", value,
                                      f"unknown data set; allowed: {', '.join(sorted(datasets))}"))
+        import pipeline.envs
+
         for task, spec in self.rl.tasks.items():
             for variant, changes in spec.evaluate_on.items():
-                import pipeline.envs
-
                 try:
                     pipeline.envs.with_task_params(self.envs, spec.env, changes)
                 except ValidationError as err:  # named as the key inside evaluate_on

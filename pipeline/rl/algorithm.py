@@ -57,7 +57,7 @@ class ReSkillSAC(SAC):
     buffer also visits the modules in a fixed order
     (``pipeline.rl.sac_modules.SortedModuleReplayBuffer``); a single-agent one samples its
     transitions without slicing episodes (``pipeline.rl.replay.FastEpisodeReplayBuffer``: the
-    same transitions, ~4x faster).
+    same transitions, 13.8x faster per batch in ``benchmarks/replay_sampling.py``).
     """
 
     _setup_logdir = ReSkillPPO._setup_logdir
