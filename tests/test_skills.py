@@ -348,8 +348,8 @@ def test_a_nan_loss_stops_training_naming_epoch_batch_and_loss(dataset, tmp_path
     calls = {"n": 0}
     losses = SkillModel.losses
 
-    def poisoned(self, obs, act, beta):  # the fault: one batch of epoch 2 gives a nan loss
-        out = losses(self, obs, act, beta)
+    def poisoned(self, obs, act, beta, *args, **kwargs):  # one batch of epoch 2 gives a nan
+        out = losses(self, obs, act, beta, *args, **kwargs)
         calls["n"] += 1
         if self.training and calls["n"] == batches_per_epoch + 3:
             nan = float("nan")  # as a real nan in the reconstruction: the total follows it
