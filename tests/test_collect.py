@@ -120,6 +120,20 @@ def test_shards_open_with_pyarrow_dataset(reference):
     assert np.array_equal(np.diff(np.append(starts, len(table))), lengths[starts])
 
 
+def test_skill_windows_read_the_action_that_skills_action_target_names(reference):
+    """``executed``: the noisy action that ran; ``controller``: the same steps' action before
+    the noise (the DART-style label), differing from it by the Perlin noise on x, y, z only."""
+    from pipeline.skills import windows as W
+
+    executed = W.load_trajectories(reference, action_target="executed")
+    controller = W.load_trajectories(reference, action_target="controller")
+    assert np.array_equal(executed.obs, controller.obs)
+    assert np.array_equal(executed.starts, controller.starts)
+    noise = executed.act - controller.act
+    assert np.abs(noise[:, :3]).max() > 0 and np.abs(noise[:, 3]).max() == 0
+    assert np.abs(controller.act).max() <= 1.0
+
+
 def test_independent_of_actors_and_scheduling(reference):
     """Ray actors (2, chunks of 2) and a plain in-process loop give the same episodes."""
     chunk = collect_local(params_of(tiny()), "block", 4, 8)

@@ -37,7 +37,8 @@ class Trajectories:
     obs: np.ndarray
     """(rows, obs_dim) float32: the state each action was executed in."""
     act: np.ndarray
-    """(rows, act_dim) float32: the executed action."""
+    """(rows, act_dim) float32: the action column the model learns (``skills.action_target``):
+    the executed, noisy action (the paper) or the controller's own, before the noise."""
     starts: np.ndarray
     """(trajectories,) int64: first row of each trajectory."""
     lengths: np.ndarray
@@ -62,11 +63,16 @@ class Trajectories:
                             self.episodes[index])
 
 
-def from_table(table) -> Trajectories:
-    """Trajectories from a pyarrow table with the trajectory schema (rows in episode order)."""
+ACTION_COLUMNS = {"executed": "action", "controller": "controller_action"}
+"""``skills.action_target`` -> the trajectory column it reads (pipeline/data/schema.py)."""
+
+
+def from_table(table, action_target: str = "executed") -> Trajectories:
+    """Trajectories from a pyarrow table with the trajectory schema (rows in episode order);
+    ``action_target`` picks the action column (``ACTION_COLUMNS``)."""
     episode = table.column("episode").to_numpy()
     obs = _fixed_size_to_numpy(table.column("observation"))
-    act = _fixed_size_to_numpy(table.column("action"))
+    act = _fixed_size_to_numpy(table.column(ACTION_COLUMNS[action_target]))
     if len(episode) == 0:
         raise ValueError("the data set has no rows")
     if np.any(np.diff(episode) < 0):
@@ -78,14 +84,17 @@ def from_table(table) -> Trajectories:
     return Trajectories(obs, act, starts, lengths, episode[starts].astype(np.int64))
 
 
-def load_trajectories(directory: str | Path, check: bool = True) -> Trajectories:
+def load_trajectories(directory: str | Path, check: bool = True,
+                      action_target: str = "executed") -> Trajectories:
     """Read a finished data set folder (``pipeline.data.shards``). ``check``: every shard must
     match its checksum in the manifest first (``DatasetError`` naming the shard): whatever
-    trains on a data set never trains on a shard that changed after collection."""
+    trains on a data set never trains on a shard that changed after collection.
+    ``action_target``: which action the trajectories carry (``from_table``)."""
     from pipeline.data.shards import read_table
 
-    return from_table(read_table(directory, columns=["episode", "observation", "action"],
-                                 check=check))
+    column = ACTION_COLUMNS[action_target]
+    return from_table(read_table(directory, columns=["episode", "observation", column],
+                                 check=check), action_target)
 
 
 def _fixed_size_to_numpy(column) -> np.ndarray:
