@@ -13,6 +13,7 @@ skills:
   lr: 1.0e-4            # the paper (Adam, batch 128)
   prior_lr: 1.0e-4
   windows_per_trajectory: 1     # reference: one random window per trajectory per epoch
+  action_target: executed       # paper and reference: the executed (noisy) action
   exploration:
     steps: 20000        # the paper counts the first 20k steps
 rl:

@@ -174,11 +174,12 @@ class SkillsParams(Section):
     """Batch norm after every hidden linear layer of the encoder MLP and the decoder."""
     beta: NonNegativeFloat = 1e-4
     """KL weight. Paper: beta in [0, 1] (no value given); reference code: 1e-8."""
-    action_target: Literal["executed", "controller"] = "executed"
+    action_target: Literal["controller", "executed"] = "controller"
     """The action the VAE encodes and its decoder reconstructs at each (noisy) state: the
-    executed action, controller plus Perlin noise (paper and reference), or the controller's
-    own action before the noise (a DART-style label: the decoder learns the controller's
-    correction from the states the noise leads to, not the noise; docs/learning.md 5g)."""
+    controller's own action before the noise, a DART-style label (the decoder learns the
+    controller's correction at the states the noise leads to, not the noise: on BlockCollect
+    0.90 against 0.63 for ``reskill_no_residual``, docs/learning.md 5g), or the executed action,
+    controller plus Perlin noise (paper and reference; ``params/paper.yaml``)."""
     flow_layers: PositiveInt = 4
     """Affine coupling layers of the conditional real NVP (alternating halves)."""
     flow_hidden: PositiveInt = 512
