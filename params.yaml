@@ -99,8 +99,9 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   activation: leaky_relu        # paper: ReLU; reference code: LeakyReLU
   batch_norm: true
   beta: 1.0e-4          # KL weight; paper: beta in [0, 1] (no value); reference code: 1e-8
-  action_target: controller  # the action learnt at each noisy state: controller (its own, before the noise;
-                             # docs/learning.md 5g) | executed (controller + noise: paper, reference)
+  action_target:        # per data set, the action learnt at each noisy state (docs/learning.md 5g):
+    block: controller   # the controller's own, before the noise (BlockCollect 0.90 against 0.63)
+    hook: executed      # controller + noise, the paper's and reference's (ComplexHook 0.33 against 0.12)
   flow_layers: 4        # affine coupling layers, alternating halves
   flow_hidden: 512      # scale / shift nets: 2 hidden layers x 512
   flow_hidden_layers: 2

@@ -13,7 +13,9 @@ skills:
   lr: 1.0e-4            # the paper (Adam, batch 128)
   prior_lr: 1.0e-4
   windows_per_trajectory: 1     # reference: one random window per trajectory per epoch
-  action_target: executed       # paper and reference: the executed (noisy) action
+  action_target:                # paper and reference: the executed (noisy) action
+    block: executed
+    hook: executed
   exploration:
     steps: 20000        # the paper counts the first 20k steps
 rl:

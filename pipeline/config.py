@@ -174,12 +174,19 @@ class SkillsParams(Section):
     """Batch norm after every hidden linear layer of the encoder MLP and the decoder."""
     beta: NonNegativeFloat = 1e-4
     """KL weight. Paper: beta in [0, 1] (no value given); reference code: 1e-8."""
-    action_target: Literal["controller", "executed"] = "controller"
-    """The action the VAE encodes and its decoder reconstructs at each (noisy) state: the
-    controller's own action before the noise, a DART-style label (the decoder learns the
-    controller's correction at the states the noise leads to, not the noise: on BlockCollect
-    0.90 against 0.63 for ``reskill_no_residual``, docs/learning.md 5g), or the executed action,
-    controller plus Perlin noise (paper and reference; ``params/paper.yaml``)."""
+    action_target: dict[str, Literal["controller", "executed"]] = Field(
+        default={"block": "controller", "hook": "executed"})
+    """Per data set, the action the VAE encodes and its decoder reconstructs at each (noisy)
+    state: ``controller``, the controller's own action before the noise, a DART-style label
+    (the decoder learns the controller's correction at the states the noise leads to, not the
+    noise), or ``executed``, controller plus Perlin noise (paper and reference;
+    ``params/paper.yaml``). Measured at 60k task steps (docs/learning.md 5g): BlockCollect
+    ``reskill_no_residual`` 0.90 with ``controller`` against 0.63; ComplexHook ``reskill``
+    0.12 with ``controller`` against 0.33, hence one value per data set."""
+
+    def action_target_of(self, dataset: str) -> str:
+        return self.action_target[dataset]
+
     flow_layers: PositiveInt = 4
     """Affine coupling layers of the conditional real NVP (alternating halves)."""
     flow_hidden: PositiveInt = 512
@@ -601,6 +608,10 @@ class Params(Section):
             if spec.skills not in datasets:
                 problems.append((f"rl.tasks.{task}.skills", spec.skills,
                                  f"unknown data set; allowed: {', '.join(sorted(datasets))}"))
+        targets = set(self.skills.action_target)
+        if targets != set(datasets):
+            problems.append(("skills.action_target", self.skills.action_target,
+                             f"needs one entry per data set: {', '.join(sorted(datasets))}"))
         if self.skills.horizon > self.collect.horizon:
             problems.append(("skills.horizon", self.skills.horizon,
                              f"must not exceed collect.horizon ({self.collect.horizon}): only "

@@ -103,6 +103,18 @@ def test_names_that_refer_to_nothing_are_one_line_each(tmp_path):
                    for line in lines[3:])
 
 
+def test_the_skills_action_target_needs_one_allowed_value_per_data_set(tmp_path):
+    missing = with_value(BASE, ("skills", "action_target"), {"block": "controller"})
+    with pytest.raises(ParamsError, match=r"skills.action_target = \{'block': 'controller'\}: "
+                                          r"needs one entry per data set: block, hook"):
+        load_params(_write_params(tmp_path, missing))
+    wrong = with_value(BASE, ("skills", "action_target", "hook"), "noisy")
+    with pytest.raises(ParamsError, match=r"skills.action_target.hook.*'controller' or 'executed'"):
+        load_params(_write_params(tmp_path, wrong))
+    params = load_params(_write_params(tmp_path, BASE))
+    assert params.skills.action_target_of("block") == BASE["skills"]["action_target"]["block"]
+
+
 def test_overlay_may_not_invent_keys(tmp_path):
     path = _write_params(tmp_path, BASE, {"smoke": {"run": {"sede": 1}}})
     with pytest.raises(ParamsError, match=r"smoke\.yaml: unknown key 'run\.sede'"):
