@@ -101,7 +101,7 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   beta: 1.0e-4          # KL weight; paper: beta in [0, 1] (no value); reference code: 1e-8
   action_target:        # per data set, the action learnt at each noisy state (docs/learning.md 5g):
     block: controller   # the controller's own, before the noise (BlockCollect 0.90 against 0.63)
-    hook: executed      # controller + noise, the paper's and reference's (ComplexHook 0.33 against 0.12)
+    hook: executed      # controller + noise, the paper's and reference's (ComplexHook 0.30 against 0.12)
   flow_layers: 4        # affine coupling layers, alternating halves
   flow_hidden: 512      # scale / shift nets: 2 hidden layers x 512
   flow_hidden_layers: 2

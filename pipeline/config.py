@@ -182,7 +182,7 @@ class SkillsParams(Section):
     noise), or ``executed``, controller plus Perlin noise (paper and reference;
     ``params/paper.yaml``). Measured at 60k task steps (docs/learning.md 5g): BlockCollect
     ``reskill_no_residual`` 0.90 with ``controller`` against 0.63; ComplexHook ``reskill``
-    0.12 with ``controller`` against 0.33, hence one value per data set."""
+    0.12 with ``controller`` against 0.30, hence one value per data set."""
 
     def action_target_of(self, dataset: str) -> str:
         return self.action_target[dataset]
