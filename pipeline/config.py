@@ -183,10 +183,6 @@ class SkillsParams(Section):
     ``params/paper.yaml``). Measured at 60k task steps (docs/learning.md 5g): BlockCollect
     ``reskill_no_residual`` 0.90 with ``controller`` against 0.63; ComplexHook ``reskill``
     0.12 with ``controller`` against 0.30, hence one value per data set."""
-
-    def action_target_of(self, dataset: str) -> str:
-        return self.action_target[dataset]
-
     flow_layers: PositiveInt = 4
     """Affine coupling layers of the conditional real NVP (alternating halves)."""
     flow_hidden: PositiveInt = 512

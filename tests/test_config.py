@@ -112,7 +112,7 @@ def test_the_skills_action_target_needs_one_allowed_value_per_data_set(tmp_path)
     with pytest.raises(ParamsError, match=r"skills.action_target.hook.*'controller' or 'executed'"):
         load_params(_write_params(tmp_path, wrong))
     params = load_params(_write_params(tmp_path, BASE))
-    assert params.skills.action_target_of("block") == BASE["skills"]["action_target"]["block"]
+    assert params.skills.action_target == BASE["skills"]["action_target"]
 
 
 def test_overlay_may_not_invent_keys(tmp_path):

@@ -105,7 +105,7 @@ def run_skills_stage(
     seeds = stage_seeds(params.run.seed, dataset)
 
     data_info = describe_dataset(data_dir, dataset)  # fails early if the data set is unfinished
-    trajs = W.load_trajectories(data_dir, action_target=p.action_target_of(dataset))
+    trajs = W.load_trajectories(data_dir, action_target=p.action_target[dataset])
     data_info.update(trajectories=len(trajs), rows=int(trajs.obs.shape[0]))
     flat_params = {"scale": params.scale, "run.seed": str(params.run.seed), "dataset": dataset,
                    **flatten("skills", p.model_dump(mode="json"))}
