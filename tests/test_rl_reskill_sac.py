@@ -153,3 +153,97 @@ def test_spirl_acts_through_the_gaussian_prior_and_trains_through_the_sweep(  # 
     records = run_tiny_sweep(params, skills_file, tmp_path)
     assert [(r["method"], r["seed"]) for r in records] == [("spirl", 0)]
     assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
+
+
+def _same(expected, got) -> bool:
+    """Equal values of the same types, numpy arrays with the same dtype and shape, and an
+    ``InfiniteLookbackBuffer`` with every attribute the same (data, lookback, space, ...)."""
+    from ray.rllib.env.utils.infinite_lookback_buffer import InfiniteLookbackBuffer
+
+    if type(expected) is not type(got):
+        return False
+    if isinstance(expected, np.ndarray):
+        return (expected.dtype, expected.shape) == (got.dtype, got.shape) and \
+            np.array_equal(expected, got)
+    if isinstance(expected, InfiniteLookbackBuffer):
+        return _same(vars(expected), vars(got))
+    if isinstance(expected, (list, tuple)):
+        return len(expected) == len(got) and all(map(_same, expected, got))
+    if isinstance(expected, dict):
+        return list(expected) == list(got) and all(_same(expected[k], got[k]) for k in expected)
+    return expected == got
+
+
+def test_the_two_level_buffer_samples_rllibs_episodes_and_metrics(skills_blob):  # noqa: F811
+    """reskill_sac's buffer (SortedModuleReplayBuffer: pipeline.rl.replay's
+    FastMultiAgentEpisodeReplayBuffer) returns, for SAC's request, RLlib's own one-step episodes,
+    slot by slot, and RLlib's sample metrics, from a real env runner's episodes; any other
+    request is RLlib's own code."""
+    import tree
+    from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+    from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import (
+        MultiAgentEpisodeReplayBuffer,
+    )
+
+    from pipeline.rl.env_runner import ReSkillEnvRunner
+    from pipeline.rl.replay import FastMultiAgentEpisodeReplayBuffer
+    from pipeline.rl.sac_modules import SortedModuleReplayBuffer
+
+    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
+        sac_params(), TASK, 0, skills_blob))
+    try:
+        stored = runner.sample(num_episodes=4, random_actions=True)
+    finally:
+        runner.stop()
+    assert len(stored) == 4 and all(e.is_numpy and e.is_truncated for e in stored)
+    # The task's reward is 0 until success: a distinct reward in every stored transition makes
+    # a reward taken from the wrong step show. And one episode ends in a termination, as if
+    # the task had been solved at its last step, so that both done flags are drawn.
+    rewards = np.random.default_rng(1)
+    for episode in stored:
+        for agent_episode in episode.agent_episodes.values():
+            agent_episode.rewards.data[:] = rewards.standard_normal(len(agent_episode.rewards))
+    ended = stored[0]
+    ended.is_terminated, ended.is_truncated = True, False
+    for agent_episode in ended.agent_episodes.values():
+        agent_episode.is_terminated, agent_episode.is_truncated = True, False
+
+    def filled(cls):
+        buffer = cls(capacity=10_000)
+        buffer.add(stored[:2])
+        buffer.add(stored[2:])
+        buffer.rng = np.random.default_rng(3)
+        return buffer
+
+    def metrics(buffer):
+        return tree.map_structure(float, buffer.get_metrics())
+
+    theirs, ours = filled(MultiAgentEpisodeReplayBuffer), filled(SortedModuleReplayBuffer)
+    assert isinstance(ours, FastMultiAgentEpisodeReplayBuffer)
+    # what SAC's training_step passes (RLlib 2.60, DQN's new-stack training step, n_step 1)
+    request = {"num_items": 64, "n_step": 1, "gamma": 0.99, "batch_length_T": 0, "lookback": 0,
+               "min_batch_length_T": 0, "beta": None, "sample_episodes": True}
+    flags = set()
+    for _ in range(4):  # consecutive batches: the generator advances the same way
+        expected = theirs.sample(**request, modules_to_sample=sorted([HIGH, RESIDUAL]))
+        got = ours.sample(**request)
+        assert len(got) == len(expected) == 2 * 64
+        for a, b in zip(expected, got):
+            for slot in SingleAgentEpisode.__slots__:
+                assert _same(getattr(a, slot), getattr(b, slot)), (slot, getattr(a, slot),
+                                                                   getattr(b, slot))
+            flags.add((a.module_id, a.is_terminated, a.is_truncated))
+        assert [e.module_id for e in got] == [HIGH] * 64 + [RESIDUAL] * 64
+        np.testing.assert_equal(metrics(ours), metrics(theirs))
+    ends = ((False, False), (True, False), (False, True))  # mid-episode, terminated, truncated
+    assert {(m, *end) for m in (HIGH, RESIDUAL) for end in ends} <= flags
+    assert ours.sampled_timesteps == theirs.sampled_timesteps
+    assert dict(ours.sampled_timesteps_per_module) == dict(theirs.sampled_timesteps_per_module)
+
+    # another request (n_step 2, with infos): RLlib's own code, the same draws
+    other = {**request, "n_step": 2, "include_infos": True}
+    expected = theirs.sample(**other, modules_to_sample=sorted([HIGH, RESIDUAL]))
+    got = ours.sample(**other)
+    assert [(e.id_, e.t_started, list(e.get_rewards()), e.get_infos()) for e in expected] == \
+        [(e.id_, e.t_started, list(e.get_rewards()), e.get_infos()) for e in got]
+    np.testing.assert_equal(metrics(ours), metrics(theirs))

@@ -55,9 +55,13 @@ class ReSkillSAC(SAC):
     fresh entropy in every process, whatever ``debugging(seed=...)`` says, so no SAC trial
     repeated. Here the buffer's generator is seeded from the trial's seed; for two levels the
     buffer also visits the modules in a fixed order
-    (``pipeline.rl.sac_modules.SortedModuleReplayBuffer``); a single-agent one samples its
-    transitions without slicing episodes (``pipeline.rl.replay.FastEpisodeReplayBuffer``: the
-    same transitions, 13.8x faster per batch in ``benchmarks/replay_sampling.py``).
+    (``pipeline.rl.sac_modules.SortedModuleReplayBuffer``) and builds its one-step episodes
+    without RLlib's per-transition constructor
+    (``pipeline.rl.replay.FastMultiAgentEpisodeReplayBuffer``: the same episodes, ~2x faster
+    per batch, ~4x without the garbage collector's share, in ``benchmarks/replay_sampling.py``
+    beside a ``make run``); a single-agent one samples its transitions without slicing
+    episodes (``pipeline.rl.replay.FastEpisodeReplayBuffer``: the same transitions, 13.8x
+    faster per batch in ``benchmarks/replay_sampling.py``).
     """
 
     _setup_logdir = ReSkillPPO._setup_logdir

@@ -10,20 +10,43 @@ of a flat SAC trial's wall time (``benchmarks/replay_sampling.py``).
 the case SAC uses (single transitions, ``n_step`` 1, no sequences, no extra model outputs): the
 same random draws in the same order, so the same transitions, the same episodes (ids, steps,
 observations, actions, rewards, infos, done flags, ``n_step`` and ``weights``) and the same
-sample metrics (``tests/test_rl_methods.py`` compares them with RLlib's). Any other request goes
+sample metrics (``tests/test_rl_replay.py`` compares them with RLlib's). Any other request goes
 to RLlib's own code.
+
+The two-level SAC method's buffer (``reskill_sac``): RLlib's ``MultiAgentEpisodeReplayBuffer``,
+sampling faster. Its independent sampling (``_sample_independent``, Ray 2.60) does not slice, but
+builds each one-step ``SingleAgentEpisode`` through the constructor (six
+``InfiniteLookbackBuffer``s, each deriving its space's structure, and a ``validate()``), runs a
+one-element IIR filter for the reward and hashes two strings with SHA-256 for the metrics: ~35 ms
+of work per batch of 256 transitions per level beside a ``make run``, ~25% of a ``reskill_sac``
+iteration in a profile (its list ``index`` of the env step is under 1% of that).
+``FastMultiAgentEpisodeReplayBuffer``, for the request SAC's ``training_step`` makes
+(independent replay, ``n_step`` 1, no infos, no extra model outputs), puts the same slots and
+buffers in place directly and counts the unique steps by the strings RLlib hashes: the same
+random draws in the same order, so the same episodes (ids, agent and module ids, steps,
+observations, actions, rewards, infos, done flags, ``n_step`` and ``weights``, slot by slot)
+and the same sample metrics, RLlib's quirks included (its mean n-step sums the modules' n-steps
+but divides by one module's batch, 2.0 for two levels; its per-agent step count goes to the last
+agent drawn for each module). ``tests/test_rl_reskill_sac.py`` compares them on a real env
+runner's episodes. It returns as many objects as RLlib's, which keep Python's garbage collector
+busy either way (``benchmarks/replay_sampling.py``: ~4x less work per batch, ~2x less time once
+the collector's passes are counted). Any other request goes to RLlib's own code.
 """
 
 from __future__ import annotations
 
+from collections import defaultdict
+
 import numpy as np
-from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+from ray.rllib.env.single_agent_episode import _REWARDS_BOX_SPACE, SingleAgentEpisode
 from ray.rllib.env.utils.infinite_lookback_buffer import InfiniteLookbackBuffer
 from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
+from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
+from ray.rllib.utils.spaces.space_utils import get_base_struct_from_space
 
 from pipeline.rl.rllib_overrides import check_rllib
 
-check_rllib()  # this module overrides a private RLlib method: fail on an unchecked Ray
+check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
 
 
 class FastEpisodeReplayBuffer(EpisodeReplayBuffer):
@@ -87,3 +110,141 @@ class FastEpisodeReplayBuffer(EpisodeReplayBuffer):
             module_to_sampled_n_step={DEFAULT_MODULE_ID: 1.0},
             module_to_num_resamples={DEFAULT_MODULE_ID: 0},
         )
+
+
+class FastMultiAgentEpisodeReplayBuffer(MultiAgentEpisodeReplayBuffer):
+    """RLlib's multi-agent episode buffer, its one-step episodes put together directly (see
+    above)."""
+
+    def _sample_independent(self, batch_size_B, batch_length_T, n_step, gamma, include_infos,
+                            include_extra_model_outputs, modules_to_sample):
+        if (type(n_step) is not int or n_step != 1 or include_infos or include_extra_model_outputs
+                or not batch_size_B or batch_size_B < 1):
+            return super()._sample_independent(
+                batch_size_B=batch_size_B, batch_length_T=batch_length_T, n_step=n_step,
+                gamma=gamma, include_infos=include_infos,
+                include_extra_model_outputs=include_extra_model_outputs,
+                modules_to_sample=modules_to_sample)
+        # RLlib's loop (batch_length_T plays no part in it), each step as it does it, n = 1.
+        sampled = []
+        num_env_steps_sampled = 0
+        agent_to_num_steps_sampled, module_to_num_steps_sampled = defaultdict(int), defaultdict(int)
+        env_steps = set()
+        agent_to_steps, module_to_steps = defaultdict(set), defaultdict(set)
+        episode_idxs = set()
+        agent_to_episodes, module_to_episodes = defaultdict(set), defaultdict(set)
+        n_steps, agent_to_n_steps, module_to_n_steps = [], defaultdict(list), defaultdict(list)
+        num_resamples = 0
+        agent_to_num_resamples, module_to_num_resamples = defaultdict(int), defaultdict(int)
+        structs = {}  # id(space) -> (space, its structure): RLlib derives it per buffer
+        rewards_struct = get_base_struct_from_space(_REWARDS_BOX_SPACE)
+        modules_to_sample = modules_to_sample or set(self._module_to_indices.keys())
+        draw, episodes, evicted = self.rng.integers, self.episodes, self._num_episodes_evicted
+        for module_id in modules_to_sample:
+            module_indices = self._module_to_indices[module_id]
+            B = 0
+            while B < batch_size_B:
+                index_tuple = module_indices[draw(len(module_indices))]
+                ma_episode_idx, agent_id, ts = (index_tuple[0] - evicted, index_tuple[1],
+                                                index_tuple[2])
+                ma_episode = episodes[ma_episode_idx]
+                sa_episode = ma_episode.agent_episodes[agent_id]
+                length = sa_episode.t - sa_episode.t_started  # len(sa_episode)
+                if ts + 1 > length:
+                    num_resamples += 1
+                    agent_to_num_resamples[agent_id] += 1
+                    module_to_num_resamples[module_id] += 1
+                    continue
+                # a one-step discounted sum is the reward itself (RLlib: scipy's lfilter)
+                reward = np.float64(_item(sa_episode.rewards, ts))
+                at_end = ts + 1 >= length
+                one_step = SingleAgentEpisode.__new__(SingleAgentEpisode)
+                one_step.id_ = sa_episode.id_
+                one_step.agent_id = sa_episode.agent_id
+                one_step.module_id = sa_episode.module_id
+                one_step.multi_agent_episode_id = ma_episode.id_
+                observation_space, action_space = (sa_episode.observation_space,
+                                                   sa_episode.action_space)
+                one_step._observation_space = observation_space
+                one_step.observations = _buffer(
+                    [_item(sa_episode.observations, ts), _item(sa_episode.observations, ts + 1)],
+                    observation_space, _struct(structs, observation_space))
+                one_step.infos = _buffer([{}, {}], None, None)
+                one_step._action_space = action_space
+                one_step.actions = _buffer([_item(sa_episode.actions, ts)], action_space,
+                                           _struct(structs, action_space))
+                one_step.rewards = _buffer([reward], _REWARDS_BOX_SPACE, rewards_struct)
+                one_step.is_terminated = at_end and sa_episode.is_terminated
+                one_step.is_truncated = at_end and sa_episode.is_truncated
+                one_step.extra_model_outputs = {"weights": _buffer([1.0], None, None),
+                                                "n_step": _buffer([1], None, None)}
+                one_step.t_started = ts
+                one_step.t = ts + 1
+                one_step._custom_data = {}
+                one_step._start_time = None
+                one_step._last_step_time = None
+                one_step._last_added_observation = None
+                one_step._last_added_infos = None
+                sampled.append(one_step)
+                episode_idxs.add(ma_episode_idx)
+                agent_to_episodes[sa_episode.agent_id].add(sa_episode.id_)
+                module_to_episodes[module_id].add(sa_episode.id_)
+                # RLlib counts the SHA-256 hashes of these strings: as many as the strings
+                env_t = ma_episode.env_t_to_agent_t[agent_id].data.index(ts)
+                env_steps.add(f"{ma_episode.id_}-{env_t}")
+                agent_step = f"{sa_episode.id_}-{ts}"
+                agent_to_steps[agent_id].add(agent_step)
+                module_to_steps[module_id].add(agent_step)
+                n_steps.append(1)
+                agent_to_n_steps[agent_id].append(1)
+                module_to_n_steps[module_id].append(1)
+                B += 1
+            self.sampled_timesteps_per_module[module_id] += B
+            num_env_steps_sampled += B
+            agent_to_num_steps_sampled[agent_id] += B  # RLlib's: the last agent drawn
+            module_to_num_steps_sampled[module_id] += B
+        self.sampled_timesteps += batch_size_B
+        self._update_sample_metrics(
+            num_env_steps_sampled=num_env_steps_sampled,
+            num_episodes_per_sample=len(episode_idxs),
+            num_env_steps_per_sample=len(env_steps),
+            sampled_n_step=sum(n_steps) / batch_size_B,  # RLlib's: over one module's batch
+            num_resamples=num_resamples,
+            agent_to_num_steps_sampled=agent_to_num_steps_sampled,
+            agent_to_num_episodes_per_sample={a: len(s) for a, s in agent_to_episodes.items()},
+            agent_to_num_steps_per_sample={a: len(s) for a, s in agent_to_steps.items()},
+            agent_to_sampled_n_step={a: sum(n) / len(n) for a, n in agent_to_n_steps.items()},
+            agent_to_num_resamples=agent_to_num_resamples,
+            module_to_num_steps_sampled=module_to_num_steps_sampled,
+            module_to_num_episodes_per_sample={m: len(s) for m, s in module_to_episodes.items()},
+            module_to_num_steps_per_sample={m: len(s) for m, s in module_to_steps.items()},
+            module_to_sampled_n_step={m: sum(n) / len(n) for m, n in module_to_n_steps.items()},
+            module_to_num_resamples=module_to_num_resamples,
+        )
+        return sampled
+
+
+def _item(buffer: InfiniteLookbackBuffer, index: int):
+    """``buffer.get(index)`` for an index >= 0 (for a numpy buffer, its own fast path inlined)."""
+    if buffer.finalized and isinstance(buffer.data, np.ndarray):
+        return buffer.data[buffer.lookback + index]
+    return buffer.get(index)
+
+
+def _struct(structs: dict, space):
+    """``get_base_struct_from_space(space)``, derived once per space and batch."""
+    known = structs.get(id(space))
+    if known is None or known[0] is not space:
+        known = structs[id(space)] = (space, get_base_struct_from_space(space))
+    return known[1]
+
+
+def _buffer(data: list, space, struct) -> InfiniteLookbackBuffer:
+    """``InfiniteLookbackBuffer(data, lookback=0, space=space)``, its space's structure given."""
+    made = InfiniteLookbackBuffer.__new__(InfiniteLookbackBuffer)
+    made.data = data
+    made.lookback = 0  # min(lookback, len(data))
+    made.finalized = False  # data is a list
+    made._space = space
+    made._space_struct = struct
+    return made

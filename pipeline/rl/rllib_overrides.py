@@ -48,6 +48,8 @@ OVERRIDES: dict[str, list[tuple[str, str, str]]] = {
          "_sample_episodes"),
         ("ray.rllib.utils.replay_buffers.episode_replay_buffer", "EpisodeReplayBuffer",
          "_update_sample_metrics"),
+        ("ray.rllib.utils.replay_buffers.multi_agent_episode_buffer",
+         "MultiAgentEpisodeReplayBuffer", "_sample_independent"),
     ],
     "pipeline/rl/sac_modules.py": [
         ("ray.rllib.core.learner.torch.torch_learner", "TorchLearner", "_update"),

@@ -29,7 +29,8 @@ one generator, visiting the modules in the order of a set of their ids; a set of
 iterates in the order of their hashes, which Python salts per process, so the same trial seed
 replayed different batches from process to process, and its SAC learner samples the modules'
 actions in the order of a batch built the same way. ``SortedModuleReplayBuffer`` and
-``ReSkillSACLearner`` visit them in sorted order.
+``ReSkillSACLearner`` visit them in sorted order; the buffer samples each module's transitions
+as RLlib does, faster (``pipeline.rl.replay.FastMultiAgentEpisodeReplayBuffer``).
 """
 
 from __future__ import annotations
@@ -40,7 +41,6 @@ import torch
 from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import DefaultSACTorchRLModule
 from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
 from ray.rllib.core import ALL_MODULES
-from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
 from ray.rllib.core.distribution.torch.torch_distribution import (
     TorchDeterministic,
     TorchSquashedGaussian,
@@ -48,6 +48,7 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
 
 from pipeline.rl.faults import FiniteLossLearner
 from pipeline.rl.hierarchy import RESIDUAL
+from pipeline.rl.replay import FastMultiAgentEpisodeReplayBuffer
 from pipeline.rl.rllib_overrides import check_rllib
 
 check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
@@ -175,8 +176,10 @@ class ReSkillSACLearner(FiniteSACLearner):
         return grads
 
 
-class SortedModuleReplayBuffer(MultiAgentEpisodeReplayBuffer):
-    """RLlib's multi-agent episode buffer, sampling the modules in sorted order (see above)."""
+class SortedModuleReplayBuffer(FastMultiAgentEpisodeReplayBuffer):
+    """RLlib's multi-agent episode buffer, sampling the modules in sorted order (see above), each
+    module's transitions as RLlib does, without its per-transition episode constructor
+    (``pipeline.rl.replay.FastMultiAgentEpisodeReplayBuffer``)."""
 
     def sample(self, num_items=None, *, modules_to_sample=None, **kwargs):
         modules = sorted(modules_to_sample or self._module_to_indices)
