@@ -228,20 +228,23 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     updates_per_step: 0.05 # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
                            # env steps/s here, STACK.md: too slow for the default budget)
     rollout_fragment_length: 25  # env steps per sub-env between update rounds (RLlib: 1, overhead-bound)
-  reskill_sac:          # method `reskill_sac`: both levels SAC (pipeline/rl/methods/reskill_sac.py)
+  reskill_sac:          # method `reskill_sac`: SAC high level (pipeline/rl/methods/reskill_sac.py)
+    residual_learner: ppo  # ppo: the residual trains with rl.residual's PPO settings on each
+                           # iteration's fresh episodes, as in reskill (docs/offpolicy.md); sac: both
+                           # levels SAC (measured to wreck the skills)
     actor_lr: 3.0e-4
     critic_lr: 3.0e-4
     alpha_lr: 3.0e-4
-    gamma: 0.99         # per decision (high), per task step (residual)
+    gamma: 0.99         # per decision (high), per task step (sac residual)
     tau: 5.0e-3
-    batch_size: 256     # transitions per level per update
+    batch_size: 256     # transitions per SAC level per update
     hidden: [256, 256]
     buffer_size: 1000000
     learning_starts: 1500  # task steps
-    updates_per_decision: 1.0  # each update trains both levels
+    updates_per_decision: 1.0  # each SAC update trains the SAC level(s)
     target_divergence: 5.0     # KL(pi_HL || prior) the temperature steers to (SPiRL kitchen: 5)
     high_initial_alpha: 0.1    # SPiRL: 1 (REFERENCE.md section 8)
-    residual_target_entropy: null  # null = -action_dim (RLlib)
+    residual_target_entropy: null  # sac residual only, as the next four; null = -action_dim
     residual_initial_alpha: 0.01   # RLlib's 1.0: entropy bonus >> sparse reward, skills wrecked
     residual_log_std_init: -2.5    # std 0.08 and mean ~0 at the start, as rl.residual
     residual_actor_from_weight: 0.5  # residual actor waits for the gate (critic burn-in)

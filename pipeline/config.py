@@ -363,9 +363,16 @@ class SkillSACParams(Section):
 
 
 class ReSkillSACParams(SkillSACParams):
-    """Off-policy ReSkill (method ``reskill_sac``): both levels trained by RLlib's SAC in one
-    Algorithm; the high level regularised towards the skill prior (``pipeline.rl.sac_modules``)."""
+    """Off-policy ReSkill (method ``reskill_sac``): the high level trained by RLlib's SAC,
+    regularised towards the skill prior (``pipeline.rl.sac_modules``); the residual by PPO beside
+    it (``residual_learner: ppo``) or by the same SAC (``sac``). The ``residual_*`` settings
+    below are the SAC residual's; a PPO residual takes ``rl.residual``'s."""
 
+    residual_learner: Literal["ppo", "sac"] = "ppo"
+    """How the residual trains. ``ppo``: ``reskill``'s residual (module and PPO settings
+    ``rl.residual``) on each iteration's freshly sampled episodes, by a second learner group
+    beside the SAC one (``pipeline.rl.algorithm.ReSkillSAC``); ``sac``: both levels SAC in one
+    learner group, which wrecked the decoded skills on BlockCollect (docs/offpolicy.md)."""
     residual_target_entropy: float | None = None
     """The residual's SAC target entropy; null = RLlib's -action_dim."""
     residual_initial_alpha: PositiveFloat = 0.01

@@ -1,5 +1,6 @@
-"""Off-policy ReSkill (``reskill_sac``): the prior-relative SAC of the high level, both levels
-trained by RLlib's SAC on the hierarchy, and the method through the sweep."""
+"""Off-policy ReSkill (``reskill_sac``): the prior-relative SAC of the high level, the residual
+trained by PPO beside it (``residual_learner: ppo``) or by the same SAC (``sac``), and the
+method through the sweep."""
 
 from __future__ import annotations
 
@@ -14,6 +15,10 @@ from pipeline.rl.hierarchy import HIGH, RESIDUAL
 from pipeline.rl.methods import get_method
 from pipeline.rl.sac_modules import SquashedGaussian, prior_relative
 from tests.test_rl_methods import TASK, mlflow_store, run_tiny_sweep, skills_blob, skills_file, tiny  # noqa: F401
+
+# One thread, as every trial runs (rl.torch_threads): on 2 shared cores torch's thread pool made
+# a tiny SAC update ~10x slower.
+torch.set_num_threads(1)
 
 
 def test_prior_relative_log_probs_average_to_the_kl_to_n01_over_g():
@@ -72,7 +77,8 @@ def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob)
 
     init_ray(1)
     # the gate stays below 1 in one iteration: the residual's actor must not move (burn-in)
-    params = sac_params(updates_per_decision=1.0, residual_actor_from_weight=1.0)
+    params = sac_params(updates_per_decision=1.0, residual_actor_from_weight=1.0,
+                        residual_learner="sac")
     method = get_method("reskill_sac")
     algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
     try:
@@ -247,3 +253,256 @@ def test_the_two_level_buffer_samples_rllibs_episodes_and_metrics(skills_blob): 
     assert [(e.id_, e.t_started, list(e.get_rewards()), e.get_infos()) for e in expected] == \
         [(e.id_, e.t_started, list(e.get_rewards()), e.get_infos()) for e in got]
     np.testing.assert_equal(metrics(ours), metrics(theirs))
+
+
+# -- the PPO residual beside the SAC high level (residual_learner: ppo) ---------------------------
+
+
+def ppo_params(**changes):
+    """``sac_params`` with the PPO residual, and the gate half open from the first step (the raw
+    logistic at its centre, 0): the residual's corrections reach the task at once."""
+    base = load_params()
+    own = dict(base.rl.reskill_sac.model_dump(), batch_size=16, hidden=[16], learning_starts=0,
+               residual_learner="ppo", **changes)
+    return tiny(base, ["reskill_sac"], [0], reskill_sac=own,
+                gate={"centre": 0.0, "growth": 1e-3, "from_zero": False})
+
+
+def _state(module) -> dict:
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+def _moved(now: dict, before: dict) -> float:
+    return sum(float((now[k] - before[k]).abs().sum()) for k in before)
+
+
+def _equal(a: dict, b: dict) -> bool:
+    """Same keys, and equal tensors (or arrays, or other values) under each."""
+    def same(x, y):
+        if isinstance(x, torch.Tensor) or isinstance(x, np.ndarray):
+            return type(x) is type(y) and torch.equal(torch.as_tensor(x), torch.as_tensor(y))
+        return x == y
+
+    return list(a) == list(b) and all(same(a[k], b[k]) for k in a)
+
+
+def test_a_ppo_residual_trains_beside_the_sac_high_level(skills_blob):  # noqa: F811
+    """One real iteration: SAC updates the high level, one PPO update with reskill's residual
+    module and settings updates the residual; the SAC learner and the replay buffer know
+    nothing of the residual; the residual's PPO stats are in the results as the sweep reads
+    them; the env runners act with both levels' new weights."""
+    from pipeline.rl.algorithm import _loss_settings, build_ppo_config, module_spec
+    from pipeline.rl.learner import TwoRatePPOLearner
+    from pipeline.rl.modules import GaussianPolicyModule
+    from pipeline.rl.sweep import _flat_metrics
+    from pipeline.runtime import init_ray
+
+    init_ray(1)
+    params = ppo_params()
+    method = get_method("reskill_sac")
+    config = method.build_config(params, TASK, 0, skills_blob)
+    # the residual's PPO settings are reskill's (build_ppo_config applies them per module)
+    reskill = build_ppo_config(params, TASK, "reskill", 0, skills_blob)
+    ours, theirs = (c.get_config_for_module(RESIDUAL) for c in (config.residual_ppo, reskill))
+    for key in (*_loss_settings(params.rl.residual), "learner_config_dict", "use_kl_loss",
+                "use_critic", "use_gae", "grad_clip", "grad_clip_by", "shuffle_batch_per_epoch"):
+        assert getattr(ours, key) == getattr(theirs, key), key
+    assert ours.learner_class is theirs.learner_class is TwoRatePPOLearner
+
+    algo = config.build_algo()
+    try:
+        sac_learner = algo.learner_group._learner
+        ppo_learner = algo.residual_learner_group._learner
+        # SAC neither holds nor optimises the residual
+        assert list(sac_learner.module.keys()) == [HIGH]
+        assert all(name.startswith(f"{HIGH}_") for name in
+                   sac_learner.get_state(components="optimizer")["optimizer"])
+        assert list(ppo_learner.module.keys()) == [RESIDUAL]
+        residual = ppo_learner.module[RESIDUAL]
+        assert type(residual) is GaussianPolicyModule
+        expected = module_spec(params.rl.residual).model_config  # (+ RLlib's PPO defaults)
+        assert {key: residual.model_config[key] for key in expected} == expected
+
+        high_before = {part: _state(getattr(sac_learner.module[HIGH], part))
+                       for part in ("pi", "qf")}
+        residual_before = _state(residual)
+        result = algo.train()
+        learners = result["learners"]
+        assert result["residual_weight"] > 0.4
+        for part in ("pi", "qf"):
+            assert _moved(_state(getattr(sac_learner.module[HIGH], part)), high_before[part]) > 0
+        assert _moved(_state(residual), residual_before) > 0
+        decisions = result["env_runners"]["num_agent_steps_sampled"][HIGH]
+        assert learners[HIGH]["num_module_steps_trained"] == 16 * decisions  # SAC, as before
+        # PPO's stats of the residual, as the sweep logs them per level (MLflow)
+        metrics = _flat_metrics(result, [HIGH, RESIDUAL], 0.0)
+        for key in ("policy_loss", "vf_loss", "vf_explained_var", "entropy", "curr_kl_coeff",
+                    "vf_explained_var_before_update", "advantage_std"):
+            assert math.isfinite(metrics[f"{RESIDUAL}/{key}"]), key
+
+        # the buffer holds and samples the high level's transitions only
+        buffer = algo.local_replay_buffer
+        assert buffer.episodes and all(list(e.agent_episodes) == [HIGH] for e in buffer.episodes)
+        assert buffer.added == []  # every sampled episode went to the PPO update
+        sampled = buffer.sample(num_items=8, n_step=1, gamma=0.99, batch_length_T=0, lookback=0,
+                                min_batch_length_T=0, beta=None, sample_episodes=True)
+        assert len(sampled) == 8 and {e.module_id for e in sampled} == {HIGH}
+
+        # evaluation and export read the env runners' modules: both levels' current weights
+        modules = method.modules(algo)
+        assert set(modules) == {HIGH, RESIDUAL}
+        assert _equal(_state(modules[RESIDUAL]), _state(residual))
+        assert _equal(_state(modules[HIGH].pi), _state(sac_learner.module[HIGH].pi))
+        obs = np.zeros(modules[RESIDUAL].observation_space.shape, np.float32)
+        with torch.no_grad():
+            mean = residual.pi(torch.as_tensor(obs[None]))[0].numpy()
+        np.testing.assert_allclose(method.act(modules[RESIDUAL], obs, stochastic=False), mean,
+                                   rtol=1e-5, atol=1e-7)  # as reskill: the mean, not squashed
+    finally:
+        algo.stop()
+
+
+def _snapshot(algo) -> dict:
+    """Both levels' weights (learners and env runner) and the residual's optimiser state."""
+    import tree
+
+    learner = algo.residual_learner_group._learner
+    out = {"residual": _state(learner.module[RESIDUAL]),
+           "high": _state(algo.learner_group._learner.module[HIGH]),
+           "runner residual": _state(algo.env_runner.module[RESIDUAL]),
+           "runner high": _state(algo.env_runner.module[HIGH])}
+    optimiser = learner.get_state(components="optimizer")["optimizer"]
+    out["residual optimiser"] = {"/".join(map(str, path)): value
+                                 for path, value in tree.flatten_with_path(optimiser)}
+    return out
+
+
+def test_a_restored_checkpoint_has_the_same_residual_and_high_level_and_trains_on(  # noqa: F811
+        skills_blob, tmp_path):
+    from pipeline.runtime import init_ray
+
+    init_ray(1)
+    params = ppo_params()
+    method = get_method("reskill_sac")
+    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        algo.train()
+        algo.save_to_path(tmp_path / "algorithm")
+        saved = _snapshot(algo)
+    finally:
+        algo.stop()
+    assert (tmp_path / "algorithm" / "residual_learner_group").is_dir()
+    # Adam's moments of the trained residual (none before its first update)
+    assert any(isinstance(v, (torch.Tensor, np.ndarray))
+               for v in saved["residual optimiser"].values())
+    fresh = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        assert not _equal(_snapshot(fresh)["residual"], saved["residual"])  # trained vs initial
+        fresh.restore_from_path(tmp_path / "algorithm")
+        restored = _snapshot(fresh)
+        assert list(restored) == list(saved)
+        for part in saved:
+            assert _equal(restored[part], saved[part]), part
+        result = fresh.train()
+        assert result["training_iteration"] == 2
+        assert _moved(_snapshot(fresh)["residual"], saved["residual"]) > 0
+        assert math.isfinite(result["learners"][RESIDUAL]["vf_loss"])
+    finally:
+        fresh.stop()
+
+
+def test_the_residual_learner_param_refuses_a_bad_value_by_name():
+    from pipeline.config import ParamsError, validate_params
+
+    raw = load_params().model_dump(mode="json")
+    raw["rl"]["reskill_sac"]["residual_learner"] = "td3"
+    with pytest.raises(ParamsError) as raised:
+        validate_params(raw)
+    message = str(raised.value)
+    assert "rl.reskill_sac.residual_learner = 'td3'" in message and "'ppo' or 'sac'" in message
+
+
+def test_the_residual_learner_is_part_of_reskill_sacs_trials_only():
+    ppo, sac = ppo_params(), sac_params(residual_learner="sac")
+    with_residual = get_method("reskill_sac").trial_params(ppo, TASK)
+    assert with_residual["reskill_sac"]["residual_learner"] == "ppo"
+    assert with_residual["residual"] == ppo.rl.residual.model_dump(mode="json")
+    assert "residual" not in get_method("reskill_sac").trial_params(sac, TASK)
+    # no residual: the trials' fingerprints as before the param existed
+    alone = get_method("reskill_sac_no_residual")
+    assert "residual_learner" not in alone.trial_params(ppo, TASK)["reskill_sac"]
+    assert alone.trial_params(ppo, TASK) == alone.trial_params(sac, TASK)
+
+
+def test_the_ppo_residuals_actions_reach_the_env_as_sampled(skills_blob):  # noqa: F811
+    """As reskill's (normalize_actions off): a residual da outside [-1, 1] is not clipped to it,
+    while the SAC high level's u is still mapped onto +-high_action_limit."""
+    from pipeline.rl.callbacks import _hierarchy_envs
+    from pipeline.rl.env_runner import ReSkillEnvRunner
+
+    params = ppo_params()
+    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
+        params, TASK, 0, skills_blob))
+    try:
+        with torch.no_grad():  # a residual mean of 3: RLlib's normalize_actions would give 1
+            runner.module[RESIDUAL].pi[-1].bias.fill_(3.0)
+        (env,) = _hierarchy_envs(runner)
+        received = {HIGH: [], RESIDUAL: []}
+        step = env.step
+
+        def recording(action_dict):
+            for agent, action in action_dict.items():
+                received[agent].append(np.array(action))
+            return step(action_dict)
+
+        env.step = recording
+        (episode,) = runner.sample(num_episodes=1)
+    finally:
+        runner.stop()
+    residual = episode.agent_episodes[RESIDUAL].get_actions()
+    np.testing.assert_array_equal(np.stack(received[RESIDUAL]), residual)
+    assert residual.max() > 2.0
+    high = episode.agent_episodes[HIGH].get_actions()
+    assert np.abs(high).max() <= 1.0
+    np.testing.assert_allclose(np.stack(received[HIGH]), params.rl.high_action_limit * high,
+                               rtol=1e-5, atol=1e-6)
+
+
+def test_a_high_level_only_buffer_samples_as_from_the_whole_episodes(skills_blob):  # noqa: F811
+    """With the PPO residual the buffer stores each episode without the residual's agent: the
+    high level's batches are RLlib's own from the whole episodes, slot by slot, and the buffer
+    counts the same env steps (its capacity)."""
+    from ray.rllib.env.single_agent_episode import SingleAgentEpisode
+    from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import (
+        MultiAgentEpisodeReplayBuffer,
+    )
+
+    from pipeline.rl.env_runner import ReSkillEnvRunner
+    from pipeline.rl.sac_modules import SortedModuleReplayBuffer
+
+    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
+        ppo_params(), TASK, 0, skills_blob))
+    try:
+        stored = runner.sample(num_episodes=3, random_actions=True)
+    finally:
+        runner.stop()
+    theirs = MultiAgentEpisodeReplayBuffer(capacity=10_000)
+    ours = SortedModuleReplayBuffer(capacity=10_000)
+    ours.keep_only({HIGH})
+    theirs.add(stored)
+    ours.add(stored[:1])
+    ours.add(stored[1:])
+    assert ours.take_added() == stored and ours.added == []  # kept whole, for the residual
+    assert all(set(e.agent_episodes) == {HIGH, RESIDUAL} for e in stored)  # not changed
+    assert all(list(e.agent_episodes) == [HIGH] for e in ours.episodes)
+    assert ours.get_num_timesteps() == theirs.get_num_timesteps()
+    theirs.rng, ours.rng = np.random.default_rng(3), np.random.default_rng(3)
+    request = {"num_items": 32, "n_step": 1, "gamma": 0.99, "batch_length_T": 0, "lookback": 0,
+               "min_batch_length_T": 0, "beta": None, "sample_episodes": True}
+    for _ in range(3):
+        expected = theirs.sample(**request, modules_to_sample=[HIGH])
+        got = ours.sample(**request)
+        assert len(got) == len(expected) == 32
+        for a, b in zip(expected, got):
+            for slot in SingleAgentEpisode.__slots__:
+                assert _same(getattr(a, slot), getattr(b, slot)), slot

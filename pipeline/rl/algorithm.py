@@ -4,6 +4,11 @@ settings) and a flat PPO on the bare task.
 ``build_ppo_config`` (the hierarchy methods, ``pipeline.rl.methods.reskill``) and
 ``build_flat_ppo_config`` (``pipeline.rl.methods.ppo``) are where params become RLlib settings;
 both share one policy module, learner and set of loss settings per level.
+
+``ReSkillSAC`` is RLlib's SAC for the off-policy methods; for ``reskill_sac`` with a PPO residual
+(``ReSkillSACConfig.residual_ppo``, built by ``residual_ppo_config`` from the same pieces as
+``build_ppo_config``'s residual) it also drives a second, PPO learner group on the episodes it
+samples.
 """
 
 from __future__ import annotations
@@ -12,12 +17,22 @@ import math
 import tempfile
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from ray.rllib.algorithms.ppo import PPO, PPOConfig
-from ray.rllib.algorithms.sac import SAC
+from ray.rllib.algorithms.sac import SAC, SACConfig
+from ray.rllib.connectors.module_to_env import NormalizeAndClipActions
+from ray.rllib.core import ALL_MODULES, COMPONENT_LEARNER, COMPONENT_RL_MODULE
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
 from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.utils.metrics import (
+    ENV_RUNNER_RESULTS,
+    LEARNER_RESULTS,
+    NUM_ENV_STEPS_SAMPLED_LIFETIME,
+    NUM_MODULE_STEPS_TRAINED_LIFETIME,
+    TIMERS,
+)
 
 from pipeline.rl.callbacks import make_callbacks
 from pipeline.rl.env_runner import FlatEnvRunner, ReSkillEnvRunner
@@ -62,9 +77,19 @@ class ReSkillSAC(SAC):
     beside a ``make run``); a single-agent one samples its transitions without slicing
     episodes (``pipeline.rl.replay.FastEpisodeReplayBuffer``: the same transitions, 13.8x
     faster per batch in ``benchmarks/replay_sampling.py``).
+
+    With ``config.residual_ppo`` (``ReSkillSACConfig``; ``reskill_sac``'s PPO residual) it also
+    drives a PPO learner group for those modules: SAC's learner group and replay buffer hold
+    only the other modules, every sampled episode also goes to one PPO update per iteration,
+    whose weights go to the env runners; that learner group is part of the checkpoint
+    (``residual_learner_group``) and its stats of the iteration's results.
     """
 
     _setup_logdir = ReSkillPPO._setup_logdir
+
+    residual_learner_group = None
+    """The PPO learner group of the modules SAC does not train (``ReSkillSACConfig.residual_ppo``:
+    ``reskill_sac``'s residual), or None: SAC trains every module."""
 
     def setup(self, config) -> None:
         from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import (
@@ -85,6 +110,163 @@ class ReSkillSAC(SAC):
             buffer.__class__ = SortedModuleReplayBuffer
         elif type(buffer) is EpisodeReplayBuffer:
             buffer.__class__ = FastEpisodeReplayBuffer
+        ppo = getattr(self.config, "residual_ppo", None)
+        if ppo is None:
+            return
+        if not isinstance(buffer, SortedModuleReplayBuffer):
+            raise TypeError("a PPO residual needs the multi-agent episode buffer, got "
+                            f"{type(buffer).__name__}")
+        # The SAC learner group holds only the SAC modules (ReSkillSACLearner), the buffer only
+        # their transitions; every sampled episode is also kept whole for the PPO update.
+        buffer.keep_only(set(self.config.policies) - set(ppo.policies))
+        self.residual_learner_group = ppo.build_learner_group(
+            rl_module_spec=ppo.get_multi_rl_module_spec(spaces=self.spaces, inference_only=False))
+        self._sync_residual()
+
+    # -- the PPO residual (reskill_sac, residual_learner: ppo) ---------------------------------
+
+    def training_step(self) -> None:
+        # RLlib's SAC training step: sample whole episodes into the buffer (which keeps them
+        # whole for the residual too), update the SAC modules. Once the episodes sampled since
+        # the residual's last update hold an iteration's RLlib env steps, the residual takes
+        # one PPO update on all of them, as reskill's PPO trains on each iteration's batch.
+        # RLlib ends an iteration at the first training step that has sampled
+        # min_sample_timesteps_per_iteration (min_time_s_per_iteration is 0): that is this step,
+        # so the residual's stats join the iteration's (result["learners"][<module>]) before
+        # RLlib compiles them, at the end of its _run_one_training_iteration.
+        super().training_step()
+        if self.residual_learner_group is not None and (
+                sum(e.env_steps() for e in self.local_replay_buffer.added)
+                >= self.config.min_sample_timesteps_per_iteration):
+            self._train_residual()
+
+    def _train_residual(self) -> None:
+        ppo = self.config.residual_ppo
+        modules = set(ppo.policies)
+        # Each agent's own episode (a SingleAgentEpisode with its agent and module id): a
+        # learner group holding only the residual module cannot take the multi-agent episodes
+        # whole (RLlib's GAE connector looks up every module of the batch in the learner's
+        # MultiRLModule: KeyError 'high').
+        episodes = [agent_episode for episode in self.local_replay_buffer.take_added()
+                    for agent_id, agent_episode in episode.agent_episodes.items()
+                    if episode.module_for(agent_id) in modules]
+        if not episodes:
+            return
+        with self.metrics.log_time((TIMERS, RESIDUAL_UPDATE_TIMER)):
+            # as RLlib's PPO training_step calls it
+            results = self.residual_learner_group.update(
+                episodes=episodes,
+                timesteps={
+                    NUM_ENV_STEPS_SAMPLED_LIFETIME: self.metrics.peek(
+                        (ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME), default=0),
+                    NUM_MODULE_STEPS_TRAINED_LIFETIME: sum(self.metrics.peek(
+                        (LEARNER_RESULTS, m, NUM_MODULE_STEPS_TRAINED_LIFETIME), default=0)
+                        for m in modules),
+                },
+                num_epochs=ppo.num_epochs,
+                minibatch_size=ppo.minibatch_size,
+                shuffle_batch_per_epoch=ppo.shuffle_batch_per_epoch,
+            )
+        # The per-module stats only: the learners' __all_modules__ counts stay the SAC learner's.
+        self.metrics.aggregate([{k: v for k, v in r.items() if k != ALL_MODULES} for r in results],
+                               key=LEARNER_RESULTS)
+        self._sync_residual()
+
+    def _sync_residual(self) -> None:
+        """The PPO learner group's weights to every env runner's residual module."""
+        state = self.residual_learner_group.get_state(
+            components=f"{COMPONENT_LEARNER}/{COMPONENT_RL_MODULE}", inference_only=True,
+        )[COMPONENT_LEARNER]
+        # Without the learner's weights sequence number: an env runner ignores weights numbered
+        # below the last it took, and the SAC learner's numbers (one per update) run ahead.
+        weights = {COMPONENT_RL_MODULE: state[COMPONENT_RL_MODULE]}
+        self.env_runner_group.foreach_env_runner(lambda runner: runner.set_state(weights),
+                                                 local_env_runner=True)
+
+    # The PPO learner group is one more checkpointed component (weights and optimisers).
+
+    def get_checkpointable_components(self):
+        components = super().get_checkpointable_components()
+        if self.residual_learner_group is not None:
+            components.append((RESIDUAL_LEARNER_GROUP, self.residual_learner_group))
+        return components
+
+    def get_state(self, components=None, *, not_components=None, **kwargs):
+        state = super().get_state(components, not_components=not_components, **kwargs)
+        if (self.residual_learner_group is not None
+                and self._check_component(RESIDUAL_LEARNER_GROUP, components, not_components)):
+            state[RESIDUAL_LEARNER_GROUP] = self.residual_learner_group.get_state(
+                components=self._get_subcomponents(RESIDUAL_LEARNER_GROUP, components),
+                not_components=self._get_subcomponents(RESIDUAL_LEARNER_GROUP, not_components),
+                **kwargs,
+            )
+        return state
+
+    def set_state(self, state) -> None:
+        super().set_state(state)
+        if self.residual_learner_group is not None and RESIDUAL_LEARNER_GROUP in state:
+            self.residual_learner_group.set_state(state[RESIDUAL_LEARNER_GROUP])
+            self._sync_residual()
+
+    def restore_from_path(self, path, *args, **kwargs):
+        # RLlib restores each component from its folder, then syncs the SAC learner group's
+        # weights to the env runners; the residual's come from its own learner group.
+        super().restore_from_path(path, *args, **kwargs)
+        if self.residual_learner_group is not None:
+            self._sync_residual()
+
+    def cleanup(self) -> None:
+        super().cleanup()
+        if self.residual_learner_group is not None:
+            self.residual_learner_group.shutdown()
+
+
+RESIDUAL_LEARNER_GROUP = "residual_learner_group"
+"""``ReSkillSAC``'s checkpoint component (folder) of the PPO residual's learner group."""
+RESIDUAL_UPDATE_TIMER = "residual_learner_update_timer"
+
+
+class ReSkillSACConfig(SACConfig):
+    """RLlib's SAC config, plus ``residual_ppo``: a ``PPOConfig`` (``residual_ppo_config``) whose
+    ``policies`` are the modules PPO trains beside SAC (``ReSkillSAC``), or None (SAC trains
+    every module). Those modules' sampled actions reach the env as they are, the SAC modules'
+    through RLlib's ``normalize_actions`` (``NormalizeSquashedActions``)."""
+
+    def __init__(self, algo_class=None):
+        super().__init__(algo_class=algo_class)
+        self.residual_ppo: PPOConfig | None = None
+
+    def build_module_to_env_connector(self, env=None, spaces=None):
+        pipeline = super().build_module_to_env_connector(env=env, spaces=spaces)
+        if self.residual_ppo is None or not self.normalize_actions:
+            return pipeline
+        for piece in pipeline.connectors:
+            if type(piece) is NormalizeAndClipActions:
+                piece.__class__ = NormalizeSquashedActions
+                # agent ids: each agent is its own module (agent_is_module)
+                piece.raw_agents = frozenset(self.residual_ppo.policies)
+                piece.recompute_output_action_space(piece.input_observation_space,
+                                                    piece.input_action_space)
+        return pipeline
+
+
+class NormalizeSquashedActions(NormalizeAndClipActions):
+    """RLlib's ``normalize_actions`` (u in [-1, 1] mapped onto each agent's action bounds) for
+    the SAC modules' squashed actions only; the agents in ``raw_agents`` (the PPO residual) send
+    their sampled actions to the env unchanged, as ``reskill``'s ``normalize_actions=False,
+    clip_actions=False`` does (the env clips the executed action, not the residual's da)."""
+
+    raw_agents: frozenset = frozenset()
+
+    def recompute_output_action_space(self, input_observation_space, input_action_space):
+        space = super().recompute_output_action_space(input_observation_space, input_action_space)
+        struct = self._action_space_struct
+        if isinstance(struct, dict):
+            for agent in self.raw_agents & set(struct):
+                # RLlib's unsquash_action and clip_action leave an unbounded Box's actions alone
+                struct[agent] = gym.spaces.Box(-np.inf, np.inf, struct[agent].shape,
+                                               struct[agent].dtype)
+        return space
 
 
 REPLAY_STREAM = 7  # the replay buffer's stream of a trial seed (SeedSequence entropy word)
@@ -209,6 +391,25 @@ def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict) ->
         for agent in agents
     }
     return config
+
+
+def residual_ppo_config(params, seed: int) -> PPOConfig:
+    """``reskill``'s residual on its own, for a PPO learner group beside another algorithm
+    (``reskill_sac``): ``build_ppo_config``'s module, learner and loss settings of the residual
+    (``rl.residual``), as its own (``build_ppo_config`` applies them over the high level's
+    through ``algorithm_config_overrides_per_module``: the same per-module config)."""
+    rl, level = params.rl, params.rl.residual
+    batch = rl.task_steps_per_iteration  # at least this many residual steps per iteration
+    return (
+        PPOConfig(algo_class=ReSkillPPO)
+        .multi_agent(policies=[RESIDUAL], policy_mapping_fn=agent_is_module)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={RESIDUAL: module_spec(level)}))
+        .training(train_batch_size_per_learner=batch,
+                  minibatch_size=min(level.minibatch_size, batch), num_epochs=level.num_epochs,
+                  **_loss_settings(level))
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
+        .debugging(seed=seed)
+    )
 
 
 def agent_is_module(agent_id, episode, **kwargs):

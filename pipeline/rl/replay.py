@@ -38,6 +38,7 @@ from __future__ import annotations
 from collections import defaultdict
 
 import numpy as np
+from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
 from ray.rllib.env.single_agent_episode import _REWARDS_BOX_SPACE, SingleAgentEpisode
 from ray.rllib.env.utils.infinite_lookback_buffer import InfiniteLookbackBuffer
 from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
@@ -248,3 +249,27 @@ def _buffer(data: list, space, struct) -> InfiniteLookbackBuffer:
     made._space = space
     made._space_struct = struct
     return made
+
+
+AGENT_KEYED_EPISODE_STATE = ("_agent_to_module_mapping", "agent_t_started", "env_t_to_agent_t",
+                             "_hanging_actions_end", "_hanging_extra_model_outputs_end",
+                             "_hanging_rewards_end", "_hanging_rewards_begin")
+"""The per-agent entries of ``MultiAgentEpisode.get_state()`` (Ray 2.60) besides
+``agent_episodes``."""
+
+
+def only_modules(episode: MultiAgentEpisode, modules) -> MultiAgentEpisode:
+    """``episode`` with only the agents mapped to ``modules``, rebuilt through RLlib's own
+    ``get_state`` / ``from_state`` with the other agents' entries left out: the same episode id,
+    env steps and done flags, the kept agents' episodes as they were (the buffer deep-copies
+    what it stores, as RLlib's does). ``reskill_sac``'s buffer with a PPO residual stores its
+    episodes this way (``pipeline.rl.sac_modules.SortedModuleReplayBuffer.keep_only``)."""
+    kept = {agent for agent in episode.agent_episodes if episode.module_for(agent) in modules}
+    state = episode.get_state()
+    for key in AGENT_KEYED_EPISODE_STATE:
+        entries = state[key]
+        filtered = {agent: value for agent, value in entries.items() if agent in kept}
+        state[key] = (defaultdict(entries.default_factory, filtered)
+                      if isinstance(entries, defaultdict) else filtered)
+    state["agent_episodes"] = [(agent, s) for agent, s in state["agent_episodes"] if agent in kept]
+    return MultiAgentEpisode.from_state(state)

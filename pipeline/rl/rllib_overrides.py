@@ -42,6 +42,10 @@ OVERRIDES: dict[str, list[tuple[str, str, str]]] = {
     ],
     "pipeline/rl/algorithm.py": [
         ("ray.rllib.algorithms.algorithm", "Algorithm", "_setup_logdir"),
+        ("ray.rllib.utils.checkpoints", "Checkpointable", "_check_component"),
+        ("ray.rllib.utils.checkpoints", "Checkpointable", "_get_subcomponents"),
+        ("ray.rllib.connectors.module_to_env.normalize_and_clip_actions",
+         "NormalizeAndClipActions", "recompute_output_action_space"),
     ],
     "pipeline/rl/replay.py": [
         ("ray.rllib.utils.replay_buffers.episode_replay_buffer", "EpisodeReplayBuffer",
@@ -53,6 +57,7 @@ OVERRIDES: dict[str, list[tuple[str, str, str]]] = {
     ],
     "pipeline/rl/sac_modules.py": [
         ("ray.rllib.core.learner.torch.torch_learner", "TorchLearner", "_update"),
+        ("ray.rllib.core.learner.learner", "Learner", "_make_module"),
         ("ray.rllib.utils.replay_buffers.multi_agent_episode_buffer",
          "MultiAgentEpisodeReplayBuffer", "_sample_independent"),
         ("ray.rllib.core.distribution.torch.torch_distribution", "TorchSquashedGaussian",

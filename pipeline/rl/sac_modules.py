@@ -41,6 +41,7 @@ import torch
 from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import DefaultSACTorchRLModule
 from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
 from ray.rllib.core import ALL_MODULES
+from ray.rllib.core.rl_module.apis import TargetNetworkAPI
 from ray.rllib.core.distribution.torch.torch_distribution import (
     TorchDeterministic,
     TorchSquashedGaussian,
@@ -48,7 +49,7 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
 
 from pipeline.rl.faults import FiniteLossLearner
 from pipeline.rl.hierarchy import RESIDUAL
-from pipeline.rl.replay import FastMultiAgentEpisodeReplayBuffer
+from pipeline.rl.replay import FastMultiAgentEpisodeReplayBuffer, only_modules
 from pipeline.rl.rllib_overrides import check_rllib
 
 check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
@@ -134,7 +135,19 @@ class FiniteSACLearner(FiniteLossLearner, SACTorchLearner):
 
 
 class ReSkillSACLearner(FiniteSACLearner):
-    """RLlib's SAC learner; the ``residual`` module's actor and temperature wait for the gate."""
+    """RLlib's SAC learner; the ``residual`` module's actor and temperature wait for the gate.
+
+    It holds only the SAC modules (those with target networks): a PPO residual
+    (``reskill_sac`` with ``residual_learner: ppo``) is in the Algorithm's module spec, for the
+    env runners, but is trained by its own learner group (``pipeline.rl.algorithm.ReSkillSAC``);
+    RLlib's SAC learner would fail on it (``configure_optimizers``, STACK.md).
+    """
+
+    def _make_module(self):
+        module = super()._make_module()
+        for module_id in [m for m in module.keys() if not isinstance(module[m], TargetNetworkAPI)]:
+            module.remove_module(module_id)
+        return module
 
     def _update(self, batch, **kwargs):
         # SAC's forward pass samples each module's actions from torch's one global stream, in
@@ -180,6 +193,34 @@ class SortedModuleReplayBuffer(FastMultiAgentEpisodeReplayBuffer):
     """RLlib's multi-agent episode buffer, sampling the modules in sorted order (see above), each
     module's transitions as RLlib does, without its per-transition episode constructor
     (``pipeline.rl.replay.FastMultiAgentEpisodeReplayBuffer``)."""
+
+    _kept_modules: frozenset | None = None
+    """The modules whose transitions are stored (``keep_only``); None: all of them."""
+    _added: list | None = None
+
+    def keep_only(self, modules) -> None:
+        """From now on store only ``modules``' agents' transitions (the SAC levels), and keep every
+        episode ``add`` is given whole until ``take_added`` (for the learner of the others: the
+        PPO residual of ``reskill_sac``, ``pipeline.rl.algorithm.ReSkillSAC``)."""
+        self._kept_modules = frozenset(modules)
+        self._added = []
+
+    @property
+    def added(self) -> list:
+        """The episodes (whole) added since the last ``take_added``."""
+        return self._added
+
+    def take_added(self) -> list:
+        """The episodes (whole) added since the last call."""
+        added, self._added = self._added, []
+        return added
+
+    def add(self, episodes) -> None:
+        if self._kept_modules is None:
+            return super().add(episodes)
+        episodes = episodes if isinstance(episodes, list) else [episodes]
+        self._added.extend(episodes)
+        return super().add([only_modules(episode, self._kept_modules) for episode in episodes])
 
     def sample(self, num_items=None, *, modules_to_sample=None, **kwargs):
         modules = sorted(modules_to_sample or self._module_to_indices)

@@ -1,16 +1,30 @@
-"""``reskill_sac``: the ReSkill hierarchy with both levels trained off-policy by RLlib's SAC.
+"""``reskill_sac``: the ReSkill hierarchy with its high level trained off-policy by RLlib's SAC.
 
 The env is ``reskill``'s (``pipeline.rl.hierarchy.ReSkillEnv``: the high level picks g every H
-steps, z = f^-1(g, s), the residual corrects each decoded action, gated in by w). Both levels are
-SAC modules in one RLlib SAC Algorithm (``pipeline.rl.sac_modules``): RLlib cannot train one
-module with SAC and another with PPO in one Algorithm (STACK.md), so the residual is SAC too.
-The high level's transitions are (s, g, the H rewards summed, s after H steps); its soft value
-is regularised by KL(pi(g | s) || N(0, I)), which through the bijective flow is the KL to the
-skill prior p(z | s), with a learned temperature steering it to ``target_divergence``
-(SPiRL's KL-regularised SAC). ``updates_per_decision`` sets how often each decision is
-replayed. ``reskill_sac_no_residual``: the same high level, the decoded skills as they are.
-Their params: ``rl.reskill_sac`` (and ``rl.gate``, ``rl.high_action_limit`` as
-``reskill``).
+steps, z = f^-1(g, s), the residual corrects each decoded action, gated in by w). The high level
+is a SAC module (``pipeline.rl.sac_modules``); its transitions are (s, g, the H rewards summed,
+s after H steps); its soft value is regularised by KL(pi(g | s) || N(0, I)), which through the
+bijective flow is the KL to the skill prior p(z | s), with a learned temperature steering it to
+``target_divergence`` (SPiRL's KL-regularised SAC). ``updates_per_decision`` sets how often each
+decision is replayed.
+
+The residual (``rl.reskill_sac.residual_learner``):
+
+- ``ppo`` (default): ``reskill``'s residual, its module and PPO settings (``rl.residual``,
+  ``pipeline.rl.algorithm.residual_ppo_config``), trained by a second, PPO learner group that
+  the SAC Algorithm drives (``pipeline.rl.algorithm.ReSkillSAC``): RLlib 2.60 has one learner
+  class per learner group (STACK.md). The SAC learner group holds only the high level, the
+  replay buffer only its transitions; every sampled episode also goes, whole, to one PPO update
+  per iteration on that iteration's episodes (as ``reskill``'s PPO), whose weights then go to
+  the env runners. Its learner stats are in ``result["learners"]["residual"]``, its learner
+  group (weights and optimisers) in the checkpoint. Its actions reach the env as sampled, as in
+  ``reskill``; the SAC high level's u in [-1, 1] is mapped to +-``rl.high_action_limit``.
+- ``sac``: both levels SAC modules in the one learner group (the residual's settings:
+  ``residual_*``), which wrecked the decoded skills on BlockCollect (docs/offpolicy.md).
+
+``reskill_sac_no_residual``: the same high level, the decoded skills as they are. Their params:
+``rl.reskill_sac`` (and ``rl.gate``, ``rl.high_action_limit`` as ``reskill``; with the PPO
+residual, ``rl.residual``).
 
 Sampling is in whole episodes (``batch_mode="complete_episodes"``, one episode per sub-env per
 round): RLlib 2.60's multi-agent episode buffer fails on fragments that cut a high-level
@@ -43,7 +57,8 @@ class ReSkillSACMethod(ReSkillMethod):
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
         import pipeline.envs
-        from pipeline.rl.algorithm import ReSkillSAC, agent_is_module, rllib_batch_size
+        from pipeline.rl.algorithm import (ReSkillSAC, ReSkillSACConfig, agent_is_module,
+                                           module_spec, residual_ppo_config, rllib_batch_size)
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
@@ -54,6 +69,8 @@ class ReSkillSACMethod(ReSkillMethod):
         horizon = int(skills_blob["config"]["horizon"])
         task_steps = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
         residual = self.uses_residual
+        ppo_residual = residual and p.residual_learner == "ppo"
+        sac_residual = residual and not ppo_residual
         episode = rllib_batch_size(task_steps, horizon, uses_residual=residual)
         # RLlib env steps per decision: H task steps + the decision itself, or one whole skill
         steps_per_decision = horizon + 1 if residual else 1
@@ -62,13 +79,15 @@ class ReSkillSACMethod(ReSkillMethod):
                    "twin_q": True}
         modules = {HIGH: RLModuleSpec(module_class=HierarchySACModule,
                                       model_config={**network, PRIOR_LIMIT: rl.high_action_limit})}
-        if residual:
+        if ppo_residual:  # reskill's residual module, trained by its own PPO learner group
+            modules[RESIDUAL] = module_spec(rl.residual)
+        elif sac_residual:
             modules[RESIDUAL] = RLModuleSpec(
                 module_class=HierarchySACModule,
                 model_config={**network, LOG_STD_INIT: p.residual_log_std_init,
                               FIXED_STD: p.residual_fixed_std})
         config = (
-            SACConfig(algo_class=ReSkillSAC)
+            (ReSkillSACConfig if ppo_residual else SACConfig)(algo_class=ReSkillSAC)
             # RLlib maps each level's u in [-1, 1] to its action bounds (g = limit * u).
             .environment(ReSkillEnv, env_config=self.env_config(params, task, seed, skills_blob),
                          normalize_actions=True, clip_actions=False)
@@ -92,17 +111,19 @@ class ReSkillSACMethod(ReSkillMethod):
                        min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
             .learners(learner_class=ReSkillSACLearner,
                       learner_config_dict={RESIDUAL_ACTOR_FROM_WEIGHT:
-                                           p.residual_actor_from_weight if residual else 0.0})
+                                           p.residual_actor_from_weight if sac_residual else 0.0})
             .callbacks(make_callbacks(rl.gate if residual else None, success_window=100))
             .debugging(seed=seed)
         )
         overrides = {HIGH: {"target_entropy": -p.target_divergence,
                             "initial_alpha": p.high_initial_alpha}}
-        if residual:
+        if sac_residual:
             overrides[RESIDUAL] = {"target_entropy": ("auto" if p.residual_target_entropy is None
                                                       else p.residual_target_entropy),
                                    "initial_alpha": p.residual_initial_alpha}
         config.algorithm_config_overrides_per_module = overrides
+        if ppo_residual:
+            config.residual_ppo = residual_ppo_config(params, seed)
         return config
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
@@ -112,19 +133,29 @@ class ReSkillSACMethod(ReSkillMethod):
                "prior": self.prior}
         if self.uses_residual:
             own["gate"] = rl.gate.model_dump(mode="json")
+            if getattr(rl, self.section).residual_learner == "ppo":
+                own["residual"] = rl.residual.model_dump(mode="json")
+        else:  # no residual, no residual learner: its trials keep their fingerprints
+            own[self.section].pop("residual_learner", None)
         return own
 
     def act(self, module, obs, stochastic: bool):
-        # The module acts in u in [-1, 1]; the env takes the level's own bounds, as RLlib's
-        # env runners map it with normalize_actions.
+        # A SAC module acts in u in [-1, 1]; the env takes the level's own bounds, as RLlib's
+        # env runners map it with normalize_actions. A PPO residual acts as in reskill: its
+        # sampled da as it is (pipeline.rl.algorithm.NormalizeSquashedActions).
         from ray.rllib.utils.spaces.space_utils import unsquash_action
 
-        return unsquash_action(super().act(module, obs, stochastic), module.action_space)
+        from pipeline.rl.sac_modules import HierarchySACModule
+
+        action = super().act(module, obs, stochastic)
+        if not isinstance(module, HierarchySACModule):
+            return action
+        return unsquash_action(action, module.action_space)
 
 
 RESKILL_SAC = register(ReSkillSACMethod(
     "reskill_sac", uses_prior=True, uses_residual=True,
-    summary="skill prior + residual, both levels off-policy (SAC, KL to the prior)"))
+    summary="skill prior + residual: high level off-policy (SAC, KL to the prior), residual PPO"))
 RESKILL_SAC_NO_RESIDUAL = register(ReSkillSACMethod(
     "reskill_sac_no_residual", uses_prior=True, uses_residual=False,
     summary="skill prior, high level off-policy (SAC, KL to the prior), decoded actions as they are"))
