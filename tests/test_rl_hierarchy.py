@@ -603,9 +603,9 @@ for method in sys.argv[1:]:
     algo = get_method(method).build_config(params, "slippery_push", 0, blob).build_algo()
     for _ in range(2):
         algo.train()
-    modules = algo.learner_group._learner.module
-    weights[method] = {k: float(sum(p.double().sum() for p in modules[k].parameters()))
-                       for k in sorted(modules.keys())}
+    learners = [algo.learner_group] + [g for g in [getattr(algo, "residual_learner_group", None)] if g]
+    weights[method] = {k: float(sum(p.double().sum() for p in group._learner.module[k].parameters()))
+                       for group in learners for k in sorted(group._learner.module.keys())}
     algo.stop()
 print(json.dumps(weights))
 """
@@ -615,7 +615,8 @@ def test_a_trial_trains_the_same_weights_in_every_process():
     # Two things made a seed train differently from process to process: both levels' random
     # draws followed the order of a set of module ids (string hashes, salted per process: the
     # PPO minibatch shuffles, SAC's replay sampling and its action samples), and RLlib's replay
-    # buffers draw from an unseeded generator. Two processes, two hash seeds, same weights.
+    # buffers draw from an unseeded generator. Two processes, two hash seeds, same weights
+    # (reskill_sac: its SAC high level and its PPO residual's own learner group).
     import os
     import subprocess
     import sys
