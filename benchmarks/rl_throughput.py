@@ -20,6 +20,10 @@ networks with a separate value net), all on the same env (``pipeline.rl.task_env
 - ``sac, fragment 1``: the same with RLlib's default ``rollout_fragment_length`` of 1 (one
   round of updates per ``num_envs`` env steps); the ratio against it is what
   ``rl.sac.rollout_fragment_length`` buys at the same number of updates per step.
+- ``sac, RLlib updates``: the sac method with its learner's three per-update shortcuts
+  (``pipeline.rl.sac_modules.FiniteSACLearner``: the train batch from the buffer's columns, one
+  finiteness check of all gradients, the Polyak update in place) replaced by RLlib's own code;
+  the ratio against it is what they buy (the same weights: ``tests/test_rl_replay.py``).
 
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
 alike. The skill model is freshly initialised: its cost does not depend on training. Before the
@@ -43,6 +47,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
 from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
 import pipeline.envs
@@ -50,6 +55,7 @@ from pipeline.config import load_params
 from pipeline.rl.algorithm import ReSkillPPO
 from pipeline.rl.callbacks import TASK_STEPS, make_callbacks
 from pipeline.rl.methods import get_method
+from pipeline.rl.sac_modules import FiniteSACLearner
 from pipeline.rl.skill_policy import FrozenSkills
 from pipeline.rl.task_env import FlatTaskEnv
 from pipeline.runtime import init_ray
@@ -61,6 +67,15 @@ RESULTS = Path(__file__).resolve().parent / "results" / "rl_throughput.json"
 RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD = ("RLlib PPO", "ppo method", "ReSkill hierarchy",
                                                  "sac method")
 SAC_FRAGMENT_1 = "sac, fragment 1"
+SAC_RLLIB_UPDATES = "sac, RLlib updates"
+
+
+class RLlibUpdatesSACLearner(FiniteSACLearner):
+    """The sac method's learner doing each update with RLlib's own code."""
+
+    _make_batch_if_necessary = SACTorchLearner._make_batch_if_necessary
+    apply_gradients = SACTorchLearner.apply_gradients
+    after_gradient_based_update = SACTorchLearner.after_gradient_based_update
 
 
 def rllib_ppo(params, env_config: dict, envs_per_runner: int, seed: int):
@@ -120,9 +135,12 @@ def main() -> None:
     blob = skills.to_config()
     costs = skill_model_costs(skills, obs_dim)
     init_ray(params.run.num_cpus)
-    def library(method: str, **env_runners):
-        return (get_method(method).build_config(params, args.task, args.seed, blob)
-                .env_runners(num_envs_per_env_runner=envs, **env_runners).build_algo())
+    def library(method: str, learner_class=None, **env_runners):
+        config = (get_method(method).build_config(params, args.task, args.seed, blob)
+                  .env_runners(num_envs_per_env_runner=envs, **env_runners))
+        if learner_class is not None:
+            config = config.learners(learner_class=learner_class)
+        return config.build_algo()
 
     flat_config = get_method("ppo").env_config(params, args.task, args.seed, blob)
     algos = {
@@ -131,6 +149,7 @@ def main() -> None:
         HIERARCHY: (library("reskill"), task_steps),
         SAC_METHOD: (library("sac"), task_steps),
         SAC_FRAGMENT_1: (library("sac", rollout_fragment_length=1), task_steps),
+        SAC_RLLIB_UPDATES: (library("sac", learner_class=RLlibUpdatesSACLearner), task_steps),
     }
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
@@ -156,6 +175,8 @@ def main() -> None:
     sac_ratio = medians[SAC_METHOD] / medians[SAC_FRAGMENT_1]
     print(f"sac at rollout_fragment_length {params.rl.sac.rollout_fragment_length} / "
           f"fragment 1: {sac_ratio:.2f}x")
+    updates_ratio = medians[SAC_METHOD] / medians[SAC_RLLIB_UPDATES]
+    print(f"sac method / sac with RLlib's update code: {updates_ratio:.2f}x")
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
@@ -166,6 +187,7 @@ def main() -> None:
         "ratio_hierarchy_over_ppo_method": ratios[PPO_METHOD],
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "ratio_sac_over_fragment_1": sac_ratio,
+        "ratio_sac_over_rllib_updates": updates_ratio,
         "skill_model_us_per_call": costs,
     }, indent=2))
 

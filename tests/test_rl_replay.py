@@ -1,13 +1,16 @@
-"""The flat SAC methods' replay buffer samples exactly what RLlib's samples, faster."""
+"""The flat SAC methods' replay buffer samples exactly what RLlib's samples, faster, and their
+learner's fast update path trains the weights RLlib's code trains."""
 
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import torch
 from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
 
-from pipeline.rl.replay import FastEpisodeReplayBuffer
+from pipeline.rl.replay import FastEpisodeReplayBuffer, one_step_train_batch
+from tests.test_rl_methods import skills_blob, skills_file  # noqa: F401  (fixtures)
 
 
 def episodes(count: int = 12, length: int = 9) -> list[SingleAgentEpisode]:
@@ -71,3 +74,54 @@ def test_other_requests_take_rllibs_own_path():
     expected, got = theirs.sample(**request), ours.sample(**request)
     assert [(e.id_, e.t_started, float(e.get_rewards()[0])) for e in expected] == \
         [(e.id_, e.t_started, float(e.get_rewards()[0])) for e in got]
+
+
+def _trained_sac_weights(skills_blob, monkeypatch, rllib_path: bool) -> tuple[dict, int]:
+    """Flat SAC's weights (module and targets) after three seeded iterations on the real task,
+    with the learner's fast per-update path or (``rllib_path``) RLlib's own code for each of its
+    three pieces; and how many train batches the fast path made."""
+    from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
+
+    import pipeline.rl.sac_modules as sac_modules
+    from pipeline.config import load_params
+    from pipeline.rl.evaluate import SINGLE_AGENT
+    from pipeline.rl.methods import get_method
+    from pipeline.runtime import init_ray
+    from tests.test_rl_methods import TASK, tiny
+
+    made = []
+
+    def counted(learner, training_data):
+        batch = one_step_train_batch(learner, training_data)
+        made.append(batch is not None)
+        return batch
+
+    monkeypatch.setattr(sac_modules, "one_step_train_batch", counted)
+    if rllib_path:
+        for name in ("_make_batch_if_necessary", "apply_gradients", "after_gradient_based_update"):
+            monkeypatch.setattr(sac_modules.FiniteSACLearner, name, getattr(SACTorchLearner, name))
+    init_ray(1)
+    sac = {"batch_size": 32, "hidden": [16], "learning_starts": 100, "updates_per_step": 0.25}
+    params = tiny(load_params(), ["sac"], [0], env_steps=600,
+                  sac=dict(load_params().rl.sac.model_dump(), **sac))
+    method = get_method("sac")
+    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        for _ in range(3):
+            algo.train()
+        # the learner's module: the env runners' copy holds no target networks
+        module = algo.learner_group._learner.module[SINGLE_AGENT]
+        weights = {name: tensor.detach().clone() for name, tensor in module.state_dict().items()}
+    finally:
+        algo.stop()
+    return weights, sum(made)
+
+
+def test_flat_sacs_fast_update_path_trains_rllibs_weights_bit_for_bit(skills_blob, monkeypatch):
+    ours, fast_batches = _trained_sac_weights(skills_blob, monkeypatch, rllib_path=False)
+    monkeypatch.undo()
+    theirs, rllib_batches = _trained_sac_weights(skills_blob, monkeypatch, rllib_path=True)
+    assert fast_batches > 0 and rllib_batches == 0  # each run took the path it names
+    assert set(ours) == set(theirs) and any("target" in name for name in ours)
+    for name in ours:
+        assert torch.equal(ours[name], theirs[name]), name

@@ -37,17 +37,33 @@ from __future__ import annotations
 
 from collections import defaultdict
 
+import gymnasium as gym
 import numpy as np
+from ray.rllib.connectors.common import (AddObservationsFromEpisodesToBatch,
+                                         AddStatesFromEpisodesToBatch,
+                                         AddTimeDimToBatchAndZeroPad, BatchIndividualItems,
+                                         NumpyToTensor)
+from ray.rllib.connectors.learner import (AddColumnsFromEpisodesToTrainBatch,
+                                          AddNextObservationsFromEpisodesToTrainBatch)
+from ray.rllib.core import ALL_MODULES, DEFAULT_MODULE_ID
+from ray.rllib.core.columns import Columns
 from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
 from ray.rllib.env.single_agent_episode import _REWARDS_BOX_SPACE, SingleAgentEpisode
 from ray.rllib.env.utils.infinite_lookback_buffer import InfiniteLookbackBuffer
 from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
 from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
+from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
+from ray.rllib.utils.metrics import (CONNECTOR_PIPELINE_TIMER, LEARNER_CONNECTOR,
+                                     LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_IN,
+                                     LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_OUT)
 from ray.rllib.utils.spaces.space_utils import get_base_struct_from_space
 
 from pipeline.rl.rllib_overrides import check_rllib
 
 check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
+
+OBS, NEXT_OBS, ACTIONS, REWARDS = Columns.OBS, Columns.NEXT_OBS, Columns.ACTIONS, Columns.REWARDS
+TERMINATEDS, TRUNCATEDS = Columns.TERMINATEDS, Columns.TRUNCATEDS
 
 
 class FastEpisodeReplayBuffer(EpisodeReplayBuffer):
@@ -64,31 +80,61 @@ class FastEpisodeReplayBuffer(EpisodeReplayBuffer):
                 lookback=lookback, min_batch_length_T=min_batch_length_T, **kwargs)
         batch_size_B = num_items if num_items is not None else (batch_size_B or self.batch_size_B)
         self._last_sampled_indices = []
-        sampled, steps, episode_indices = [], set(), set()
+        sampled, steps, episode_indices = OneStepEpisodes(), set(), set()
+        rows = {OBS: [], NEXT_OBS: [], ACTIONS: [], REWARDS: [], TERMINATEDS: [], TRUNCATEDS: []}
+        structs = {}  # id(space) -> (space, its structure): RLlib derives it per episode
+        draw, indices, stored = self.rng.integers, self._indices, self.episodes
         for _ in range(batch_size_B):
             # RLlib's draw, one per transition
-            index_tuple = self._indices[self.rng.integers(len(self._indices))]
+            index_tuple = indices[draw(len(indices))]
             episode_idx, ts = index_tuple[0] - self._num_episodes_evicted, index_tuple[1]
-            episode = self.episodes[episode_idx]
+            episode = stored[episode_idx]
             at_end = ts + 1 == len(episode)  # the slice keeps the episode's done flags
-            one_step = SingleAgentEpisode(
-                id_=episode.id_, agent_id=episode.agent_id, module_id=episode.module_id,
-                observation_space=episode.observation_space, action_space=episode.action_space,
-                observations=[episode.get_observations(ts), episode.get_observations(ts + 1)],
-                actions=[episode.get_actions(ts)],
-                # a one-step discounted sum is the reward itself (RLlib: scipy's lfilter)
-                rewards=[np.float64(episode.get_rewards(ts))],
-                infos=[episode.get_infos(ts), episode.get_infos(ts + 1)],
-                terminated=at_end and episode.is_terminated,
-                truncated=at_end and episode.is_truncated,
-                extra_model_outputs={}, t_started=ts, len_lookback_buffer=0)
-            one_step.extra_model_outputs["n_step"] = InfiniteLookbackBuffer(
-                np.full((1 + lookback,), 1), lookback=lookback)
-            one_step.extra_model_outputs["weights"] = InfiniteLookbackBuffer(
-                np.ones((1 + lookback,)), lookback=lookback)
+            observation, next_observation = (_item(episode.observations, ts),
+                                             _item(episode.observations, ts + 1))
+            action = _item(episode.actions, ts)
+            # a one-step discounted sum is the reward itself (RLlib: scipy's lfilter)
+            reward = np.float64(_item(episode.rewards, ts))
+            terminated, truncated = at_end and episode.is_terminated, at_end and episode.is_truncated
+            # The episode SingleAgentEpisode(...) makes of these (len_lookback_buffer=0,
+            # t_started=ts), its buffers put in place directly.
+            observation_space, action_space = episode.observation_space, episode.action_space
+            one_step = SingleAgentEpisode.__new__(SingleAgentEpisode)
+            one_step.id_ = episode.id_
+            one_step.agent_id = episode.agent_id
+            one_step.module_id = episode.module_id
+            one_step.multi_agent_episode_id = None
+            one_step._observation_space = observation_space
+            one_step.observations = _buffer([observation, next_observation], observation_space,
+                                            _struct(structs, observation_space))
+            one_step.infos = _buffer([_item(episode.infos, ts), _item(episode.infos, ts + 1)],
+                                     None, None)
+            one_step._action_space = action_space
+            one_step.actions = _buffer([action], action_space, _struct(structs, action_space))
+            one_step.rewards = _buffer([reward], _REWARDS_BOX_SPACE,
+                                       _struct(structs, _REWARDS_BOX_SPACE))
+            one_step.is_terminated = terminated
+            one_step.is_truncated = truncated
+            one_step.extra_model_outputs = {
+                "n_step": _buffer(np.full((1 + lookback,), 1), None, None, lookback),
+                "weights": _buffer(np.ones((1 + lookback,)), None, None, lookback)}
+            one_step.t_started = ts
+            one_step.t = ts + 1
+            one_step._custom_data = {}
+            one_step._start_time = None
+            one_step._last_step_time = None
+            one_step._last_added_observation = None
+            one_step._last_added_infos = None
             sampled.append(one_step)
+            for column, value in ((OBS, observation), (NEXT_OBS, next_observation),
+                                  (ACTIONS, action), (REWARDS, reward),
+                                  (TERMINATEDS, terminated), (TRUNCATEDS, truncated)):
+                rows[column].append(value)
             steps.add((episode.id_, ts))
             episode_indices.add(episode_idx)
+        if batch_size_B and lookback == 0 and all(isinstance(space, gym.spaces.Box)
+                                                  for space, _ in structs.values()):
+            sampled.columns = _columns(rows)
         self.sampled_timesteps += batch_size_B
         self._log_sample_metrics(batch_size_B, len(episode_indices), len(steps))
         return sampled
@@ -240,15 +286,75 @@ def _struct(structs: dict, space):
     return known[1]
 
 
-def _buffer(data: list, space, struct) -> InfiniteLookbackBuffer:
-    """``InfiniteLookbackBuffer(data, lookback=0, space=space)``, its space's structure given."""
+def _buffer(data, space, struct, lookback: int = 0) -> InfiniteLookbackBuffer:
+    """``InfiniteLookbackBuffer(data, lookback=lookback, space=space)``, its space's structure
+    given."""
     made = InfiniteLookbackBuffer.__new__(InfiniteLookbackBuffer)
     made.data = data
-    made.lookback = 0  # min(lookback, len(data))
-    made.finalized = False  # data is a list
+    made.lookback = min(lookback, len(data))
+    made.finalized = not isinstance(data, list)
     made._space = space
     made._space_struct = struct
     return made
+
+
+def _columns(rows: dict) -> dict:
+    """The columns RLlib's learner connector pieces before ``NumpyToTensor`` make of one-step
+    episodes of Box spaces (n_step 1, no lookback): each step's values stacked, in RLlib's
+    dtypes (the rewards and weights float64, as its one-step episodes hold them)."""
+    count = len(rows[OBS])
+    return {
+        OBS: np.stack(rows[OBS]),
+        NEXT_OBS: np.stack(rows[NEXT_OBS]),
+        ACTIONS: np.stack(rows[ACTIONS]),
+        REWARDS: np.array(rows[REWARDS], dtype=np.float64),
+        TERMINATEDS: np.array(rows[TERMINATEDS], dtype=bool),
+        TRUNCATEDS: np.array(rows[TRUNCATEDS], dtype=bool),
+        "n_step": np.full((count,), 1),
+        "weights": np.ones((count,)),
+    }
+
+
+class OneStepEpisodes(list):
+    """``FastEpisodeReplayBuffer``'s sample: the one-step episodes RLlib's buffer returns, and
+    (for Box spaces) ``columns``, the same transitions as the numpy columns RLlib's learner
+    connector would make of them, for ``one_step_train_batch``."""
+
+    columns: dict | None = None
+
+
+SAC_LEARNER_CONNECTOR = (AddObservationsFromEpisodesToBatch,
+                         AddNextObservationsFromEpisodesToTrainBatch,
+                         AddNextObservationsFromEpisodesToTrainBatch,  # DQN's, then SAC's
+                         AddColumnsFromEpisodesToTrainBatch, AddTimeDimToBatchAndZeroPad,
+                         AddStatesFromEpisodesToBatch, BatchIndividualItems, NumpyToTensor)
+"""The pieces of RLlib's default SAC learner connector (Ray 2.60, single agent)."""
+
+
+def one_step_train_batch(learner, training_data) -> MultiAgentBatch | None:
+    """The train batch ``learner``'s connector makes of a ``FastEpisodeReplayBuffer`` sample,
+    made from the sample's ``columns``: the pipeline's last piece (``NumpyToTensor``) on them,
+    the learner connector's episode-length metrics logged as it logs them, and its pipeline
+    timer (not its per-piece timers). None, and RLlib's own path, for anything else: other
+    training data, a connector other than RLlib's default SAC one, several or stateful modules.
+    """
+    episodes = training_data.episodes
+    columns = getattr(episodes, "columns", None)
+    connector = learner._learner_connector
+    if (columns is None or training_data.batch is not None or connector is None
+            or tuple(type(piece) for piece in connector.connectors) != SAC_LEARNER_CONNECTOR
+            or set(learner.module.keys()) != {DEFAULT_MODULE_ID}
+            or learner.module[DEFAULT_MODULE_ID].is_stateful()):
+        return None
+    metrics, count = learner.metrics, len(episodes)  # each episode one step
+    metrics.log_value((ALL_MODULES, LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_IN), count)
+    with metrics.log_time((ALL_MODULES, LEARNER_CONNECTOR, CONNECTOR_PIPELINE_TIMER)):
+        batch = connector.connectors[-1](
+            rl_module=learner.module, batch={DEFAULT_MODULE_ID: dict(columns)},
+            episodes=episodes, shared_data={}, metrics=metrics)
+    metrics.log_value((ALL_MODULES, LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_OUT), count)
+    return MultiAgentBatch({module_id: SampleBatch(data) for module_id, data in batch.items()},
+                           env_steps=count)
 
 
 AGENT_KEYED_EPISODE_STATE = ("_agent_to_module_mapping", "agent_t_started", "env_t_to_agent_t",

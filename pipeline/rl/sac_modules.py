@@ -39,9 +39,12 @@ import math
 
 import torch
 from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import DefaultSACTorchRLModule
+from ray.rllib.algorithms.dqn.dqn_learner import DQNLearner
 from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
 from ray.rllib.core import ALL_MODULES
 from ray.rllib.core.rl_module.apis import TargetNetworkAPI
+from ray.rllib.utils.metrics import (LAST_TARGET_UPDATE_TS, NUM_ENV_STEPS_SAMPLED_LIFETIME,
+                                     NUM_TARGET_UPDATES)
 from ray.rllib.core.distribution.torch.torch_distribution import (
     TorchDeterministic,
     TorchSquashedGaussian,
@@ -49,7 +52,8 @@ from ray.rllib.core.distribution.torch.torch_distribution import (
 
 from pipeline.rl.faults import FiniteLossLearner
 from pipeline.rl.hierarchy import RESIDUAL
-from pipeline.rl.replay import FastMultiAgentEpisodeReplayBuffer, only_modules
+from pipeline.rl.replay import (FastMultiAgentEpisodeReplayBuffer, one_step_train_batch,
+                                only_modules)
 from pipeline.rl.rllib_overrides import check_rllib
 
 check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
@@ -131,7 +135,67 @@ BURN_IN_OPTIMIZERS = ("policy", "alpha")
 
 
 class FiniteSACLearner(FiniteLossLearner, SACTorchLearner):
-    """RLlib's SAC learner, refusing a non-finite loss (``pipeline.rl.faults``)."""
+    """RLlib's SAC learner, refusing a non-finite loss (``pipeline.rl.faults``), with three of
+    its per-update costs cut, each doing what RLlib's code does (the same batches, gradients,
+    optimizer steps and target weights, bit for bit; ``tests/test_rl_replay.py``):
+
+    - The flat buffer's batch (``pipeline.rl.replay.FastEpisodeReplayBuffer``) comes with its
+      numpy columns; RLlib's learner connector would take ~15 ms to gather the same from 256
+      one-step episodes (``pipeline.rl.replay.one_step_train_batch``).
+    - RLlib's ``apply_gradients`` checks each of the ~40 gradients for nan/inf one tensor at a
+      time, twice (~16 ms an update for SAC's 1.4M parameters here); one sum per gradient finds
+      them all finite in ~0.5 ms, and then RLlib's steps follow: each gradient as it is, each
+      optimizer stepped. Anything else (a nan/inf, or a sum that overflows) goes to RLlib's code.
+    - Its Polyak update of the target networks builds a new state dict and copies it in; here
+      the same products and sum are taken in place.
+    """
+
+    def _make_batch_if_necessary(self, training_data):
+        batch = one_step_train_batch(self, training_data)
+        return batch if batch is not None else super()._make_batch_if_necessary(training_data)
+
+    def apply_gradients(self, gradients_dict) -> None:
+        if self._grad_scalers is not None or self._lr_scheduler_classes is not None or any(
+                grad is None for grad in gradients_dict.values()):
+            return super().apply_gradients(gradients_dict)
+        for pid, grad in gradients_dict.items():  # as RLlib does for finite gradients
+            self._params[pid].grad = grad
+        optimizers = [self.get_optimizer(module_id, name)
+                      for module_id, names in self._module_optimizers.items() for name in names]
+        # what RLlib checks: the gradients given, then those of every optimizer's parameters
+        grads = {id(grad): grad for grad in gradients_dict.values()}
+        grads.update((id(p.grad), p.grad) for optim in optimizers for group in optim.param_groups
+                     for p in group["params"] if p.grad is not None)
+        if grads and not bool(torch.isfinite(torch.stack(
+                [grad.sum() for grad in grads.values()])).all()):
+            return super().apply_gradients(gradients_dict)
+        for optim in optimizers:
+            optim.step()
+
+    def after_gradient_based_update(self, *, timesteps) -> None:
+        # DQNLearner's (Ray 2.60), the Polyak update in place (polyak_update)
+        super(DQNLearner, self).after_gradient_based_update(timesteps=timesteps)
+        timestep = timesteps.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0)
+        for module_id, module in self.module._rl_modules.items():
+            config = self.config.get_config_for_module(module_id)
+            if (timestep - self.last_update_ts_by_mid[module_id]
+                    >= config.target_network_update_freq
+                    and isinstance(module.unwrapped(), TargetNetworkAPI)):
+                for main_net, target_net in module.unwrapped().get_target_network_pairs():
+                    polyak_update(main_net, target_net, config.tau)
+                self.metrics.log_value((module_id, NUM_TARGET_UPDATES), 1, reduce="lifetime_sum")
+                self.last_update_ts_by_mid[module_id] = timestep
+                self.metrics.log_value((module_id, LAST_TARGET_UPDATE_TS), timestep, reduce="max")
+
+
+def polyak_update(main_net: torch.nn.Module, target_net: torch.nn.Module, tau: float) -> None:
+    """RLlib's ``update_target_network``: target = tau * main + (1 - tau) * target, the same
+    float32 products and sum, written into the target's tensors instead of a new state dict."""
+    main = main_net.state_dict()
+    with torch.no_grad():
+        for name, target in target_net.state_dict().items():
+            update = tau * main[name]
+            target.mul_(1 - tau).add_(update)
 
 
 class ReSkillSACLearner(FiniteSACLearner):

@@ -25,6 +25,7 @@ import hashlib
 import json
 import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -224,6 +225,7 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
             tune.report(metrics)
             continue
         video = folder / VIDEO_NAME if finished and rl.evaluation.video else None
+        evaluation_start = time.perf_counter()
         outcome = evaluate(method, eval_config, method.modules(algo), rl.evaluation.episodes,
                            rl.evaluation.seed, gate=metrics["residual_weight"], video_path=video,
                            stochastic=finished or rl.evaluation.stochastic == "every")
@@ -235,8 +237,10 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
                                                     metrics["residual_weight"])
             for variant, result in outcome["variants"].items():
                 metrics[f"{EVAL_KEY}/{variant}"] = result["success_rate"]  # an MLflow metric
+        # eval_s: this evaluation's own wall time (all its episodes and variants), not in wall_s
         state["evaluations"].append({"env_steps": metrics["env_steps"],
-                                     "wall_s": state["wall_s"], **outcome})
+                                     "wall_s": state["wall_s"],
+                                     "eval_s": time.perf_counter() - evaluation_start, **outcome})
         state[LAST_REPORT] = metrics
         _save_checkpoint(folder, algo, state)
         if finished:
