@@ -176,6 +176,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     seed: 1000000       # evaluation seeds seed .. seed + episodes - 1
     video: true         # GIF of one episode of the final evaluation per method
     stochastic: final   # also sample the episodes: at the final evaluation (final) or at every one (every)
+    drift_states: 20    # methods with a residual: how far it moves the first skill's end positions, from this many start states (0 = off)
   gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))
     centre: 10000       # paper 10k steps; reference code 18k (PyramidStack 45k)
     growth: 3.0e-4      # paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)

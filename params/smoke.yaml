@@ -43,6 +43,7 @@ rl:
     learning_starts: 100
   evaluation:
     episodes: 2
+    drift_states: 2
 exploration:
   steps: 200
   figure_episodes: 1

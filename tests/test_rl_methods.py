@@ -367,6 +367,7 @@ def test_a_tasks_budget_factor_and_evaluation_variants_reach_its_trials(skills_f
     grippy = final["variants"]["grippy"]
     assert len(grippy["successes"]) == len(grippy["stochastic_successes"]) == 2
     assert all("variants" not in r for r in records if r is not final)
+    assert all("skill_drift" not in r for r in records)  # no residual: no drift to measure
     summary = final_summary(records, ["reskill_no_residual"])["reskill_no_residual"]
     assert summary["variants"]["grippy"]["deterministic"]["episodes"] == 2
     runs = mlflow_runs(mlflow_store)

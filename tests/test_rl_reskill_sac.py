@@ -120,6 +120,10 @@ def test_reskill_sac_runs_through_the_sweep(skills_file, tmp_path, mlflow_store)
     records = run_tiny_sweep(sac_params(), skills_file, tmp_path)
     assert [(r["method"], r["seed"]) for r in records] == [("reskill_sac", 0)]
     assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
+    # the residual's drift of the skills is measured at every evaluation (pipeline.rl.drift)
+    drift = records[0]["skill_drift"]
+    assert drift["states"] == sac_params().rl.evaluation.drift_states > 0
+    assert drift["gripper_m"] >= 0.0 and drift["object_m"] >= 0.0
 
 
 def test_a_fixed_std_residual_learns_its_mean_only():
@@ -159,6 +163,7 @@ def test_spirl_acts_through_the_gaussian_prior_and_trains_through_the_sweep(  # 
     records = run_tiny_sweep(params, skills_file, tmp_path)
     assert [(r["method"], r["seed"]) for r in records] == [("spirl", 0)]
     assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
+    assert "skill_drift" not in records[0]  # no residual: no drift to measure
 
 
 def _same(expected, got) -> bool:

@@ -43,6 +43,7 @@ from pipeline.rl.methods import METHODS, get_method, register
 
 EVAL_KEY = "eval_success_rate"
 STOCHASTIC_EVAL_KEY = "eval_stochastic_success_rate"
+DRIFT_KEY = "skill_drift_object_m"  # pipeline.rl.drift: how far the residual moves a skill's object
 VIDEO_NAME = "episode.gif"
 STATE_FILE = "trial_state.json"
 TRIAL_FILE = "trial.json"
@@ -232,6 +233,10 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         metrics[EVAL_KEY] = outcome["success_rate"]
         if "stochastic_success_rate" in outcome:
             metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
+        if rl.evaluation.drift_states and eval_config.get("uses_residual"):
+            outcome["skill_drift"] = measure_drift(params, task, method, algo, eval_config,
+                                                   metrics["residual_weight"])
+            metrics[DRIFT_KEY] = outcome["skill_drift"]["object_m"]
         if finished and rl.tasks[task].evaluate_on:
             outcome["variants"] = evaluate_variants(params, task, method, algo, eval_config,
                                                     metrics["residual_weight"])
@@ -255,6 +260,24 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         if finished:
             break
     algo.stop()
+
+
+def measure_drift(params: Params, task: str, method, algo, eval_config: dict,
+                  gate: float) -> dict:
+    """``pipeline.rl.drift.skill_drift`` of the trial's current modules from
+    ``rl.evaluation.drift_states`` start states (seeds after the evaluation episodes'), the
+    gripper and the task objects of ``skills.exploration.objects``."""
+    from pipeline.rl.drift import skill_drift
+    from pipeline.rl.exploration import GRIPPER
+    from pipeline.skills.exploration import object_slices
+
+    rl = params.rl
+    env_id, dataset = rl.tasks[task].env, rl.tasks[task].skills
+    objects = params.skills.exploration.objects.get(dataset, ["object_pos"])
+    first = rl.evaluation.seed + rl.evaluation.episodes
+    return skill_drift(method, eval_config, method.modules(algo),
+                       list(range(first, first + rl.evaluation.drift_states)), gate,
+                       object_slices(env_id, [GRIPPER])[0], object_slices(env_id, objects))
 
 
 def evaluate_variants(params: Params, task: str, method, algo, eval_config: dict,

@@ -1,0 +1,49 @@
+"""The skill-drift measure (``pipeline.rl.drift``): zero while the gate is shut, the residual's
+push when it is open, on the real task with real (seeded) modules."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from pipeline.config import load_params
+from pipeline.rl.hierarchy import RESIDUAL
+from tests.test_rl_methods import TASK, skills_blob, skills_file  # noqa: F401  (fixtures)
+
+
+def drift(skills_blob, gate: float, push: float | None) -> dict:
+    """``skill_drift`` of reskill's untrained modules on the task; with ``push`` the residual's
+    mean is that constant in the first action dimension (gripper x) and 0 elsewhere."""
+    from pipeline.rl.drift import skill_drift
+    from pipeline.rl.exploration import GRIPPER, untrained_modules
+    from pipeline.rl.methods import get_method
+    from pipeline.skills.exploration import object_slices
+
+    params = load_params()
+    method = get_method("reskill")
+    modules = untrained_modules(method, params, TASK, 0, skills_blob)
+    if push is not None:
+        last = modules[RESIDUAL].pi[-1]
+        with torch.no_grad():
+            last.weight.zero_()
+            last.bias.zero_()
+            last.bias[0] = push
+    env_id = params.rl.tasks[TASK].env
+    config = method.env_config(params, TASK, 0, skills_blob)
+    return skill_drift(method, config, modules, [5, 6, 7], gate,
+                       object_slices(env_id, [GRIPPER])[0], object_slices(env_id, ["object_pos"]))
+
+
+def test_no_drift_while_the_gate_is_shut(skills_blob):
+    measured = drift(skills_blob, gate=0.0, push=1.0)
+    assert measured == {"gate": 0.0, "gripper_m": 0.0, "object_m": 0.0, "states": 3}
+
+
+def test_an_open_gate_drifts_the_skill_by_the_residuals_push(skills_blob):
+    small, large = drift(skills_blob, 1.0, push=0.2), drift(skills_blob, 1.0, push=1.0)
+    # the residual adds w * da to every decoded action of the skill (H steps): the gripper
+    # ends elsewhere, the farther the larger the push
+    assert 0.005 < small["gripper_m"] < large["gripper_m"]
+    assert np.isfinite(large["object_m"]) and large["object_m"] >= 0.0
+    half = drift(skills_blob, 0.5, push=1.0)
+    assert 0.0 < half["gripper_m"] < large["gripper_m"]
