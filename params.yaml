@@ -168,6 +168,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   torch_threads: 1      # per trial process (null = all cores: two trials' threads then fight)
   normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
   time_aware: false     # append 1 - t/T to both levels' inputs (paper, reference: no)
+  time_limit: bootstrap # the time limit to the learners: bootstrap (a truncation, paper/reference) | terminal (needs time_aware; Pardo et al. 2018)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
   high_mean_space: base   # high level's mean: base (paper: outputs g) | latent (outputs z, mean f(z, s) in g)
   checkpoint_every: 10  # iterations; every checkpoint is evaluated

@@ -481,6 +481,13 @@ class RLParams(Section):
     """Append the share of the episode left, 1 - t / T, to both levels' inputs. Episodes end only
     at the time limit, where GAE bootstraps with V(s_T); without the time a critic cannot tell a
     state with 5 steps left from one with 50 (Pardo et al. 2018). Paper and reference: no."""
+    time_limit: Literal["bootstrap", "terminal"] = "bootstrap"
+    """What the episode's time limit is to every method's learner. ``bootstrap`` (paper,
+    reference code: SpinningUp bootstraps at a timeout): a truncation, valued with V(s_T) as if
+    the episode went on. ``terminal``: the end of the task (no value after it), which Pardo et
+    al. 2018 prescribe when the time left is an input; needs ``time_aware: true``. With SAC's
+    high level the bootstrapped limit values a state at the goal as ~1/(1 - gamma) more
+    decisions of reward (docs/offpolicy.md)."""
     high_action_limit: PositiveFloat = 3.0
     """High-level actions are clipped to [-limit, limit] (in the flow's N(0, I) base space)."""
     high_mean_space: Literal["base", "latent"] = "base"
@@ -628,6 +635,11 @@ class Params(Section):
             if method not in METHODS:
                 problems.append(("rl.methods", method,
                                  f"unknown method; allowed: {', '.join(METHODS)}"))
+        if self.rl.time_limit == "terminal" and not self.rl.time_aware:
+            problems.append(("rl.time_limit", self.rl.time_limit,
+                             "terminal needs rl.time_aware: true (with the time left in the "
+                             "inputs the time limit is part of the task; without it no state "
+                             "tells that the episode ends: use bootstrap)"))
         if list(self.rl.bc_finetune.hidden) != list(self.bc.hidden):
             problems.append(("rl.bc_finetune.hidden", self.rl.bc_finetune.hidden,
                              f"must equal bc.hidden ({self.bc.hidden}): PPO fine-tunes the BC "

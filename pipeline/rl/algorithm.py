@@ -322,6 +322,7 @@ def env_config(params, task: str, uses_prior: bool, uses_residual: bool, seed: i
         "high_action_limit": rl.high_action_limit,
         "normalize_observations": rl.normalize_observations,
         "time_aware": rl.time_aware,
+        "time_limit": rl.time_limit,
         "seed": seed,
         "residual_weight": residual_weight(0, rl.gate.centre, rl.gate.growth, rl.gate.from_zero),
     }

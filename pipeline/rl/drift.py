@@ -28,10 +28,12 @@ def first_skill_end(method, env, modules: dict, seed: int) -> np.ndarray:
 
     (counter,) = task_step_counters(env)
     obs, _ = env.reset(seed=seed)
-    obs, _, _, truncated, _ = env.step({HIGH: method.act(modules[HIGH], obs[HIGH], False)})
-    while RESIDUAL in obs and HIGH not in obs and not truncated["__all__"]:
+    obs, _, terminated, truncated, _ = env.step(
+        {HIGH: method.act(modules[HIGH], obs[HIGH], False)})
+    while RESIDUAL in obs and HIGH not in obs and not (terminated["__all__"]
+                                                       or truncated["__all__"]):
         action = method.act(modules[RESIDUAL], obs[RESIDUAL], False)
-        obs, _, _, truncated, _ = env.step({RESIDUAL: action})
+        obs, _, terminated, truncated, _ = env.step({RESIDUAL: action})
     return np.asarray(counter.observation, dtype=np.float64)
 
 

@@ -35,9 +35,9 @@ def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
             if multi_agent:
                 (acting, observation), = obs.items()  # exactly one agent acts next
                 action = method.act(modules[acting], observation, stochastic)
-                obs, _, _, truncated, infos = env.step({acting: action})
+                obs, _, terminated, truncated, infos = env.step({acting: action})
                 success = any(info.get("is_success", False) for info in infos.values())
-                done = truncated["__all__"]
+                done = terminated["__all__"] or truncated["__all__"]
             else:
                 action = method.act(modules[SINGLE_AGENT], obs, stochastic)
                 obs, _, terminated, truncated, info = env.step(action)

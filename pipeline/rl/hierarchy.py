@@ -43,7 +43,8 @@ class ReSkillEnv(MultiAgentEnv):
     every decoded action; else one high-level step runs the whole skill),
     ``skills`` (``FrozenSkills.to_config()``), ``high_action_limit``, ``normalize_observations``
     (the levels see the state normalised by the skill model's statistics), ``time_aware`` (they
-    also see the share of the episode left), ``seed``,
+    also see the share of the episode left), ``time_limit`` (``bootstrap``: the episode's end is
+    a truncation; ``terminal``: a termination, nothing valued past it), ``seed``,
     ``residual_weight`` (the gate's value until the driver sends another), ``render_mode``."""
 
     def __init__(self, env_config: dict[str, Any]):
@@ -59,6 +60,7 @@ class ReSkillEnv(MultiAgentEnv):
         self.normalize = bool(env_config.get("normalize_observations", False))
         self.time_aware = bool(env_config.get("time_aware", False))
         self.time_limit = int(self.task.spec.max_episode_steps)
+        self.ends_terminal = env_config.get("time_limit", "bootstrap") == "terminal"
         self.t = 0
         self._seed = env_config.get("seed")
         self.w = float(env_config.get("residual_weight", 0.0))
@@ -149,7 +151,7 @@ class ReSkillEnv(MultiAgentEnv):
         info = {"is_success": success}
         if done:
             obs = {HIGH: self._high_obs(), RESIDUAL: self._residual_obs()}
-            return obs, rewards, {"__all__": False}, {"__all__": True}, {a: info for a in obs}
+            return (obs, rewards, *self._episode_end(), {a: info for a in obs})
         if self.skill_step >= self.skills.horizon:
             return {HIGH: self._high_obs()}, rewards, {"__all__": False}, {"__all__": False}, {HIGH: info}
         return self._ask_residual(success=success, rewards=rewards)
@@ -160,7 +162,15 @@ class ReSkillEnv(MultiAgentEnv):
             reward, done, success = self._task_step(self.skills.decode(self.state, self.z))
             total += reward
         info = {HIGH: {"is_success": success}}
-        return {HIGH: self._high_obs()}, {HIGH: total}, {"__all__": False}, {"__all__": done}, info
+        ended = self._episode_end() if done else ({"__all__": False}, {"__all__": False})
+        return ({HIGH: self._high_obs()}, {HIGH: total}, *ended, info)
+
+    def _episode_end(self) -> tuple[dict, dict]:
+        """(terminateds, truncateds) at the episode's end: the time limit truncates it, or with
+        ``time_limit: terminal`` ends it."""
+        if self.ends_terminal:
+            return {"__all__": True}, {"__all__": False}
+        return {"__all__": False}, {"__all__": True}
 
     def render(self):
         return self.task.render()

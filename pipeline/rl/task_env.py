@@ -98,6 +98,15 @@ class TimeLeft(gym.ObservationWrapper):
         return np.append(observation, np.float32(1.0 - self.t / self.time_limit)).astype(np.float32)
 
 
+class TimeLimitTerminal(gym.Wrapper):
+    """``rl.time_limit: terminal``: the task's time limit ends the task (``terminated``) instead
+    of truncating it, so no learner bootstraps a value past it (Pardo et al. 2018)."""
+
+    def step(self, action):
+        observation, reward, terminated, truncated, info = self.env.step(action)
+        return observation, reward, terminated or truncated, False, info
+
+
 def flat_env_config(params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
     """The ``FlatTaskEnv`` config of one trial of a flat method on ``task``: the input
     normalisation uses the statistics of the task's skill model (its collection data)."""
@@ -110,6 +119,7 @@ def flat_env_config(params, task: str, seed: int, skills_blob: dict) -> dict[str
         "obs_mean": [float(x) for x in normalization["mean"]],
         "obs_std": [float(x) for x in normalization["std"]],
         "time_aware": rl.time_aware,
+        "time_limit": rl.time_limit,
         "seed": seed,
     }
 
@@ -161,6 +171,8 @@ class FlatTaskEnv(gym.Wrapper):
         if env_config.get("time_aware", False):
             env = TimeLeft(env, env.spec.max_episode_steps if env.spec else
                            env.unwrapped.spec.max_episode_steps)
+        if env_config.get("time_limit", "bootstrap") == "terminal":
+            env = TimeLimitTerminal(env)
         super().__init__(env)
         self._seed = env_config.get("seed")
 
