@@ -20,6 +20,13 @@ networks with a separate value net), all on the same env (``pipeline.rl.task_env
 - ``sac, fragment 1``: the same with RLlib's default ``rollout_fragment_length`` of 1 (one
   round of updates per ``num_envs`` env steps); the ratio against it is what
   ``rl.sac.rollout_fragment_length`` buys at the same number of updates per step.
+- ``reskill_sac``: off-policy ReSkill (``pipeline.rl.methods.reskill_sac``): the hierarchy's
+  sampling, SAC updates of the high level (``updates_per_decision``, batch 256, 256x256) and
+  the PPO residual's update per iteration; the ratio against the hierarchy is its cost per
+  task step (issue "Off-policy ReSkill": "at what cost in wall time per step").
+- ``reskill_sac, RLlib updates``: the same with its SAC learner's three shortcuts replaced by
+  RLlib's code, as for ``sac`` below (the multi-agent train batch: the same weights,
+  ``tests/test_rl_replay.py``).
 - ``sac, RLlib updates``: the sac method with its learner's three per-update shortcuts
   (``pipeline.rl.sac_modules.FiniteSACLearner``: the train batch from the buffer's columns, one
   finiteness check of all gradients, the Polyak update in place) replaced by RLlib's own code;
@@ -55,7 +62,7 @@ from pipeline.config import load_params
 from pipeline.rl.algorithm import ReSkillPPO
 from pipeline.rl.callbacks import TASK_STEPS, make_callbacks
 from pipeline.rl.methods import get_method
-from pipeline.rl.sac_modules import FiniteSACLearner
+from pipeline.rl.sac_modules import FiniteSACLearner, ReSkillSACLearner
 from pipeline.rl.skill_policy import FrozenSkills
 from pipeline.rl.task_env import FlatTaskEnv
 from pipeline.runtime import init_ray
@@ -68,6 +75,16 @@ RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD = ("RLlib PPO", "ppo method", "ReSk
                                                  "sac method")
 SAC_FRAGMENT_1 = "sac, fragment 1"
 SAC_RLLIB_UPDATES = "sac, RLlib updates"
+RESKILL_SAC = "reskill_sac"
+RESKILL_SAC_RLLIB_UPDATES = "reskill_sac, RLlib updates"
+
+
+class RLlibUpdatesReSkillSACLearner(ReSkillSACLearner):
+    """reskill_sac's SAC learner doing each update with RLlib's own code."""
+
+    _make_batch_if_necessary = SACTorchLearner._make_batch_if_necessary
+    apply_gradients = SACTorchLearner.apply_gradients
+    after_gradient_based_update = SACTorchLearner.after_gradient_based_update
 
 
 class RLlibUpdatesSACLearner(FiniteSACLearner):
@@ -150,6 +167,9 @@ def main() -> None:
         SAC_METHOD: (library("sac"), task_steps),
         SAC_FRAGMENT_1: (library("sac", rollout_fragment_length=1), task_steps),
         SAC_RLLIB_UPDATES: (library("sac", learner_class=RLlibUpdatesSACLearner), task_steps),
+        RESKILL_SAC: (library("reskill_sac"), task_steps),
+        RESKILL_SAC_RLLIB_UPDATES: (
+            library("reskill_sac", learner_class=RLlibUpdatesReSkillSACLearner), task_steps),
     }
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
@@ -175,7 +195,11 @@ def main() -> None:
     sac_ratio = medians[SAC_METHOD] / medians[SAC_FRAGMENT_1]
     print(f"sac at rollout_fragment_length {params.rl.sac.rollout_fragment_length} / "
           f"fragment 1: {sac_ratio:.2f}x")
+    off_policy_cost = medians[HIERARCHY] / medians[RESKILL_SAC]
+    print(f"reskill_sac: {off_policy_cost:.1f}x the wall time per task step of the PPO hierarchy")
     updates_ratio = medians[SAC_METHOD] / medians[SAC_RLLIB_UPDATES]
+    reskill_sac_updates_ratio = medians[RESKILL_SAC] / medians[RESKILL_SAC_RLLIB_UPDATES]
+    print(f"reskill_sac / reskill_sac with RLlib's update code: {reskill_sac_updates_ratio:.2f}x")
     print(f"sac method / sac with RLlib's update code: {updates_ratio:.2f}x")
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
@@ -188,6 +212,8 @@ def main() -> None:
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "ratio_sac_over_fragment_1": sac_ratio,
         "ratio_sac_over_rllib_updates": updates_ratio,
+        "reskill_sac_time_per_step_over_hierarchy": off_policy_cost,
+        "ratio_reskill_sac_over_rllib_updates": reskill_sac_updates_ratio,
         "skill_model_us_per_call": costs,
     }, indent=2))
 

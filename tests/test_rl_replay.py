@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
@@ -74,6 +75,56 @@ def test_other_requests_take_rllibs_own_path():
     expected, got = theirs.sample(**request), ours.sample(**request)
     assert [(e.id_, e.t_started, float(e.get_rewards()[0])) for e in expected] == \
         [(e.id_, e.t_started, float(e.get_rewards()[0])) for e in got]
+
+
+def _trained_weights(method_name: str, params, skills_blob, monkeypatch,
+                     rllib_path: bool) -> tuple[dict, int]:
+    """Every module's weights (the learners' modules: targets included) after three seeded
+    iterations of ``method_name`` on the real task, with the SAC learner's fast train batch or
+    (``rllib_path``) RLlib's learner connector; and how many batches the fast path made."""
+    import pipeline.rl.sac_modules as sac_modules
+    from pipeline.rl.methods import get_method
+    from pipeline.runtime import init_ray
+    from tests.test_rl_methods import TASK
+
+    made = []
+
+    def counted(learner, training_data):
+        batch = None if rllib_path else one_step_train_batch(learner, training_data)
+        made.append(batch is not None)
+        return batch
+
+    monkeypatch.setattr(sac_modules, "one_step_train_batch", counted)
+    init_ray(1)
+    algo = get_method(method_name).build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        for _ in range(3):
+            algo.train()
+        groups = [algo.learner_group] + [algo.residual_learner_group]
+        weights = {}
+        for group in [g for g in groups if g is not None]:  # a LearnerGroup is falsy
+            for module_id in group._learner.module.keys():
+                for name, tensor in group._learner.module[module_id].state_dict().items():
+                    weights[f"{module_id}.{name}"] = tensor.detach().clone()
+    finally:
+        algo.stop()
+    return weights, sum(made)
+
+
+@pytest.mark.parametrize("residual_learner", ["ppo", "sac"])
+def test_reskill_sacs_fast_train_batch_trains_rllibs_weights_bit_for_bit(
+        skills_blob, monkeypatch, residual_learner):
+    from tests.test_rl_reskill_sac import sac_params
+
+    params = sac_params(residual_learner=residual_learner)
+    ours, fast = _trained_weights("reskill_sac", params, skills_blob, monkeypatch, False)
+    monkeypatch.undo()
+    theirs, rllib = _trained_weights("reskill_sac", params, skills_blob, monkeypatch, True)
+    assert fast > 0 and rllib == 0
+    assert set(ours) == set(theirs) and any(".target" in name for name in ours)
+    assert any(name.startswith("residual.") for name in ours)
+    for name in ours:
+        assert torch.equal(ours[name], theirs[name]), name
 
 
 def _trained_sac_weights(skills_blob, monkeypatch, rllib_path: bool) -> tuple[dict, int]:

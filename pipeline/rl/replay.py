@@ -43,6 +43,7 @@ from ray.rllib.connectors.common import (AddObservationsFromEpisodesToBatch,
                                          AddStatesFromEpisodesToBatch,
                                          AddTimeDimToBatchAndZeroPad, BatchIndividualItems,
                                          NumpyToTensor)
+from ray.rllib.connectors.common import AgentToModuleMapping
 from ray.rllib.connectors.learner import (AddColumnsFromEpisodesToTrainBatch,
                                           AddNextObservationsFromEpisodesToTrainBatch)
 from ray.rllib.core import ALL_MODULES, DEFAULT_MODULE_ID
@@ -134,7 +135,7 @@ class FastEpisodeReplayBuffer(EpisodeReplayBuffer):
             episode_indices.add(episode_idx)
         if batch_size_B and lookback == 0 and all(isinstance(space, gym.spaces.Box)
                                                   for space, _ in structs.values()):
-            sampled.columns = _columns(rows)
+            sampled.columns = {DEFAULT_MODULE_ID: _columns(rows)}
         self.sampled_timesteps += batch_size_B
         self._log_sample_metrics(batch_size_B, len(episode_indices), len(steps))
         return sampled
@@ -187,7 +188,9 @@ class FastMultiAgentEpisodeReplayBuffer(MultiAgentEpisodeReplayBuffer):
         rewards_struct = get_base_struct_from_space(_REWARDS_BOX_SPACE)
         modules_to_sample = modules_to_sample or set(self._module_to_indices.keys())
         draw, episodes, evicted = self.rng.integers, self.episodes, self._num_episodes_evicted
+        rows = {}  # per module, for the columns of the sample (one_step_train_batch)
         for module_id in modules_to_sample:
+            module_rows = rows[module_id] = defaultdict(list)  # per (episode, agent): below
             module_indices = self._module_to_indices[module_id]
             B = 0
             while B < batch_size_B:
@@ -213,16 +216,21 @@ class FastMultiAgentEpisodeReplayBuffer(MultiAgentEpisodeReplayBuffer):
                 observation_space, action_space = (sa_episode.observation_space,
                                                    sa_episode.action_space)
                 one_step._observation_space = observation_space
-                one_step.observations = _buffer(
-                    [_item(sa_episode.observations, ts), _item(sa_episode.observations, ts + 1)],
-                    observation_space, _struct(structs, observation_space))
+                observation, next_observation = (_item(sa_episode.observations, ts),
+                                                 _item(sa_episode.observations, ts + 1))
+                action = _item(sa_episode.actions, ts)
+                one_step.observations = _buffer([observation, next_observation],
+                                                observation_space,
+                                                _struct(structs, observation_space))
                 one_step.infos = _buffer([{}, {}], None, None)
                 one_step._action_space = action_space
-                one_step.actions = _buffer([_item(sa_episode.actions, ts)], action_space,
-                                           _struct(structs, action_space))
+                one_step.actions = _buffer([action], action_space, _struct(structs, action_space))
                 one_step.rewards = _buffer([reward], _REWARDS_BOX_SPACE, rewards_struct)
                 one_step.is_terminated = at_end and sa_episode.is_terminated
                 one_step.is_truncated = at_end and sa_episode.is_truncated
+                module_rows[(ma_episode.id_, agent_id)].append(
+                    (observation, next_observation, action, reward, one_step.is_terminated,
+                     one_step.is_truncated))
                 one_step.extra_model_outputs = {"weights": _buffer([1.0], None, None),
                                                 "n_step": _buffer([1], None, None)}
                 one_step.t_started = ts
@@ -268,6 +276,10 @@ class FastMultiAgentEpisodeReplayBuffer(MultiAgentEpisodeReplayBuffer):
             module_to_sampled_n_step={m: sum(n) / len(n) for m, n in module_to_n_steps.items()},
             module_to_num_resamples=module_to_num_resamples,
         )
+        sampled = OneStepEpisodes(sampled)
+        if all(isinstance(space, gym.spaces.Box) for space, _ in structs.values()):
+            sampled.columns = {module_id: _columns(_grouped_rows(module_rows))
+                               for module_id, module_rows in rows.items()}
         return sampled
 
 
@@ -298,6 +310,20 @@ def _buffer(data, space, struct, lookback: int = 0) -> InfiniteLookbackBuffer:
     return made
 
 
+def _grouped_rows(by_agent_episode: dict) -> dict:
+    """A module's sampled transitions, (obs, next obs, action, reward, terminated, truncated)
+    per (multi-agent episode, agent), as rows in the order RLlib's multi-agent learner
+    connector batches them: grouped by the episode and agent they came from, the groups in the
+    order each was first drawn, each group in its draws' order."""
+    columns = (OBS, NEXT_OBS, ACTIONS, REWARDS, TERMINATEDS, TRUNCATEDS)
+    rows = {column: [] for column in columns}
+    for transitions in by_agent_episode.values():  # a dict keeps first-insertion order
+        for transition in transitions:
+            for column, value in zip(columns, transition):
+                rows[column].append(value)
+    return rows
+
+
 def _columns(rows: dict) -> dict:
     """The columns RLlib's learner connector pieces before ``NumpyToTensor`` make of one-step
     episodes of Box spaces (n_step 1, no lookback): each step's values stacked, in RLlib's
@@ -316,8 +342,8 @@ def _columns(rows: dict) -> dict:
 
 
 class OneStepEpisodes(list):
-    """``FastEpisodeReplayBuffer``'s sample: the one-step episodes RLlib's buffer returns, and
-    (for Box spaces) ``columns``, the same transitions as the numpy columns RLlib's learner
+    """A fast buffer's sample: the one-step episodes RLlib's buffer returns, and (for Box
+    spaces) ``columns``, per module the same transitions as the numpy columns RLlib's learner
     connector would make of them, for ``one_step_train_batch``."""
 
     columns: dict | None = None
@@ -329,10 +355,14 @@ SAC_LEARNER_CONNECTOR = (AddObservationsFromEpisodesToBatch,
                          AddColumnsFromEpisodesToTrainBatch, AddTimeDimToBatchAndZeroPad,
                          AddStatesFromEpisodesToBatch, BatchIndividualItems, NumpyToTensor)
 """The pieces of RLlib's default SAC learner connector (Ray 2.60, single agent)."""
+MULTI_AGENT_SAC_LEARNER_CONNECTOR = SAC_LEARNER_CONNECTOR[:-2] + (
+    AgentToModuleMapping, BatchIndividualItems, NumpyToTensor)
+"""The same for a multi-agent module (``reskill_sac``, ``spirl``)."""
 
 
 def one_step_train_batch(learner, training_data) -> MultiAgentBatch | None:
-    """The train batch ``learner``'s connector makes of a ``FastEpisodeReplayBuffer`` sample,
+    """The train batch ``learner``'s connector makes of a fast buffer's sample (flat or
+    multi-agent),
     made from the sample's ``columns``: the pipeline's last piece (``NumpyToTensor``) on them,
     the learner connector's episode-length metrics logged as it logs them, and its pipeline
     timer (not its per-piece timers). None, and RLlib's own path, for anything else: other
@@ -342,15 +372,17 @@ def one_step_train_batch(learner, training_data) -> MultiAgentBatch | None:
     columns = getattr(episodes, "columns", None)
     connector = learner._learner_connector
     if (columns is None or training_data.batch is not None or connector is None
-            or tuple(type(piece) for piece in connector.connectors) != SAC_LEARNER_CONNECTOR
-            or set(learner.module.keys()) != {DEFAULT_MODULE_ID}
-            or learner.module[DEFAULT_MODULE_ID].is_stateful()):
+            or tuple(type(piece) for piece in connector.connectors) not in (
+                SAC_LEARNER_CONNECTOR, MULTI_AGENT_SAC_LEARNER_CONNECTOR)
+            or set(learner.module.keys()) != set(columns)
+            or any(learner.module[module_id].is_stateful() for module_id in columns)):
         return None
     metrics, count = learner.metrics, len(episodes)  # each episode one step
     metrics.log_value((ALL_MODULES, LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_IN), count)
     with metrics.log_time((ALL_MODULES, LEARNER_CONNECTOR, CONNECTOR_PIPELINE_TIMER)):
         batch = connector.connectors[-1](
-            rl_module=learner.module, batch={DEFAULT_MODULE_ID: dict(columns)},
+            rl_module=learner.module,
+            batch={module_id: dict(module_columns) for module_id, module_columns in columns.items()},
             episodes=episodes, shared_data={}, metrics=metrics)
     metrics.log_value((ALL_MODULES, LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_OUT), count)
     return MultiAgentBatch({module_id: SampleBatch(data) for module_id, data in batch.items()},

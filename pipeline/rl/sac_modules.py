@@ -139,9 +139,10 @@ class FiniteSACLearner(FiniteLossLearner, SACTorchLearner):
     its per-update costs cut, each doing what RLlib's code does (the same batches, gradients,
     optimizer steps and target weights, bit for bit; ``tests/test_rl_replay.py``):
 
-    - The flat buffer's batch (``pipeline.rl.replay.FastEpisodeReplayBuffer``) comes with its
-      numpy columns; RLlib's learner connector would take ~15 ms to gather the same from 256
-      one-step episodes (``pipeline.rl.replay.one_step_train_batch``).
+    - The fast buffers' batches (``pipeline.rl.replay.FastEpisodeReplayBuffer``, and the
+      multi-agent one of ``reskill_sac`` and ``spirl``) come with their numpy columns; RLlib's
+      learner connector would take ~15-30 ms to gather the same from 256 one-step episodes
+      (``pipeline.rl.replay.one_step_train_batch``).
     - RLlib's ``apply_gradients`` checks each of the ~40 gradients for nan/inf one tensor at a
       time, twice (~16 ms an update for SAC's 1.4M parameters here); one sum per gradient finds
       them all finite in ~0.5 ms, and then RLlib's steps follow: each gradient as it is, each
