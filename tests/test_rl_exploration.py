@@ -42,11 +42,29 @@ def test_every_strategy_explores_the_same_start_states_for_its_steps(measured, s
         moved = sum(bool(object_moved(a, b, [slice(0, 3)], params.skills.exploration.threshold))
                     for a, b in zip(objects[:-1], objects[1:]))
         assert entry["tasks"]["slippery_push"]["moving_steps"] == moved
+        for task, r in entry["tasks"].items():  # the per-episode counts add up to the tally
+            assert np.sum(r["episode_counts"], axis=0).tolist() == [r["steps"], r["moving_steps"]]
+        low, high = entry["share_ci"]
+        assert 0.0 <= low <= entry["share"] <= high <= 1.0
     assert len(starts) == 1  # every strategy from the same start state
     # seeded: the same numbers again
     again = measure_exploration(params, {"block": skills_blob})
     assert {s: e["moving_steps"] for s, e in again.items()} == \
         {s: e["moving_steps"] for s, e in results.items()}
+
+
+def test_the_share_interval_resamples_whole_episodes_per_task():
+    from pipeline.rl.exploration import share_interval
+
+    same = [[[10, 3]] * 20, [[10, 3]] * 5]  # every episode alike: no spread to resample
+    assert share_interval(same, seed=0) == pytest.approx((0.3, 0.3))
+    mixed = [[[10, 0]] * 10 + [[10, 10]] * 10, [[10, 5]] * 10]  # share 0.5 overall
+    low, high = share_interval(mixed, seed=0)
+    assert low < 0.5 < high and high - low > 0.1
+    assert share_interval(mixed, seed=0) == (low, high)  # seeded
+    # more episodes of the same kind: a narrower interval
+    low4, high4 = share_interval([task * 4 for task in mixed], seed=0)
+    assert high4 - low4 < (high - low) * 0.7
 
 
 def test_a_strategy_that_hides_task_steps_is_refused_by_name(skills_blob):  # noqa: F811
@@ -73,5 +91,7 @@ def test_the_report_draws_table_1_and_figure_6_from_the_measure(measured, tmp_pa
                                                       "| behaviour prior", "| Gaussian"]
     assert rows[0].endswith("| 45.40% |") and rows[3].endswith("| 0.56% |")
     assert f"{results['gaussian']['share']:.2%}" in rows[3]
+    low, high = results["gaussian"]["share_ci"]
+    assert f"[{low:.1%}, {high:.1%}]" in rows[3]
     figure = plot_exploration(content, tmp_path / "exploration.png")
     assert figure.stat().st_size > 10_000

@@ -77,15 +77,20 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
             return
         before, after = counter.previous_observation, counter.observation
         tally["steps"] += 1
-        tally["moving_steps"] += bool(object_moved(before, after, slices, explore.threshold))
+        moved = bool(object_moved(before, after, slices, explore.threshold))
+        tally["moving_steps"] += moved
+        per_episode[-1][0] += 1
+        per_episode[-1][1] += moved
         if len(traces) > episode:  # this episode is traced
             if not traces[episode]["gripper"]:
                 _append(traces[episode], before, gripper, slices)
             _append(traces[episode], after, gripper, slices)
 
     episode = 0
+    per_episode: list[list[int]] = []  # [steps, moving steps] of each episode
     try:
         while tally["steps"] < steps:
+            per_episode.append([0, 0])
             if episode < traced_episodes:
                 traces.append({"seed": seed + episode, "gripper": [], "objects": []})
             run_episode(method, env, modules, seed + episode, stochastic=True, on_step=on_step)
@@ -93,7 +98,26 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
     finally:
         env.close()
     return {"env": env_id, "objects": list(objects), "episodes": episode, **tally,
-            "share": tally["moving_steps"] / max(tally["steps"], 1), "traces": traces}
+            "share": tally["moving_steps"] / max(tally["steps"], 1),
+            "episode_counts": per_episode, "traces": traces}
+
+
+def share_interval(episode_counts: list[list[list[int]]], seed: int,
+                   resamples: int = 2000, confidence: float = 0.95) -> tuple[float, float]:
+    """Interval of the share of moving steps, sum(moving) / sum(steps), from a bootstrap over
+    episodes stratified by task (``episode_counts``: per task its episodes' [steps, moving]):
+    the steps of one episode are not independent draws, its episodes are."""
+    rng = np.random.default_rng(seed)
+    tasks = [np.asarray(counts, dtype=float).reshape(-1, 2) for counts in episode_counts if counts]
+    if not tasks:
+        return (float("nan"), float("nan"))
+    shares = np.empty(resamples)
+    for i in range(resamples):
+        drawn = [counts[rng.integers(len(counts), size=len(counts))].sum(axis=0) for counts in tasks]
+        steps, moving = np.sum(drawn, axis=0)
+        shares[i] = moving / max(steps, 1.0)
+    tail = (1 - confidence) / 2
+    return (float(np.quantile(shares, tail)), float(np.quantile(shares, 1 - tail)))
 
 
 def _append(trace: dict, observation: np.ndarray, gripper: slice, slices: list[slice]) -> None:
@@ -125,8 +149,10 @@ def measure_exploration(params, skills_blobs: dict[str, dict], progress: bool = 
     for strategy, entry in results.items():
         steps = sum(r["steps"] for r in entry["tasks"].values())
         moving = sum(r["moving_steps"] for r in entry["tasks"].values())
+        low, high = share_interval([r["episode_counts"] for r in entry["tasks"].values()],
+                                   ex.seed)
         entry.update(steps=steps, moving_steps=moving, share=moving / max(steps, 1),
-                     paper_share=PAPER_SHARES.get(strategy))
+                     share_ci=[low, high], paper_share=PAPER_SHARES.get(strategy))
     return results
 
 
