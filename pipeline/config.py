@@ -429,7 +429,8 @@ class RLEvaluationParams(Section):
     stochastic: Literal["final", "every"] = "final"
     """When the episodes are also run with sampled actions: at the trial's final evaluation
     only (the report's stochastic rate), or at every one (a stochastic curve, at ~1.5x the
-    evaluation time). Evaluation is about half of a trial's wall time at the default scale."""
+    evaluation time). Evaluation is about a third of a ReSkill trial's wall time at the default
+    scale (each evaluation's own time is recorded as ``eval_s``)."""
     drift_states: NonNegativeInt = 20
     """Start states from which each evaluation of a method with a residual measures how far
     the residual moves the first skill's end positions (``pipeline.rl.drift``); 0 = not
