@@ -119,13 +119,7 @@ class FastEpisodeReplayBuffer(EpisodeReplayBuffer):
             one_step.extra_model_outputs = {
                 "n_step": _buffer(np.full((1 + lookback,), 1), None, None, lookback),
                 "weights": _buffer(np.ones((1 + lookback,)), None, None, lookback)}
-            one_step.t_started = ts
-            one_step.t = ts + 1
-            one_step._custom_data = {}
-            one_step._start_time = None
-            one_step._last_step_time = None
-            one_step._last_added_observation = None
-            one_step._last_added_infos = None
+            _set_bookkeeping(one_step, ts)
             sampled.append(one_step)
             for column, value in ((OBS, observation), (NEXT_OBS, next_observation),
                                   (ACTIONS, action), (REWARDS, reward),
@@ -233,13 +227,7 @@ class FastMultiAgentEpisodeReplayBuffer(MultiAgentEpisodeReplayBuffer):
                      one_step.is_truncated))
                 one_step.extra_model_outputs = {"weights": _buffer([1.0], None, None),
                                                 "n_step": _buffer([1], None, None)}
-                one_step.t_started = ts
-                one_step.t = ts + 1
-                one_step._custom_data = {}
-                one_step._start_time = None
-                one_step._last_step_time = None
-                one_step._last_added_observation = None
-                one_step._last_added_infos = None
+                _set_bookkeeping(one_step, ts)
                 sampled.append(one_step)
                 episode_idxs.add(ma_episode_idx)
                 agent_to_episodes[sa_episode.agent_id].add(sa_episode.id_)
@@ -281,6 +269,18 @@ class FastMultiAgentEpisodeReplayBuffer(MultiAgentEpisodeReplayBuffer):
             sampled.columns = {module_id: _columns(_grouped_rows(module_rows))
                                for module_id, module_rows in rows.items()}
         return sampled
+
+
+def _set_bookkeeping(one_step: SingleAgentEpisode, ts: int) -> None:
+    """The rest of what ``SingleAgentEpisode(..., t_started=ts, len_lookback_buffer=0)`` sets
+    on a one-step episode built without its constructor."""
+    one_step.t_started = ts
+    one_step.t = ts + 1
+    one_step._custom_data = {}
+    one_step._start_time = None
+    one_step._last_step_time = None
+    one_step._last_added_observation = None
+    one_step._last_added_infos = None
 
 
 def _item(buffer: InfiniteLookbackBuffer, index: int):
