@@ -102,11 +102,13 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
             "episode_counts": per_episode, "traces": traces}
 
 
-def share_interval(episode_counts: list[list[list[int]]], seed: int,
-                   resamples: int = 2000, confidence: float = 0.95) -> tuple[float, float]:
+def share_interval(episode_counts: list[list[list[int]]], seed: int) -> tuple[float, float]:
     """Interval of the share of moving steps, sum(moving) / sum(steps), from a bootstrap over
     episodes stratified by task (``episode_counts``: per task its episodes' [steps, moving]):
-    the steps of one episode are not independent draws, its episodes are."""
+    the steps of one episode are not independent draws, its episodes are. The resamples and
+    the confidence are the RL results' (``pipeline.rl.results``)."""
+    from pipeline.rl.results import BOOTSTRAP_RESAMPLES as resamples, CONFIDENCE as confidence
+
     rng = np.random.default_rng(seed)
     tasks = [np.asarray(counts, dtype=float).reshape(-1, 2) for counts in episode_counts if counts]
     if not tasks:

@@ -60,7 +60,6 @@ class ReSkillEnv(MultiAgentEnv):
         self.normalize = bool(env_config.get("normalize_observations", False))
         self.time_aware = bool(env_config.get("time_aware", False))
         self.time_limit = int(self.task.spec.max_episode_steps)
-        self.ends_terminal = env_config.get("time_limit", "bootstrap") == "terminal"
         self.t = 0
         self._seed = env_config.get("seed")
         self.w = float(env_config.get("residual_weight", 0.0))
@@ -123,6 +122,7 @@ class ReSkillEnv(MultiAgentEnv):
         self.state = self.state.astype(np.float32)
         self.skill_step += 1
         self.t += 1
+        self._ended = (bool(terminated), bool(truncated))
         return float(reward), bool(terminated or truncated), bool(info["is_success"])
 
     def _policy_state(self) -> np.ndarray:
@@ -166,11 +166,10 @@ class ReSkillEnv(MultiAgentEnv):
         return ({HIGH: self._high_obs()}, {HIGH: total}, *ended, info)
 
     def _episode_end(self) -> tuple[dict, dict]:
-        """(terminateds, truncateds) at the episode's end: the time limit truncates it, or with
-        ``time_limit: terminal`` ends it."""
-        if self.ends_terminal:
-            return {"__all__": True}, {"__all__": False}
-        return {"__all__": False}, {"__all__": True}
+        """(terminateds, truncateds) at the episode's end: the task's own last flags (its time
+        limit truncates, or with ``time_limit: terminal`` ends it: ``make_task``)."""
+        terminated, truncated = self._ended
+        return {"__all__": terminated}, {"__all__": truncated}
 
     def render(self):
         return self.task.render()

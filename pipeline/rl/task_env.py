@@ -64,14 +64,18 @@ class NormalizedObservation(gym.ObservationWrapper):
 
 
 def make_task(env_config: dict[str, Any]) -> TaskStepCounter:
-    """The bare task of ``env_config`` (``task``, ``envs_params``, ``render_mode``), counted."""
+    """The bare task of ``env_config`` (``task``, ``envs_params``, ``render_mode``,
+    ``time_limit``), counted."""
     import pipeline.envs  # registers the task ids in this (worker) process
 
     envs_params = env_config.get("envs_params")
     if envs_params is not None:  # travels as a plain dict; validated again here
         envs_params = EnvsParams.model_validate(envs_params)
     render = {"render_mode": env_config["render_mode"]} if env_config.get("render_mode") else {}
-    return TaskStepCounter(pipeline.envs.make_env(env_config["task"], envs_params, **render))
+    task = pipeline.envs.make_env(env_config["task"], envs_params, **render)
+    if env_config.get("time_limit", "bootstrap") == "terminal":
+        task = TimeLimitTerminal(task)
+    return TaskStepCounter(task)
 
 
 class TimeLeft(gym.ObservationWrapper):
@@ -171,8 +175,6 @@ class FlatTaskEnv(gym.Wrapper):
         if env_config.get("time_aware", False):
             env = TimeLeft(env, env.spec.max_episode_steps if env.spec else
                            env.unwrapped.spec.max_episode_steps)
-        if env_config.get("time_limit", "bootstrap") == "terminal":
-            env = TimeLimitTerminal(env)
         super().__init__(env)
         self._seed = env_config.get("seed")
 
