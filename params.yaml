@@ -109,6 +109,7 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   gaussian_prior_hidden: [128, 128, 128, 128, 128, 128, 128]  # SPiRL's Gaussian p(z | s) beside the flow (SPiRL's "6 layers" = 7 hidden)
   gaussian_prior_loss: nll  # nll of the detached z (SPiRL's default) | kl: KL(sg(q) || p) (its alternative)
   action_prior_hidden: 128  # PaRRot's single-step flow p(a | s) beside the skill flow (method parrot)
+  action_prior_steps_per_window: 1  # (s, a) pairs it fits per window and batch (H = every step: 1.4x the stage's training time)
   lr: 1.0e-3            # Adam; paper and reference: 1e-4 (measured worse at this budget, README)
   prior_lr: 1.0e-3      # paper: 1e-4; reference code: 1e-3 with exponential decay
   prior_lr_decay: 1.0   # per-epoch factor (1 = none)
@@ -118,8 +119,8 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   val_fraction: 0.1     # share of trajectories held out (the split is by trajectory)
   val_windows: 5000
   normalize_observations: true  # reference code: none
-  torch_threads: 1      # null = all cores: 1.5x faster on an idle 2-core machine, ~7x slower
-                        # on a busy one (benchmarks/skills_throughput.py)
+  torch_threads: 2      # 1.5x faster than 1 on an idle 2-core machine (DVC runs the stages one at a time),
+                        # ~7x slower on a busy one: set 1 to train beside other jobs (benchmarks/skills_throughput.py)
   exploration:          # Table 1 of the paper: share of env steps that move a task object
     steps: 10000        # per strategy (paper: the first 20k steps of training)
     threshold: 0.001    # m of object displacement in one step that counts as "moved"
@@ -171,11 +172,11 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   time_limit: bootstrap # the time limit to the learners: bootstrap (a truncation, paper/reference) | terminal (needs time_aware; Pardo et al. 2018)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
   high_mean_space: base   # high level's mean: base (paper: outputs g) | latent (outputs z, mean f(z, s) in g)
-  checkpoint_every: 10  # iterations; every checkpoint is evaluated
+  checkpoint_every: 15  # iterations; every checkpoint is evaluated (default scale: at 30k and 60k task steps)
   evaluation:
     episodes: 100       # seeded episodes per evaluation, each run deterministically (and see stochastic)
     seed: 1000000       # evaluation seeds seed .. seed + episodes - 1
-    video: true         # GIF of one episode of the final evaluation per method
+    video: lowest_seed  # GIF of the final evaluation's first episode: lowest_seed (each method's lowest, the one results/videos publishes) | every_seed | none
     stochastic: final   # also sample the episodes: at the final evaluation (final) or at every one (every)
     drift_states: 20    # methods with a residual: how far it moves the first skill's end positions, from this many start states (0 = off)
   gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))

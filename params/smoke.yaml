@@ -13,6 +13,7 @@ skills:
   epochs: 10
   flow_hidden: 128
   val_windows: 1000
+  torch_threads: 1   # the tests may run other work beside the smoke pipeline
   exploration:
     steps: 300
   figure:

@@ -200,9 +200,13 @@ class SkillsParams(Section):
     NLL of the sampled z (SPiRL's default) or KL(sg(q) || p) (SPiRL's alternative)."""
     action_prior_hidden: PositiveInt = 128
     """PaRRot's behaviour prior p(a | s), a conditional real NVP over single actions trained
-    beside the flow on every step of the windows (method ``parrot``): units of its scale and
+    beside the flow on steps of the windows (method ``parrot``): units of its scale and
     shift nets (``flow_layers`` couplings, ``flow_hidden_layers`` hidden layers each). Smaller
-    than the skill flow's 512: it sees H times the samples per batch."""
+    than the skill flow's 512: it may see up to H times the samples per batch."""
+    action_prior_steps_per_window: PositiveInt = 1
+    """(s_t, a_t) pairs per window the action prior fits per batch (at most ``horizon``; H =
+    every step). On every step it took a third of the skills stage's training time (docs/skills.md);
+    one per window (offsets spread over the batch) keeps the others' weights bit for bit."""
     lr: PositiveFloat = 1e-3
     """Adam learning rate of the VAE. Paper and reference: 1e-4 (params/paper.yaml, with 200
     epochs); 1e-3 reached a lower validation loss within the laptop budget (README)."""
@@ -221,10 +225,11 @@ class SkillsParams(Section):
     """At most this many validation windows, drawn once (seeded) from the held-out trajectories."""
     normalize_observations: bool = True
     """Standardise states with training-set mean/std stored in the model (reference: none)."""
-    torch_threads: PositiveInt | None = 1
+    torch_threads: PositiveInt | None = 2
     """torch intra-op threads; null = torch's default (all cores). 2 threads train 1.5x faster
     than 1 on an idle 2-core machine but ~7x slower when other processes load it
-    (benchmarks/skills_throughput.py), so the default is 1."""
+    (benchmarks/skills_throughput.py). ``dvc repro`` runs one stage at a time, so the default
+    is 2; set 1 to train beside other jobs. Results are repeatable for a fixed count."""
     exploration: SkillsExplorationParams = SkillsExplorationParams()
     figure: SkillsFigureParams = SkillsFigureParams()
 
@@ -424,8 +429,10 @@ class RLEvaluationParams(Section):
     """Seeded episodes per evaluation, each run with the policies' means and sampled."""
     seed: NonNegativeInt = 1_000_000
     """Evaluation episodes use seeds seed .. seed + episodes - 1 (apart from training seeds)."""
-    video: bool = True
-    """Render the first episode of each trial's final evaluation to a GIF."""
+    video: Literal["lowest_seed", "every_seed", "none"] = "lowest_seed"
+    """Render the first episode of a trial's final evaluation to a GIF: for each method's lowest
+    seed only (the GIF ``results/videos/<task>/<method>.gif`` publishes; rendering is in
+    software without a GPU, ~7 s per 50-step episode), for every trial, or for none."""
     stochastic: Literal["final", "every"] = "final"
     """When the episodes are also run with sampled actions: at the trial's final evaluation
     only (the report's stochastic rate), or at every one (a stochastic curve, at ~1.5x the
@@ -496,7 +503,7 @@ class RLParams(Section):
     ``base`` (paper, reference code): a Gaussian over g whose mean network outputs g.
     ``latent``: the mean network outputs a skill z and the frozen prior maps it to the mean
     f(z, s) in g; the noise (exploration) stays in g (``pipeline.rl.modules``)."""
-    checkpoint_every: PositiveInt = 10
+    checkpoint_every: PositiveInt = 15
     """Training iterations between checkpoints (each one is evaluated)."""
     evaluation: RLEvaluationParams = RLEvaluationParams()
     gate: GateParams = GateParams()
@@ -627,6 +634,11 @@ class Params(Section):
         if targets != set(datasets):
             problems.append(("skills.action_target", self.skills.action_target,
                              f"needs one entry per data set: {', '.join(sorted(datasets))}"))
+        if self.skills.action_prior_steps_per_window > self.skills.horizon:
+            problems.append(("skills.action_prior_steps_per_window",
+                             self.skills.action_prior_steps_per_window,
+                             f"must not exceed skills.horizon ({self.skills.horizon}): a window "
+                             "holds that many steps"))
         if self.skills.horizon > self.collect.horizon:
             problems.append(("skills.horizon", self.skills.horizon,
                              f"must not exceed collect.horizon ({self.collect.horizon}): only "

@@ -36,7 +36,7 @@ def sweep(tmp_path_factory, skills_file):
                    learning_starts=100, updates_per_step=0.25)
         params = tiny(load_params(), METHODS, [0], sac=sac)
         raw = params.model_dump(mode="json")
-        raw["rl"]["evaluation"].update(episodes=4, video=True)
+        raw["rl"]["evaluation"].update(episodes=4, video="lowest_seed")
         params = type(params).model_validate(raw)
         records = run_sweep(params, TASK, skills_file, out / "run", out / "results.json",
                             out / "videos", policies_dir=out / "policies", verbose=0)
@@ -134,6 +134,21 @@ def test_each_finished_run_holds_its_video_curve_and_policy(sweep):
     assert experiment.tags["mlflow.experimentKind"] == "custom_model_development"
     # a sqlite store keeps its artifacts beside its database, not in the working directory
     assert experiment.artifact_location == (sweep["out"] / "mlartifacts").as_uri()
+
+
+def test_by_default_only_each_methods_lowest_seed_renders_its_final_episode():
+    from pipeline.rl.sweep import renders_video
+
+    raw = load_params().model_dump(mode="json")
+    raw["rl"].update(seeds=[3, 1, 2], method_seeds={"ppo": [4]})
+    rl = type(load_params()).model_validate(raw).rl
+    assert rl.evaluation.video == "lowest_seed"
+    assert [renders_video(rl, "reskill", seed) for seed in (3, 1, 2)] == [False, True, False]
+    assert renders_video(rl, "ppo", 4)  # its own seeds: 4 is its lowest
+    for choice, expected in (("every_seed", True), ("none", False)):
+        raw["rl"]["evaluation"]["video"] = choice
+        rl = type(load_params()).model_validate(raw).rl
+        assert all(renders_video(rl, "reskill", seed) is expected for seed in (3, 1, 2))
 
 
 def test_each_trial_runs_with_the_configured_torch_threads(sweep):

@@ -52,7 +52,7 @@ def tiny(params: Params, methods: list[str], seeds: list[int], **rl_changes) -> 
     rl.update(methods=methods, seeds=seeds, env_steps=400, task_steps_per_iteration=200,
               checkpoint_every=10, num_envs_per_env_runner=1,
               method_seeds={})  # every method on `seeds`; a test that wants its own passes them
-    rl["evaluation"].update(episodes=1, video=False)
+    rl["evaluation"].update(episodes=1, video="none")
     for level in ("high", "residual", "ppo"):
         rl[level].update(minibatch_size=50, num_epochs=1)
     rl["high"]["minibatch_size"] = 10

@@ -151,14 +151,41 @@ def test_the_baselines_priors_leave_the_vae_and_the_flow_as_they_train_without_t
     base = {**TINY, "epochs": 1, "windows_per_trajectory": 2}
     small, large = (train_skill_model(trajs, SkillsParams(**base, gaussian_prior_hidden=gaussian,
                                                           gaussian_prior_loss=loss,
-                                                          action_prior_hidden=action),
+                                                          action_prior_hidden=action,
+                                                          action_prior_steps_per_window=steps),
                                       stage_seeds(0, "syn")).model.state_dict()
-                    for gaussian, loss, action in (([8], "nll", 8), ([128] * 7, "kl", 64)))
+                    for gaussian, loss, action, steps in (([8], "nll", 8, 1),
+                                                          ([128] * 7, "kl", 64, 10)))
     own = ("gaussian_prior.", "action_prior.")
     shared = [k for k in small if not k.startswith(own)]
     assert shared and all(torch.equal(small[k], large[k]) for k in shared)
     assert small["gaussian_prior.net.0.weight"].shape != large["gaussian_prior.net.0.weight"].shape
     assert any(small[k].shape != large[k].shape for k in small if k.startswith("action_prior."))
+
+
+def test_the_action_prior_fits_n_steps_per_window_spread_over_every_offset():
+    from pipeline.skills.model import _steps_per_window
+
+    B, H = 20, 10
+    act = torch.arange(B * H, dtype=torch.float32).reshape(B, H, 1)  # value = 10 * window + step
+    s = act.repeat(1, 1, 3)
+    a1, s1 = _steps_per_window(act, s, 1)
+    assert a1.shape == (B, 1, 1) and torch.equal(s1[..., :1], a1)  # each a with its own s
+    assert sorted(int(v) % H for v in a1.flatten()) == sorted(list(range(H)) * 2)
+    assert {int(v) // H for v in a1.flatten()} == set(range(B))  # one step from every window
+    a3, _ = _steps_per_window(act, s, 3)
+    assert a3.shape == (B, 3, 1) and len(set(a3.flatten().tolist())) == 3 * B
+    every, _ = _steps_per_window(act, s, H)
+    assert every is act and _steps_per_window(act, s, None)[0] is act
+
+
+def test_the_action_prior_may_not_fit_more_steps_than_a_window_holds():
+    from pipeline.config import load_params
+
+    raw = load_params().model_dump(mode="json")
+    raw["skills"]["action_prior_steps_per_window"] = raw["skills"]["horizon"] + 1
+    with pytest.raises(ValueError, match="skills.action_prior_steps_per_window"):
+        Params.model_validate(raw)
 
 
 def test_prior_nll_beats_standard_normal_on_embedded_skills(trained):

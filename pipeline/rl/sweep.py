@@ -166,6 +166,13 @@ def _restore(folder: Path, algo) -> dict | None:
     return json.loads((checkpoint / STATE_FILE).read_text())
 
 
+def renders_video(rl, method: str, seed: int) -> bool:
+    """Whether the trial ``method`` x ``seed`` renders its final evaluation's first episode
+    (``rl.evaluation.video``): rendering runs in software on a machine without a GPU."""
+    choice = rl.evaluation.video
+    return choice == "every_seed" or (choice == "lowest_seed" and seed == min(rl.seeds_of(method)))
+
+
 def trial_name(method: str, seed: int) -> str:
     return f"{method}/seed-{seed}"
 
@@ -225,7 +232,7 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         if not (finished or state["iteration"] % rl.checkpoint_every == 0):
             tune.report(metrics)
             continue
-        video = folder / VIDEO_NAME if finished and rl.evaluation.video else None
+        video = folder / VIDEO_NAME if finished and renders_video(rl, method.name, seed) else None
         evaluation_start = time.perf_counter()
         outcome = evaluate(method, eval_config, method.modules(algo), rl.evaluation.episodes,
                            rl.evaluation.seed, gate=metrics["residual_weight"], video_path=video,

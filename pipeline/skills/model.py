@@ -177,7 +177,8 @@ class SkillModel(nn.Module):
         return self.vae.decode(self.normalizer(obs), z)
 
     def losses(self, obs: torch.Tensor, act: torch.Tensor, beta: float,
-               gaussian_prior_loss: str = "nll") -> dict[str, torch.Tensor]:
+               gaussian_prior_loss: str = "nll",
+               action_prior_steps: int | None = None) -> dict[str, torch.Tensor]:
         """The joint training objective on a batch of raw windows.
 
         ``loss = recon_mse + beta * kl + prior_nll + gaussian_prior_loss + action_prior_nll``;
@@ -185,7 +186,9 @@ class SkillModel(nn.Module):
         stopped gradient into z); SPiRL's Gaussian prior sees the posterior detached, fitted by
         the NLL of the detached sample (``gaussian_prior_loss = "nll"``, SPiRL's default) or by
         KL(sg(q) || p(z | s_0)) (``"kl"``, its alternative): either moves only it; PaRRot's
-        action prior fits every (s_t, a_t) of the windows, -log p(a | s).
+        action prior fits (s_t, a_t) pairs of the windows, -log p(a | s): every step, or with
+        ``action_prior_steps`` = n only n per window, at offsets (k + j) mod H for the k-th window
+        of the batch, j < n (no random draw, so the other parts train to the same weights).
         """
         s = self.normalizer(obs)
         mu, logvar = self.vae.encode(s, act)
@@ -201,7 +204,8 @@ class SkillModel(nn.Module):
                                                              s[:, 0]).mean()
         else:
             raise ValueError(f"gaussian_prior_loss = {gaussian_prior_loss!r}: expected nll or kl")
-        action_prior_nll = -self.action_prior.log_prob(act, s).mean()
+        action_prior_nll = -self.action_prior.log_prob(*_steps_per_window(
+            act, s, action_prior_steps)).mean()
         loss = recon_mse + beta * kl + prior_nll + gaussian + action_prior_nll
         return {"loss": loss, "recon_mse": recon_mse, "kl": kl, "prior_nll": prior_nll,
                 "gaussian_prior_loss": gaussian, "action_prior_nll": action_prior_nll}
@@ -293,3 +297,16 @@ class SkillModel(nn.Module):
         if frozen:
             model.requires_grad_(False)
         return model
+
+
+def _steps_per_window(act: torch.Tensor, s: torch.Tensor,
+                      n: int | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(a, s) pairs of a batch of windows (B, H, .): every step (``n`` None or H), else n steps of
+    each window, at offsets (k + j) mod H for window k and j < n, so that every offset is fitted
+    equally often across a batch."""
+    B, H = act.shape[:2]
+    if n is None or n >= H:
+        return act, s
+    offsets = (torch.arange(B)[:, None] + torch.arange(n)[None, :]) % H
+    rows = torch.arange(B)[:, None]
+    return act[rows, offsets], s[rows, offsets]

@@ -79,9 +79,10 @@ def make_optimisers(model: SkillModel, p) -> tuple[torch.optim.Adam, torch.optim
 
 
 def train_step(model: SkillModel, vae_opt, prior_opt, obs: torch.Tensor, act: torch.Tensor,
-               beta: float, gaussian_prior_loss: str = "nll") -> dict[str, torch.Tensor]:
+               beta: float, gaussian_prior_loss: str = "nll",
+               action_prior_steps: int | None = None) -> dict[str, torch.Tensor]:
     """One SGD step on a batch of windows: the joint loss, one backward pass, both Adams."""
-    losses = model.losses(obs, act, beta, gaussian_prior_loss)
+    losses = model.losses(obs, act, beta, gaussian_prior_loss, action_prior_steps)
     if not torch.isfinite(losses["loss"]):  # the sum of the others: one check per batch
         raise NonFiniteLoss(", ".join(f"{name} = {losses[name].item()}" for name in LOSS_NAMES
                                       if not torch.isfinite(losses[name])))
@@ -156,7 +157,7 @@ def train_skill_model(
             obs, act = (torch.from_numpy(x) for x in W.gather(train_t, batch, H))
             try:
                 losses = train_step(model, vae_opt, prior_opt, obs, act, p.beta,
-                                    p.gaussian_prior_loss)
+                                    p.gaussian_prior_loss, p.action_prior_steps_per_window)
             except NonFiniteLoss as err:
                 kept = f"; the checkpoint of epoch {done} is kept" if done and checkpoint else ""
                 raise NonFiniteLoss(f"skill training, epoch {epoch}, batch "
