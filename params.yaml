@@ -279,6 +279,24 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     updates_per_decision: 1.0  # SPiRL: 1
     target_divergence: 5.0 # SPiRL kitchen: 5
     high_initial_alpha: 1.0  # SPiRL: 1, learned towards the target
+  hac:                  # method `hac`: HAC, two goal-conditioned SAC levels, no prior (pipeline/rl/hac.py)
+    horizon: 10         # H: low-level steps per subgoal at most
+    subgoal_range: [0.3, 0.3, 0.25]  # half-range (m) of the subgoal box around the gripper's start, gripper and object parts
+    subgoal_threshold: 0.05  # m: gripper and object each this close to their subgoal parts
+    subgoal_test_rate: 0.3   # HAC: 0.3 (tested attempts: the low level acts without noise)
+    test_penalty: 10.0  # HAC: -H for a missed test subgoal (terminal)
+    her_goals: 3        # hindsight goal copies per transition and level (HAC: 3)
+    actor_lr: 1.0e-3    # HAC: 1e-3
+    critic_lr: 1.0e-3
+    alpha_lr: 3.0e-4
+    initial_alpha: 0.1
+    gamma: 0.98         # HAC: 0.98
+    tau: 5.0e-3         # HAC: no target networks (Q bounded by a sigmoid)
+    batch_size: 256     # HAC: 1024
+    hidden: [64, 64, 64]  # HAC: 3 x 64
+    buffer_size: 300000 # transitions per level, relabelled copies included
+    learning_starts: 1000  # RLlib env steps (low steps + high decisions)
+    updates_per_step: 0.25 # per RLlib env step (HAC: 40 per level per episode)
   bc_finetune:          # method `bc_finetune`: PPO from the BC policy of the task's data set
     lr: 3.0e-4
     vf_lr: 1.0e-3

@@ -394,6 +394,48 @@ class ReSkillSACParams(SkillSACParams):
     std grew ~6x under the critic's gradient and wrecked the skills (docs/offpolicy.md)."""
 
 
+class HACParams(Section):
+    """HAC (Levy et al. 2019), two levels (method ``hac``, ``pipeline.rl.hac``): both levels SAC
+    (RLlib has no DDPG on its new stack; HAC's paper uses DDPG), trained on relabelled
+    transitions (``pipeline.rl.hac_replay``). HAC's own settings (../shared/REFERENCE.md) where
+    this budget allows; the departures are listed in docs/baselines.md."""
+
+    horizon: PositiveInt = 10
+    """H: the low level's steps per subgoal at most (the issue's and the skills' H)."""
+    subgoal_range: list[PositiveFloat] = Field(default=[0.3, 0.3, 0.25], min_length=3, max_length=3)
+    """Half-range (x, y, z, m) of the subgoal box around the gripper's start position, for the
+    gripper's and the object's part of a subgoal alike."""
+    subgoal_threshold: PositiveFloat = 0.05
+    """A subgoal is reached when the gripper and the object are each within this (m) of theirs."""
+    subgoal_test_rate: UnitFloat = 0.3
+    """Share of attempts that test their subgoal (the low level acts without noise; HAC: 0.3);
+    evaluation episodes test none."""
+    test_penalty: PositiveFloat = 10.0
+    """A missed test subgoal's terminal reward is minus this (HAC: -H)."""
+    her_goals: NonNegativeInt = 3
+    """Hindsight goal copies per transition and level (HAC: 3, the attempt's last state among them)."""
+    actor_lr: PositiveFloat = 1e-3
+    """HAC: 1e-3 for actor and critic."""
+    critic_lr: PositiveFloat = 1e-3
+    alpha_lr: PositiveFloat = 3e-4
+    initial_alpha: PositiveFloat = 0.1
+    gamma: UnitFloat = 0.98
+    """Per RLlib step of a level: per attempt (high), per task step (low); HAC: 0.98."""
+    tau: PositiveFloat = 5e-3
+    """Target networks' Polyak rate (HAC has none, its Q bounded by a sigmoid instead)."""
+    batch_size: PositiveInt = 256
+    """Transitions per level per update (HAC: 1024)."""
+    hidden: list[PositiveInt] = Field(default=[64, 64, 64], min_length=1)
+    """ReLU MLPs of each level's policy and Q-functions (HAC: 3 x 64)."""
+    buffer_size: PositiveInt = 300_000
+    """Transitions kept per level (relabelled copies included)."""
+    learning_starts: NonNegativeInt = 1_000
+    """RLlib env steps (low-level steps and high-level decisions) before the first update."""
+    updates_per_step: PositiveFloat = 0.25
+    """SAC updates (each trains both levels on one batch each) per RLlib env step (HAC: 40 per
+    level after each episode, ~0.5 per step at 50-step episodes)."""
+
+
 class GateParams(Section):
     """The residual gate w = 1 / (1 + exp(-growth (steps - centre))) over global task steps."""
 
@@ -534,6 +576,9 @@ class RLParams(Section):
     spirl: SkillSACParams = SkillSACParams(high_initial_alpha=1.0)
     """The SPiRL baseline (method ``spirl``): SAC over SPiRL's Gaussian skill prior, KL-regularised
     towards it, decoded skills as they are (no residual)."""
+    hac: HACParams = HACParams()
+    """The HAC baseline (method ``hac``): two goal-conditioned SAC levels, subgoals in the
+    gripper / object position space, hindsight actions, goals and subgoal tests."""
     bc_finetune: PPOLevelParams = PPOLevelParams(log_std_init=-1.0)
     """PPO of the ``bc_finetune`` baseline (its hidden sizes are ``bc.hidden``'s); log-std -1
     (std 0.37): exploration around the cloned policy rather than from scratch."""

@@ -2,7 +2,7 @@
 
 Built in: ``reskill``, ``reskill_no_prior``, ``reskill_no_residual`` (``.reskill``) and the flat
 baselines ``ppo`` (``.ppo``), ``sac`` (``.sac``) and ``bc_finetune`` (``.bc_finetune``); off-policy ReSkill ``reskill_sac``
-(``.reskill_sac``); the SPiRL and PaRRot baselines ``spirl`` (``.spirl``) and ``parrot`` (``.parrot``). Another method is a ``Method`` subclass ``register``-ed before the
+(``.reskill_sac``); the SPiRL, PaRRot and HAC baselines ``spirl`` (``.spirl``), ``parrot`` (``.parrot``) and ``hac`` (``.hac``). Another method is a ``Method`` subclass ``register``-ed before the
 params are loaded (README, "Adding a method").
 """
 
@@ -15,5 +15,6 @@ from pipeline.rl.methods import bc_finetune as _bc_finetune  # noqa: E402, F401
 from pipeline.rl.methods import reskill_sac as _reskill_sac  # noqa: E402, F401
 from pipeline.rl.methods import spirl as _spirl  # noqa: E402, F401
 from pipeline.rl.methods import parrot as _parrot  # noqa: E402, F401
+from pipeline.rl.methods import hac as _hac  # noqa: E402, F401
 
 __all__ = ["METHODS", "Method", "get_method", "register", "unregister"]

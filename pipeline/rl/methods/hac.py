@@ -1,0 +1,114 @@
+"""``hac``: the HAC baseline (Levy et al. 2019), the paper's hierarchy without any prior.
+
+Two goal-conditioned levels trained off-policy: the high level proposes where the gripper and
+the task object should be (a 6-D subgoal) every attempt, the low level acts on the task for at
+most H steps to get there; hindsight actions, hindsight goals and subgoal tests relabel their
+transitions (``pipeline.rl.hac``, ``pipeline.rl.hac_replay``). Both levels are RLlib SAC
+modules in one learner group. Its params: ``rl.hac``. It uses no skill model; the task's skill
+model file provides only the input normalisation, as for the flat baselines.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pipeline.rl.methods.base import Method, register
+
+
+class HACMethod(Method):
+    name = "hac"
+    summary = "HAC: two goal-conditioned SAC levels (subgoals: gripper and object positions), no prior"
+    owned_sections = ("hac",)
+    relative_cost = 3.0
+
+    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+        from pipeline.rl.task_env import flat_env_config
+
+        p = params.rl.hac
+        return {**flat_env_config(params, task, seed, skills_blob), "horizon": p.horizon,
+                "subgoal_range": list(p.subgoal_range), "subgoal_threshold": p.subgoal_threshold,
+                "subgoal_test_rate": p.subgoal_test_rate}
+
+    def make_env(self, env_config: dict[str, Any]):
+        # evaluation's env: no subgoal is tested there (the low level acts as the episode asks)
+        from pipeline.rl.hac import HACEnv
+
+        return HACEnv({**env_config, "subgoal_test_rate": 0.0})
+
+    def hindsight_config(self, params, task: str, env_config: dict[str, Any]) -> dict[str, Any]:
+        """The relabelling settings of ``pipeline.rl.hac_replay.HindsightReplayBuffer``."""
+        import numpy as np
+
+        import pipeline.envs
+        from pipeline.rl.hac import HACEnv
+
+        p, env_id = params.rl.hac, params.rl.tasks[task].env
+        env = HACEnv(env_config)  # the subgoal box is centred on the task's own gripper start
+        space = env.space.to_config()
+        env.close()
+        goal = pipeline.envs.layout(env_id)["goal"]
+        if env_config.get("normalize_observations"):
+            mean = np.asarray(env_config["obs_mean"])[goal]
+            std = np.asarray(env_config["obs_std"])[goal]
+        else:
+            mean, std = np.zeros(goal.stop - goal.start), np.ones(goal.stop - goal.start)
+        return {"space": space, "her_goals": p.her_goals, "test_penalty": p.test_penalty,
+                "goal": [goal.start, goal.stop], "goal_mean": [float(x) for x in mean],
+                "goal_std": [float(x) for x in std],
+                "distance_threshold": pipeline.envs.task_params(env_id, params.envs).distance_threshold,
+                "capacity": p.buffer_size}
+
+    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+        from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+        from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+
+        import pipeline.envs
+        from pipeline.rl.algorithm import agent_is_module
+        from pipeline.rl.callbacks import make_callbacks
+        from pipeline.rl.env_runner import ReSkillEnvRunner
+        from pipeline.rl.hac import HAC, HIGH, LOW, HACConfig, HACEnv, HACLowModule
+        from pipeline.rl.sac_modules import HierarchySACModule, ReSkillSACLearner
+
+        rl, p = params.rl, params.rl.hac
+        env_config = self.env_config(params, task, seed, skills_blob)
+        task_steps = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
+        network = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
+                   "head_fcnet_hiddens": [], "head_fcnet_activation": None, "twin_q": True}
+        modules = {HIGH: RLModuleSpec(module_class=HierarchySACModule, model_config=network),
+                   LOW: RLModuleSpec(module_class=HACLowModule, model_config=network)}
+        config = (
+            HACConfig(algo_class=HAC)
+            # both levels act in [-1, 1], the env's own bounds: RLlib's mapping is the identity
+            .environment(HACEnv, env_config=env_config, normalize_actions=True, clip_actions=False)
+            # Whole episodes: the relabelling reads an attempt's end and later ones. An episode
+            # holds at least its task steps + one decision per H of them in RLlib steps.
+            .env_runners(env_runner_cls=ReSkillEnvRunner, num_env_runners=rl.num_env_runners,
+                         num_envs_per_env_runner=rl.num_envs_per_env_runner,
+                         batch_mode="complete_episodes",
+                         rollout_fragment_length=task_steps + math.ceil(task_steps / p.horizon))
+            .multi_agent(policies=[HIGH, LOW], policy_mapping_fn=agent_is_module)
+            .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
+            .training(
+                actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
+                tau=p.tau, initial_alpha=p.initial_alpha, target_entropy="auto", n_step=1,
+                train_batch_size_per_learner=p.batch_size,
+                training_intensity=p.batch_size * p.updates_per_step,
+                num_steps_sampled_before_learning_starts=p.learning_starts,
+                replay_buffer_config={"type": "MultiAgentEpisodeReplayBuffer",
+                                      "capacity": p.buffer_size},
+            )
+            .reporting(min_sample_timesteps_per_iteration=rl.task_steps_per_iteration,
+                       min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
+            .learners(learner_class=ReSkillSACLearner)
+            .callbacks(make_callbacks(None, success_window=100))
+            .debugging(seed=seed)
+        )
+        config.hindsight = self.hindsight_config(params, task, env_config)
+        return config
+
+    def trial_params(self, params, task: str) -> dict[str, Any]:
+        return {"hac": params.rl.hac.model_dump(mode="json")}
+
+
+HAC = register(HACMethod())
