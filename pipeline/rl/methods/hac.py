@@ -68,6 +68,7 @@ class HACMethod(Method):
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hac import HAC, HIGH, LOW, HACConfig, HACEnv, HACLowModule
+        from pipeline.rl.methods.sac import sac_training
         from pipeline.rl.sac_modules import HierarchySACModule, ReSkillSACLearner
 
         rl, p = params.rl, params.rl.hac
@@ -89,15 +90,7 @@ class HACMethod(Method):
                          rollout_fragment_length=task_steps + math.ceil(task_steps / p.horizon))
             .multi_agent(policies=[HIGH, LOW], policy_mapping_fn=agent_is_module)
             .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs=modules))
-            .training(
-                actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
-                tau=p.tau, initial_alpha=p.initial_alpha, target_entropy="auto", n_step=1,
-                train_batch_size_per_learner=p.batch_size,
-                training_intensity=p.batch_size * p.updates_per_step,
-                num_steps_sampled_before_learning_starts=p.learning_starts,
-                replay_buffer_config={"type": "MultiAgentEpisodeReplayBuffer",
-                                      "capacity": p.buffer_size},
-            )
+            .training(**sac_training(p, "MultiAgentEpisodeReplayBuffer"))
             .reporting(min_sample_timesteps_per_iteration=rl.task_steps_per_iteration,
                        min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
             .learners(learner_class=ReSkillSACLearner)

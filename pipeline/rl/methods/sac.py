@@ -54,14 +54,7 @@ class FlatSAC(FlatTaskMethod):
                          rollout_fragment_length=p.rollout_fragment_length)
             .rl_module(model_config=hidden)
             .learners(learner_class=FiniteSACLearner)
-            .training(
-                actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
-                tau=p.tau, initial_alpha=p.initial_alpha, target_entropy="auto", n_step=1,
-                train_batch_size_per_learner=p.batch_size,
-                training_intensity=p.batch_size * p.updates_per_step,
-                num_steps_sampled_before_learning_starts=p.learning_starts,
-                replay_buffer_config={"type": "EpisodeReplayBuffer", "capacity": p.buffer_size},
-            )
+            .training(**sac_training(p, "EpisodeReplayBuffer"))
             # An iteration is rl.task_steps_per_iteration task steps, as for every method (the
             # sweep checkpoints and evaluates every rl.checkpoint_every iterations).
             .reporting(min_sample_timesteps_per_iteration=rl.task_steps_per_iteration,
@@ -90,6 +83,18 @@ class FlatSAC(FlatTaskMethod):
         from ray.rllib.utils.spaces.space_utils import unsquash_action
 
         return unsquash_action(action, module.action_space)
+
+
+def sac_training(p, buffer: str) -> dict[str, Any]:
+    """RLlib's SAC ``training()`` settings from a section with SAC's fields (``rl.sac``,
+    ``rl.parrot``, ``rl.hac``): one update per ``1 / updates_per_step`` sampled RLlib steps,
+    ``buffer`` the replay buffer's RLlib type."""
+    return dict(actor_lr=p.actor_lr, critic_lr=p.critic_lr, alpha_lr=p.alpha_lr, gamma=p.gamma,
+                tau=p.tau, initial_alpha=p.initial_alpha, target_entropy="auto", n_step=1,
+                train_batch_size_per_learner=p.batch_size,
+                training_intensity=p.batch_size * p.updates_per_step,
+                num_steps_sampled_before_learning_starts=p.learning_starts,
+                replay_buffer_config={"type": buffer, "capacity": p.buffer_size})
 
 
 SAC = register(FlatSAC())
