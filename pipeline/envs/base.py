@@ -274,9 +274,15 @@ class ReSkillFetchEnv(FixedJointUtilsMixin, MujocoFetchEnv):
     def compute_reward(self, achieved_goal, desired_goal, info):
         """Sparse 0/1 on the xy distance (for goal relabelling); the env's own reward is
         ``info["is_success"]``, which some tasks define by more than distance."""
-        d = np.linalg.norm(np.asarray(achieved_goal)[..., :2] - np.asarray(desired_goal)[..., :2], axis=-1)
-        return (d < self.distance_threshold).astype(np.float32)
+        return relabelling_reward(achieved_goal, desired_goal, self.distance_threshold)
 
     def _object_xy_distance(self, site_id: int | None = None) -> float:
         sid = self._object_sites[0] if site_id is None else site_id
         return float(np.linalg.norm(self.data.site_xpos[sid][:2] - self._current_goal()[:2]))
+
+
+def relabelling_reward(achieved_goal, desired_goal, distance_threshold: float) -> np.ndarray:
+    """The tasks' goal-relabelling reward (``compute_reward``): 1 where the achieved xy is within
+    ``distance_threshold`` of the desired xy, else 0 (float32)."""
+    d = np.linalg.norm(np.asarray(achieved_goal)[..., :2] - np.asarray(desired_goal)[..., :2], axis=-1)
+    return (d < distance_threshold).astype(np.float32)

@@ -35,6 +35,7 @@ import numpy as np
 from ray.rllib.core.columns import Columns
 from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
 
+from pipeline.envs.base import relabelling_reward
 from pipeline.rl.hac import HIGH, LOW, SubgoalSpace
 from pipeline.rl.replay import OneStepEpisodes
 
@@ -138,7 +139,7 @@ class HindsightReplayBuffer(MultiAgentEpisodeReplayBuffer):
             path = np.asarray(infos[k + 1]["object_path"], dtype=np.float32)
             for j in self._future(k, attempts):
                 goal = ends[j]
-                reward = float(self._goal_reached(path, goal).sum())
+                reward = float(relabelling_reward(path, goal, self.distance_threshold).sum())
                 kinds.append(_transitions(self._with_goal(obs[k], goal)[None],
                                           self._with_goal(obs[k + 1], goal)[None],
                                           hindsight[k][None], np.array([reward]),
@@ -194,13 +195,6 @@ class HindsightReplayBuffer(MultiAgentEpisodeReplayBuffer):
         relabelled = observation.copy()
         relabelled[self.goal] = (goal - self.goal_mean) / self.goal_std
         return relabelled
-
-    def _goal_reached(self, object_path: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        """The tasks' relabelling reward (``compute_reward``): the object's xy within the
-        distance threshold of the goal's."""
-        if len(object_path) == 0:
-            return np.zeros(0, dtype=bool)
-        return np.linalg.norm(object_path[:, :2] - goal[:2], axis=-1) < self.distance_threshold
 
     # -- batches out --------------------------------------------------------------------------
 
