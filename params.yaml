@@ -148,7 +148,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     block_collect:      # sanity check (the ladder): the skills' own env, the ReSkill methods only
       env: ReSkill/BlockCollect-v0
       skills: block
-      methods: [reskill, reskill_no_prior, reskill_no_residual]
+      methods: [reskill, reskill_no_residual]  # the ladder's two rungs (reskill_no_prior: +4.5 min of make run)
     slippery_push: {env: ReSkill/SlipperyPush-v0, skills: block}
     table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
     pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}
@@ -178,6 +178,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     seed: 1000000       # evaluation seeds seed .. seed + episodes - 1
     video: lowest_seed  # GIF of the final evaluation's first episode: lowest_seed (each method's lowest, the one results/videos publishes) | every_seed | none
     stochastic: final   # also sample the episodes: at the final evaluation (final) or at every one (every)
+    variants_stochastic: false  # rl.tasks.<task>.evaluate_on variants (ComplexHook's held-out objects) sampled too (~2 min of make run)
     drift_states: 20    # methods with a residual: how far it moves the first skill's end positions, from this many start states (0 = off)
   gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))
     centre: 10000       # paper 10k steps; reference code 18k (PyramidStack 45k)

@@ -480,6 +480,11 @@ class RLEvaluationParams(Section):
     only (the report's stochastic rate), or at every one (a stochastic curve, at ~1.5x the
     evaluation time). Evaluation is about a third of a ReSkill trial's wall time at the default
     scale (each evaluation's own time is recorded as ``eval_s``)."""
+    variants_stochastic: bool = False
+    """Whether the ``rl.tasks.<task>.evaluate_on`` variants (ComplexHook's held-out objects) also
+    run their episodes with sampled actions. Off by default: the held-out objects' stochastic
+    rate cost ~2 min of the default ``make run`` and the report's generalisation table leads
+    with the deterministic one; the training env's final evaluation always has both."""
     drift_states: NonNegativeInt = 20
     """Start states from which each evaluation of a method with a residual measures how far
     the residual moves the first skill's end positions (``pipeline.rl.drift``); 0 = not
@@ -489,7 +494,7 @@ class RLEvaluationParams(Section):
 class RLParams(Section):
     tasks: dict[str, RLTaskParams] = {
         "block_collect": RLTaskParams(env="ReSkill/BlockCollect-v0", skills="block",
-                                      methods=["reskill", "reskill_no_prior", "reskill_no_residual"]),
+                                      methods=["reskill", "reskill_no_residual"]),
         "slippery_push": RLTaskParams(env="ReSkill/SlipperyPush-v0", skills="block"),
         "table_cleanup": RLTaskParams(env="ReSkill/TableCleanup-v0", skills="block"),
         "pyramid_stack": RLTaskParams(env="ReSkill/PyramidStack-v0", skills="block"),

@@ -95,6 +95,31 @@ def test_seeding_and_step_contract(envs, env_id):
 
 
 @pytest.mark.parametrize("env_id", E.ENV_IDS)
+def test_the_cached_fetch_action_moves_the_robot_as_gymnasium_robotics_does(envs, env_id):
+    from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
+
+    env = envs[env_id]
+    u = env.unwrapped
+    fetch_set_action = MujocoFetchEnv._set_action.__get__(u)  # the library's, look-ups per step
+    actions = np.random.default_rng(3).uniform(-1, 1, (30, 4))
+    traces = []
+    for set_action in (u._set_action, fetch_set_action):
+        u._set_action = set_action  # the instance attribute shadows the class's method
+        try:
+            env.reset(seed=5)
+            trace = []
+            for a in actions:
+                obs = env.step(a)[0]
+                trace.append(np.concatenate([obs, u.data.ctrl, u.data.mocap_pos.ravel(),
+                                             u.data.mocap_quat.ravel()]))
+        finally:
+            del u._set_action
+        traces.append(np.array(trace))
+    assert np.array_equal(traces[0], traces[1])  # bit for bit
+    assert np.ptp(traces[0][:, :3], axis=0).max() > 0.05  # and the gripper did move
+
+
+@pytest.mark.parametrize("env_id", E.ENV_IDS)
 def test_gymnasium_check_env(envs, env_id):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # infinite Box bounds, as in every Fetch env

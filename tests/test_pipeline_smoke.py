@@ -133,6 +133,8 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
     finals = {(r["method"], r["seed"]): r for r in sorted(hook, key=lambda r: r["env_steps"])}
     assert all(len(r["variants"]["held_out"]["successes"]) == params.rl.evaluation.episodes
                for r in finals.values())
+    # deterministic only, by default (rl.evaluation.variants_stochastic)
+    assert not any("stochastic_successes" in r["variants"]["held_out"] for r in finals.values())
     assert "## Generalisation: complex_hook" in summary and "held_out" in summary
 
 

@@ -356,6 +356,7 @@ def test_a_tasks_budget_factor_and_evaluation_variants_reach_its_trials(skills_f
     raw["rl"]["tasks"][TASK]["env_steps_factor"] = 1.5
     raw["rl"]["tasks"][TASK]["evaluate_on"] = {"grippy": {"sliding_friction": 1.0}}
     raw["rl"]["evaluation"]["episodes"] = 2
+    raw["rl"]["evaluation"]["variants_stochastic"] = True
     longer = Params.model_validate(raw)
     assert (base.rl.env_steps_of(TASK), longer.rl.env_steps_of(TASK)) == (400, 600)
     assert {t["fingerprint"] for t in plan_trials(longer, TASK, tmp_path / "a", "0" * 64)}.isdisjoint(

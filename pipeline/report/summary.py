@@ -156,7 +156,9 @@ def generalisation_lines(params: Params, summary: dict) -> list[str]:
                   "`rl.tasks." + task + ".evaluate_on` (" + "; ".join(
                       f"{v}: {', '.join(f'{k} = {x!r}' for k, x in c.items())}"
                       for v, c in spec.evaluate_on.items()) + "), the same episode seeds, "
-                  "deterministic / stochastic.", "",
+                  "deterministic / stochastic" + ("." if params.rl.evaluation.variants_stochastic
+                                                  else " (the variants deterministic only: "
+                                                  "`rl.evaluation.variants_stochastic`)."), "",
                   "| method | seeds | trained env | " + " | ".join(variants) + " |",
                   "| --- | --- | --- | " + " | ".join("---" for _ in variants) + " |"]
         for method, entry in summary[task]["methods"].items():

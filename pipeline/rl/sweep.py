@@ -290,7 +290,8 @@ def measure_drift(params: Params, task: str, method, algo, eval_config: dict,
 def evaluate_variants(params: Params, task: str, method, algo, eval_config: dict,
                       gate: float) -> dict[str, dict]:
     """The final policy on every ``rl.tasks.<task>.evaluate_on`` variant of the task's env: the
-    same episode seeds and modes as the final evaluation, the env params changed."""
+    same episode seeds as the final evaluation, the env params changed; sampled as well only
+    with ``rl.evaluation.variants_stochastic``."""
     import pipeline.envs
 
     rl = params.rl
@@ -303,7 +304,8 @@ def evaluate_variants(params: Params, task: str, method, algo, eval_config: dict
         envs = pipeline.envs.with_task_params(params.envs, spec.env, changes)
         config = dict(eval_config, envs_params=envs.model_dump(mode="json"))
         results[variant] = evaluate(method, config, method.modules(algo), rl.evaluation.episodes,
-                                    rl.evaluation.seed, gate=gate)
+                                    rl.evaluation.seed, gate=gate,
+                                    stochastic=rl.evaluation.variants_stochastic)
     return results
 
 
