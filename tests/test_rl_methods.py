@@ -245,6 +245,18 @@ def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
         assert algo.train()["env_runners"]["task_env_steps_lifetime"] >= 200
     finally:
         algo.stop()
+    # time-aware inputs (rl.time_aware): the time left, which BC never saw, starts at zero weight
+    raw = params.model_dump(mode="json")
+    raw["rl"]["time_aware"] = True
+    timed = method.build_config(Params.model_validate(raw), TASK, 0, blob).build_algo()
+    try:
+        start = method.modules(timed)[SINGLE_AGENT].pi.state_dict()
+        fitted = policy["state_dict"]["0.weight"]
+        assert start["0.weight"].shape[1] == fitted.shape[1] + 1
+        torch.testing.assert_close(start["0.weight"][:, :-1], fitted)
+        assert not start["0.weight"][:, -1].any()
+    finally:
+        timed.stop()
 
     (tmp_path / "bc" / "block" / "policy.pt").write_bytes(b"not a policy")
     with pytest.raises(ValueError, match="policy.pt: not a readable BC policy file"):

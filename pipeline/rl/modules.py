@@ -45,6 +45,17 @@ def mlp(in_dim: int, hidden: list[int], out_dim: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def widened(state: dict, in_features: int) -> dict:
+    """A mean network's ``state`` fitted on fewer inputs than ``in_features`` (BC's policy has no
+    time left, the input ``rl.time_aware`` appends): the inputs it never saw join its first layer
+    at zero weight, so the policy starts acting as it was fitted."""
+    first = state["0.weight"]
+    missing = in_features - first.shape[1]
+    if missing <= 0:
+        return state
+    return {**state, "0.weight": torch.cat([first, first.new_zeros(first.shape[0], missing)], 1)}
+
+
 class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
     """Diagonal Gaussian policy with state-independent log-std, plus a separate value MLP."""
 
@@ -58,7 +69,7 @@ class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
             last.weight.mul_(self.model_config["mean_init_scale"])
             last.bias.zero_()
         if self.model_config.get("init_policy") is not None:
-            self.pi.load_state_dict(self.model_config["init_policy"])
+            self.pi.load_state_dict(widened(self.model_config["init_policy"], obs_dim))
         self.log_std = nn.Parameter(torch.full((act_dim,), float(self.model_config["log_std_init"])))
         # Built on env runners too (inference-only): weight syncs send the whole state dict.
         self.vf = mlp(obs_dim, hidden, 1)
