@@ -168,7 +168,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   num_envs_per_env_runner: 4  # envs stepped together per runner (1.3-1.6x the steps/s of 1)
   torch_threads: 1      # per trial process (null = all cores: two trials' threads then fight)
   normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
-  time_aware: false     # append 1 - t/T to both levels' inputs (paper, reference: no)
+  time_aware: true      # append 1 - t/T to both levels' inputs (paper, reference: no; BlockCollect's no-residual rung 0.77 -> 0.83, docs/learning.md 5j)
   time_limit: bootstrap # the time limit to the learners: bootstrap (a truncation, paper/reference) | terminal (needs time_aware; Pardo et al. 2018)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
   high_mean_space: base   # high level's mean: base (paper: outputs g) | latent (outputs z, mean f(z, s) in g)

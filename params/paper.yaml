@@ -27,5 +27,6 @@ rl:
   env_steps: 3000000        # the reference runs ~24M; meant for a cluster (RAY_ADDRESS)
   task_steps_per_iteration: 30000   # the reference: 15 workers x 200 skills x 10 steps
   num_env_runners: 3
+  time_aware: false         # the paper's and reference's inputs: the state alone
 report:
   baseline_episodes: 500

@@ -532,10 +532,12 @@ class RLParams(Section):
     """Both levels (policies and critics) see the task state as (s - mean) / std with the skill
     model's statistics of the collection data: Fetch scales velocities by dt (~1e-3), so raw
     inputs hide exactly what a policy needs to stop a sliding block. Reference code: raw."""
-    time_aware: bool = False
-    """Append the share of the episode left, 1 - t / T, to both levels' inputs. Episodes end only
-    at the time limit, where GAE bootstraps with V(s_T); without the time a critic cannot tell a
-    state with 5 steps left from one with 50 (Pardo et al. 2018). Paper and reference: no."""
+    time_aware: bool = True
+    """Append the share of the episode left, 1 - t / T, to both levels' inputs (every method's).
+    Episodes end only at the time limit, and success is judged at its last step; without the
+    time a policy cannot tell a state with 5 steps left from one with 50, nor a critic value it
+    (Pardo et al. 2018). Paper and reference: no (``params/paper.yaml``); measured on BlockCollect's
+    no-residual rung, 0.77 -> 0.83 (docs/learning.md 5j)."""
     time_limit: Literal["bootstrap", "terminal"] = "bootstrap"
     """What the episode's time limit is to every method's learner. ``bootstrap`` (paper,
     reference code: SpinningUp bootstraps at a timeout): a truncation, valued with V(s_T) as if

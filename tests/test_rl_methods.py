@@ -92,7 +92,7 @@ def mlflow_runs(uri: str) -> list:
 
 def test_flat_env_counts_task_steps_and_normalises_as_the_hierarchy(skills_blob):
     params = load_params()
-    config = flat_env_config(params, TASK, 0, skills_blob)
+    config = dict(flat_env_config(params, TASK, 0, skills_blob), time_aware=False)
     env = FlatTaskEnv(config)
     raw = FlatTaskEnv(dict(config, normalize_observations=False))
     obs, _ = env.reset(seed=5)
@@ -225,6 +225,7 @@ def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
     skills_file = model.save(tmp_path / "skill_model.pt")
     raw = load_params().model_dump(mode="json")
     raw["bc"].update(epochs=30, lr=3e-3)
+    raw["rl"]["time_aware"] = False  # first the policy on BC's own inputs, then with the time left
     params = tiny(Params.model_validate(raw), ["bc_finetune"], [0])
     metrics = run_bc_stage(params, "block", data, skills_file, tmp_path / "bc" / "block",
                            progress=False)
