@@ -510,7 +510,8 @@ class RLParams(Section):
     """Names of registered methods (``pipeline.rl.methods``: ``reskill``, ``reskill_no_prior``,
     ``reskill_no_residual``, ``ppo``, and any ``register``-ed); each (method, seed) is a trial."""
     seeds: list[NonNegativeInt] = Field(default=[0, 1, 2], min_length=1)
-    method_seeds: dict[str, list[NonNegativeInt]] = {"ppo": [0], "sac": [0], "bc_finetune": [0]}
+    method_seeds: dict[str, list[NonNegativeInt]] = {"ppo": [0], "sac": [0], "bc_finetune": [0],
+                                                      "reskill_no_prior": [0]}
     """Seeds of a method instead of ``seeds`` (e.g. ``{sac: [0]}`` for a baseline too slow for
     every seed at this scale); the report gives each method's number of seeds."""
     env_steps: PositiveInt = 60_000

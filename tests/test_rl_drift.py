@@ -47,3 +47,27 @@ def test_an_open_gate_drifts_the_skill_by_the_residuals_push(skills_blob):
     assert np.isfinite(large["object_m"]) and large["object_m"] >= 0.0
     half = drift(skills_blob, 0.5, push=1.0)
     assert 0.0 < half["gripper_m"] < large["gripper_m"]
+
+
+def test_measuring_and_evaluating_leave_the_training_rng_where_it_was(skills_blob):
+    # Building an eval env initialises the skill decoder's modules from torch's global
+    # generator; without the fork a trial's training after an evaluation (and its drift
+    # measurement) sampled different actions than the same trial without one.
+    from pipeline.rl.drift import skill_drift
+    from pipeline.rl.evaluate import evaluate
+    from pipeline.rl.exploration import GRIPPER, untrained_modules
+    from pipeline.rl.methods import get_method
+    from pipeline.skills.exploration import object_slices
+
+    params = load_params()
+    method = get_method("reskill")
+    modules = untrained_modules(method, params, TASK, 0, skills_blob)
+    config = method.env_config(params, TASK, 0, skills_blob)
+    env_id = params.rl.tasks[TASK].env
+    torch.manual_seed(123)
+    expected = torch.rand(3)
+    torch.manual_seed(123)
+    skill_drift(method, config, modules, [5], 0.5, object_slices(env_id, [GRIPPER])[0],
+                object_slices(env_id, ["object_pos"]))
+    evaluate(method, config, modules, episodes=1, seed=0, gate=0.5, stochastic=True)
+    assert torch.equal(torch.rand(3), expected)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from pipeline.rl.evaluate import training_rng_untouched
 from pipeline.rl.hierarchy import HIGH, RESIDUAL
 
 
@@ -37,6 +38,7 @@ def first_skill_end(method, env, modules: dict, seed: int) -> np.ndarray:
     return np.asarray(counter.observation, dtype=np.float64)
 
 
+@training_rng_untouched
 def skill_drift(method, env_config: dict[str, Any], modules: dict, seeds: list[int],
                 gate: float, gripper: slice, objects: list[slice]) -> dict[str, float]:
     """Mean over ``seeds`` of the distance (m) between the first skill's end positions with the

@@ -6,12 +6,16 @@ Any method (``pipeline.rl.methods``): its env (``Method.make_env``) is either an
 RLlib's action-distribution API, the module's inference distribution built from its outputs,
 then ``to_deterministic()`` (the deterministic rate) or a sample (the stochastic rate, as the
 policy acts in training). Stochastic episodes draw their noise from a torch generator state
-seeded per episode inside ``torch.random.fork_rng``, so an evaluation is reproducible and leaves
-the training process's random streams untouched.
+seeded per episode inside ``torch.random.fork_rng``, so an evaluation is reproducible; building
+the eval env draws on torch's global generator too (the skill decoder's modules are initialised
+before their weights load), so every entry point here runs inside ``training_rng_untouched``: a
+trial trains the same after an evaluation as without one (``benchmarks/trial_curve.py`` and the
+sweep give the same curves).
 """
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +24,16 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 SINGLE_AGENT = "default_policy"
 """The module key of a flat method (RLlib's ``DEFAULT_MODULE_ID``)."""
+
+
+def training_rng_untouched(function):
+    """Runs ``function`` inside ``torch.random.fork_rng``: whatever it draws from torch's global
+    generator (env construction, sampled actions), the caller's stream continues as before."""
+    @functools.wraps(function)
+    def wrapper(*args, **kwargs):
+        with torch.random.fork_rng():
+            return function(*args, **kwargs)
+    return wrapper
 
 
 def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
@@ -50,6 +64,7 @@ def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
     return success, frames
 
 
+@training_rng_untouched
 def run_episodes(method, env_config: dict, modules: dict, seeds: list[int], gate: float,
                  stochastic: bool, video_path: Path | None = None) -> list[int]:
     """Outcomes (1 = success at the last step) of one seeded episode per seed, all acting
@@ -83,6 +98,7 @@ def write_gif(path: Path, frames: list) -> None:
     imageio.mimsave(path, frames, duration=0.04, loop=0)
 
 
+@training_rng_untouched
 def evaluate(method, env_config: dict, modules: dict, episodes: int, seed: int, gate: float,
              video_path: Path | None = None, stochastic: bool = True) -> dict:
     """Per-episode outcomes of ``episodes`` seeded episodes (seeds ``seed`` .. +episodes-1),
