@@ -8,9 +8,8 @@ then ``to_deterministic()`` (the deterministic rate) or a sample (the stochastic
 policy acts in training). Stochastic episodes draw their noise from a torch generator state
 seeded per episode inside ``torch.random.fork_rng``, so an evaluation is reproducible; building
 the eval env draws on torch's global generator too (the skill decoder's modules are initialised
-before their weights load), so every entry point here runs inside ``training_rng_untouched``: a
-trial trains the same after an evaluation as without one (``benchmarks/trial_curve.py`` and the
-sweep give the same curves).
+before their weights load), so every entry point here runs inside ``training_rng_untouched``:
+the training process's torch stream continues after an evaluation as if none had run.
 """
 
 from __future__ import annotations
