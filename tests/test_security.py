@@ -78,6 +78,15 @@ def embedded_ray():
     runtime.shutdown_ray()
 
 
+def _the_clusters_token() -> str:
+    # where Ray looks, in its order: the variable, the file it names, then ~/.ray/auth_token
+    # (written by Ray for any local cluster started without a token, e.g. by an earlier test)
+    if os.environ.get("RAY_AUTH_TOKEN"):
+        return os.environ["RAY_AUTH_TOKEN"]
+    path = os.environ.get("RAY_AUTH_TOKEN_PATH") or Path.home() / ".ray" / "auth_token"
+    return Path(path).read_text().strip()
+
+
 def _join(gcs_address: str, token: str | None) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_AUTH")}
     env["HOME"] = str(Path(os.environ.get("TMPDIR", "/tmp")) / "no-ray-home")  # no ~/.ray token
@@ -102,7 +111,7 @@ def test_the_embedded_cluster_has_no_dashboard_and_refuses_a_wrong_token(embedde
                  if c.status == psutil.CONN_LISTEN}
     assert 8265 not in listening  # the dashboard's port
 
-    token = os.environ["RAY_AUTH_TOKEN"]
+    token = _the_clusters_token()
     refused = _join(embedded_ray.gcs_address, "f" * len(token))
     assert refused.returncode != 0 and "token" in refused.stderr.lower()
     joined = _join(embedded_ray.gcs_address, token)  # the same client with the right token
