@@ -228,6 +228,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     initial_alpha: 1.0
     batch_size: 256
     hidden: [256, 256]
+    q_network: concat   # Q input: concat = one MLP on [s, a] (SAC paper) | multi_stream (RLlib 2.60's default, ~1.7x the update time)
     buffer_size: 1000000
     learning_starts: 1500
     updates_per_step: 0.05 # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
@@ -263,6 +264,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     initial_alpha: 1.0
     batch_size: 256
     hidden: [256, 256]
+    q_network: concat
     buffer_size: 1000000
     learning_starts: 1500
     updates_per_step: 0.05

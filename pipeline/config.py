@@ -313,6 +313,10 @@ class SACParams(Section):
     batch_size: PositiveInt = 256
     hidden: list[PositiveInt] = Field(default=[256, 256], min_length=1)
     """ReLU MLPs of the policy and both Q-functions."""
+    q_network: Literal["concat", "multi_stream"] = "concat"
+    """The Q-functions' input: ``concat``, one MLP on [s, a] (the SAC paper's); ``multi_stream``,
+    RLlib 2.60's default (s and a through their own MLPs, then a dense tanh fusion network
+    [256, 256]: ~9x the multiply-adds, ~1.7x the update time here, docs/learning.md 5l)."""
     buffer_size: PositiveInt = 1_000_000
     learning_starts: NonNegativeInt = 1_500
     """Env steps sampled before the first update (RLlib's default)."""

@@ -40,8 +40,11 @@ import math
 import torch
 from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import DefaultSACTorchRLModule
 from ray.rllib.algorithms.dqn.dqn_learner import DQNLearner
+from ray.rllib.algorithms.sac.sac_catalog import SACCatalog
 from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
 from ray.rllib.core import ALL_MODULES
+from ray.rllib.core.columns import Columns
+from ray.rllib.core.models.configs import MLPEncoderConfig
 from ray.rllib.core.rl_module.apis import TargetNetworkAPI
 from ray.rllib.utils.metrics import (LAST_TARGET_UPDATE_TS, NUM_ENV_STEPS_SAMPLED_LIFETIME,
                                      NUM_TARGET_UPDATES)
@@ -63,6 +66,8 @@ PRIOR_LIMIT = "prior_limit"
 FIXED_STD = "fixed_std"
 """``model_config`` key: with ``log_std_init``, keep the log-std there (state-independent, never
 trained); the actor learns only its mean."""
+Q_NETWORK = "q_network"
+"""``model_config`` key of ``SACQCatalog``: ``concat`` (one MLP on [s, a]) or ``multi_stream``."""
 LOG_STD_INIT = "log_std_init"
 """``model_config`` key: start the policy at mean ~0 with this (pre-tanh) log-std, as the PPO
 residual does; RLlib's head starts at log-std ~0, a residual noise that wrecks the decoded
@@ -94,6 +99,49 @@ def prior_relative(limit: float) -> type[PriorRelativeSquashedGaussian]:
     """The prior-relative distribution class for the high-level action limit ``limit``."""
     return type(f"PriorRelativeSquashedGaussian_{limit:g}", (PriorRelativeSquashedGaussian,),
                 {"limit": float(limit)})
+
+
+class ConcatQEncoder(torch.nn.Module):
+    """The SAC paper's Q-function input (Haarnoja et al. 2018; SpinningUp, CleanRL): one MLP on
+    the concatenated [s, a], in place of RLlib's multi-stream encoder."""
+
+    def __init__(self, mlp: torch.nn.Module):
+        super().__init__()
+        self.mlp = mlp
+
+    def forward(self, batch: dict, **kwargs) -> dict:
+        joint = torch.cat([batch[Columns.OBS], batch[Columns.ACTIONS]], dim=-1)
+        return self.mlp({Columns.OBS: joint})
+
+
+class SACQCatalog(SACCatalog):
+    """RLlib's SAC catalog, whose continuous Q-functions follow ``model_config["q_network"]``.
+
+    RLlib 2.60 encodes s and a by separate MLPs (``fcnet_hiddens`` each) and fuses them by a
+    dense tanh network (``fusionnet_hiddens``, [256, 256] by default, each layer seeing both
+    embeddings again): ~9x the multiply-adds of the SAC paper's Q at [256, 256], and ~half of
+    flat SAC's update time on 2 cores (docs/learning.md 5l). ``concat`` builds the paper's.
+    """
+
+    def _build_qf_encoder_continuous(self, framework: str):
+        choice = self._model_config_dict.get(Q_NETWORK, "multi_stream")
+        if choice == "multi_stream":
+            return super()._build_qf_encoder_continuous(framework)
+        if choice != "concat":
+            raise ValueError(f"model_config[{Q_NETWORK!r}] = {choice!r}: expected 'concat' or "
+                             "'multi_stream'")
+        spaces = (self.observation_space, self.action_space)
+        if any(len(getattr(space, "shape", ()) or ()) != 1 for space in spaces):
+            raise ValueError(f"{Q_NETWORK} 'concat' needs 1-D Box observations and actions, "
+                             f"got {self.observation_space} and {self.action_space}")
+        hidden = self._model_config_dict["fcnet_hiddens"]
+        activation = self._model_config_dict["fcnet_activation"]
+        mlp = MLPEncoderConfig(
+            input_dims=[self.observation_space.shape[0] + self.action_space.shape[0]],
+            hidden_layer_dims=hidden[:-1], hidden_layer_activation=activation,
+            output_layer_dim=self.latent_dims[0], output_layer_activation=activation,
+        )
+        return ConcatQEncoder(mlp.build(framework=framework))
 
 
 class HierarchySACModule(DefaultSACTorchRLModule):

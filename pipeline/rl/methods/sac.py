@@ -3,7 +3,8 @@ baseline).
 
 The env is the flat methods' ``FlatTaskEnv`` (task steps counted, inputs normalised as for
 every method); RLlib's default SAC module (twin Q, squashed Gaussian policy, learned
-temperature). Its params: ``rl.sac``. One SAC update per env step runs at ~10-16 env steps/s
+temperature), its Q-functions one MLP on [s, a] as in the SAC paper (``rl.sac.q_network``:
+RLlib's own multi-stream Q costs ~1.9x the trial time, ``pipeline.rl.sac_modules.SACQCatalog``). Its params: ``rl.sac``. One SAC update per env step runs at ~10-16 env steps/s
 on a 2-core machine (STACK.md), so ``rl.sac.updates_per_step`` sets RLlib's
 ``training_intensity`` (replayed / sampled steps = batch size x updates per step): the budget
 in task steps stays that of every other method, the number of updates is what it buys.
@@ -24,7 +25,7 @@ class FlatSAC(FlatTaskMethod):
     name = "sac"
     summary = "flat SAC on the bare task (no skills)"
     owned_sections = ("sac",)
-    relative_cost = 6.5  # training wall time per trial: ~950 s against ~145 s (make run)
+    relative_cost = 1.7  # training wall time per 60k-step trial: ~290 s against reskill's ~170 s
     normalize_actions = False
     """The task's actions are [-1, 1], the squashed Gaussian's own range; a subclass whose env
     has other bounds sets True and RLlib maps [-1, 1] onto them (``act`` does the same)."""
@@ -35,16 +36,20 @@ class FlatSAC(FlatTaskMethod):
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from ray.rllib.algorithms.sac import SACConfig
+        from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import (
+            DefaultSACTorchRLModule)
+        from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
         from pipeline.rl.algorithm import ReSkillSAC
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import FlatEnvRunner
-        from pipeline.rl.sac_modules import FiniteSACLearner
+        from pipeline.rl.sac_modules import Q_NETWORK, FiniteSACLearner, SACQCatalog
         from pipeline.rl.task_env import FlatTaskEnv
 
         rl, p = params.rl, self.section(params)
         hidden = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
-                  "head_fcnet_hiddens": [], "head_fcnet_activation": None}
+                  "head_fcnet_hiddens": [], "head_fcnet_activation": None,
+                  Q_NETWORK: p.q_network}
         return (
             SACConfig(algo_class=ReSkillSAC)
             .environment(FlatTaskEnv, env_config=self.env_config(params, task, seed, skills_blob),
@@ -52,7 +57,8 @@ class FlatSAC(FlatTaskMethod):
             .env_runners(env_runner_cls=FlatEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
                          rollout_fragment_length=p.rollout_fragment_length)
-            .rl_module(model_config=hidden)
+            .rl_module(rl_module_spec=RLModuleSpec(module_class=DefaultSACTorchRLModule,
+                                                   catalog_class=SACQCatalog, model_config=hidden))
             .learners(learner_class=FiniteSACLearner)
             .training(**sac_training(p, "EpisodeReplayBuffer"))
             # An iteration is rl.task_steps_per_iteration task steps, as for every method (the
