@@ -351,3 +351,4 @@ exploration:            # Table 1 and Figure 6 from the agents' own untrained po
 report:                 # report stage (pipeline/report)
   baseline_episodes: 200  # seeded episodes of the matching scripted controller per task
   baseline_seed: 0
+  baseline_workers: 2   # processes the scripted baselines run in (the report stage: ~2.4 -> ~1 min on 2 cores)

@@ -632,6 +632,8 @@ class ReportParams(Section):
     baseline_episodes: PositiveInt = 200
     """Seeded episodes of each task's matching scripted controller (the paper's baseline)."""
     baseline_seed: NonNegativeInt = 0
+    baseline_workers: PositiveInt = 2
+    """Processes the scripted baselines run in (one env each; 1 = in the report's own)."""
 
 
 # ---------------------------------------------------------------------------------------------

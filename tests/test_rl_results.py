@@ -74,6 +74,13 @@ def test_iqm_trims_a_quarter_of_the_seeds_off_each_end_and_is_the_mean_below_fou
     # one diverged seed of eight moves the IQM far less than the mean
     scores = [0.8] * 7 + [0.0]
     assert interquartile_mean(scores) == pytest.approx(0.8) and np.mean(scores) == pytest.approx(0.7)
+    # rliable's definition, scipy's trim_mean, for any number of seeds
+    from scipy.stats import trim_mean
+
+    rng = np.random.default_rng(0)
+    for n in range(1, 13):
+        values = rng.random(n)
+        assert interquartile_mean(values) == pytest.approx(trim_mean(values, 0.25), abs=1e-12)
 
 
 def test_auc_is_the_curves_average_height_over_the_steps_it_spans():

@@ -137,10 +137,38 @@ def scripted_baseline(params: Params, env_id: str) -> dict:
             "episodes": result["episodes"], "ci95": list(result["success_rate_ci95"])}
 
 
-def generalisation_lines(params: Params, summary: dict) -> list[str]:
+def scripted_baselines(params: Params) -> dict[tuple[str, str | None], dict]:
+    """``scripted_baseline`` of every task's env (key ``(task, None)``) and of each of its
+    ``evaluate_on`` variants (``(task, variant)``), in ``report.baseline_workers`` processes.
+
+    The controllers' episodes were ~70% of the report stage, one process on a 2-core machine.
+    Each result depends only on its own params and seeds, so the pool changes no number."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    import pipeline.envs
+
+    jobs: dict[tuple[str, str | None], tuple[Params, str]] = {}
+    for task, spec in params.rl.tasks.items():
+        jobs[(task, None)] = (params, spec.env)
+        for variant, changes in spec.evaluate_on.items():
+            envs = pipeline.envs.with_task_params(params.envs, spec.env, changes)
+            jobs[(task, variant)] = (params.model_copy(update={"envs": envs}), spec.env)
+    workers = min(params.report.baseline_workers, len(jobs))
+    if workers <= 1:
+        return {key: scripted_baseline(*job) for key, job in jobs.items()}
+    # spawn, not fork: this process may hold torch's and MuJoCo's threads
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        futures = {key: pool.submit(scripted_baseline, *job) for key, job in jobs.items()}
+        return {key: future.result() for key, future in futures.items()}
+
+
+def generalisation_lines(params: Params, summary: dict,
+                         baselines: dict[tuple[str, str | None], dict]) -> list[str]:
     """Per task with ``rl.tasks.<task>.evaluate_on``: every method's final deterministic /
     stochastic success in the training env and in each variant, the scripted controller's in
-    each (added to ``summary[task]["scripted_variants"]``)."""
+    each (from ``baselines``, ``scripted_baselines``; added to
+    ``summary[task]["scripted_variants"]``)."""
     import pipeline.envs
 
     lines: list[str] = []
@@ -168,11 +196,7 @@ def generalisation_lines(params: Params, summary: dict) -> list[str]:
                 cells.append(f"{_fmt_rate(result['deterministic'])} / "
                              f"{_fmt_rate(result['stochastic'])}" if result else "-")
             lines.append(f"| {method} | {entry['seeds']} | " + " | ".join(cells) + " |")
-        scripted = {}
-        for variant, changes in spec.evaluate_on.items():
-            envs = pipeline.envs.with_task_params(params.envs, spec.env, changes)
-            scripted[variant] = scripted_baseline(params.model_copy(update={"envs": envs}),
-                                                  spec.env)
+        scripted = {variant: baselines[(task, variant)] for variant in variants}
         summary[task]["scripted_variants"] = scripted
         baseline = summary[task]["scripted"]
         lines.append(f"| scripted {baseline['controller']} | - | {_fmt_wilson(baseline)} | "
@@ -235,13 +259,14 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
                         f"`rl.method_seeds`: {listed}; their intervals cover the episodes of "
                         "those seeds only.", ""]
     records_by_task: dict[str, list[dict]] = {}
+    baselines = scripted_baselines(params)
     for task, spec in params.rl.tasks.items():
         results_file = REPO_ROOT / "results" / f"{task}.json"
         records = json.loads(results_file.read_text()) if results_file.exists() else []
         records_by_task[task] = records
         task_methods = params.rl.methods_of(task)
         final = summarize(records, task_methods)
-        baseline = scripted_baseline(params, spec.env)
+        baseline = baselines[(task, None)]
         plot_task(task, records, task_methods, baseline, out_dir / f"{task}.png")
         summary[task] = {"methods": final, "scripted": baseline}
         for method in task_methods:
@@ -258,7 +283,7 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
                      f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}] | - | - | - | - |")
 
     write_curves_csv(records_by_task, methods, out_dir / CURVES_CSV)
-    lines += generalisation_lines(params, summary)
+    lines += generalisation_lines(params, summary, baselines)
 
     lines += ["", "## Success-rate curves", ""]
     for task in params.rl.tasks:

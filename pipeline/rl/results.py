@@ -55,10 +55,12 @@ def bootstrap_ci(outcomes: list[list[int]], seed: int = 0) -> tuple[float, float
 
 
 def interquartile_mean(values) -> float:
-    """Mean of the middle 50% (``trim_mean`` cuts ``int(0.25 n)`` values off each end)."""
-    from scipy.stats import trim_mean
-
-    return float(trim_mean(np.asarray(values, dtype=float), 0.25))
+    """Mean of the middle 50%: ``int(0.25 n)`` values cut off each end, as scipy's
+    ``trim_mean(values, 0.25)`` does. In numpy: the report bootstraps it ~50,000 times, and
+    scipy's argument handling made that 48 s of the report stage's 2.4 min."""
+    ordered = np.sort(np.asarray(values, dtype=float))
+    cut = int(0.25 * len(ordered))
+    return float(ordered[cut:len(ordered) - cut].mean())
 
 
 def normalized_auc(records: list[dict], key: str = "success_rate") -> float:
