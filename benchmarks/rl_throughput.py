@@ -20,6 +20,9 @@ networks with a separate value net), all on the same env (``pipeline.rl.task_env
 - ``sac, fragment 1``: the same with RLlib's default ``rollout_fragment_length`` of 1 (one
   round of updates per ``num_envs`` env steps); the ratio against it is what
   ``rl.sac.rollout_fragment_length`` buys at the same number of updates per step.
+- ``sac, RLlib's Q``: the sac method with ``rl.sac.q_network: multi_stream``, RLlib 2.60's own
+  Q-functions (s and a through separate MLPs, then a dense tanh fusion net) instead of the SAC
+  paper's one MLP on [s, a]; the ratio against it is what ``concat`` buys.
 - ``reskill_sac``: off-policy ReSkill (``pipeline.rl.methods.reskill_sac``): the hierarchy's
   sampling, SAC updates of the high level (``updates_per_decision``, batch 256, 256x256) and
   the PPO residual's update per iteration; the ratio against the hierarchy is its cost per
@@ -75,6 +78,7 @@ RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD = ("RLlib PPO", "ppo method", "ReSk
                                                  "sac method")
 SAC_FRAGMENT_1 = "sac, fragment 1"
 SAC_RLLIB_UPDATES = "sac, RLlib updates"
+SAC_MULTI_STREAM = "sac, RLlib's Q"
 RESKILL_SAC = "reskill_sac"
 RESKILL_SAC_RLLIB_UPDATES = "reskill_sac, RLlib updates"
 
@@ -152,13 +156,15 @@ def main() -> None:
     blob = skills.to_config()
     costs = skill_model_costs(skills, obs_dim)
     init_ray(params.run.num_cpus)
-    def library(method: str, learner_class=None, **env_runners):
-        config = (get_method(method).build_config(params, args.task, args.seed, blob)
+    def library(method: str, learner_class=None, run_params=params, **env_runners):
+        config = (get_method(method).build_config(run_params, args.task, args.seed, blob)
                   .env_runners(num_envs_per_env_runner=envs, **env_runners))
         if learner_class is not None:
             config = config.learners(learner_class=learner_class)
         return config.build_algo()
 
+    rllib_q = params.rl.model_copy(
+        update={"sac": params.rl.sac.model_copy(update={"q_network": "multi_stream"})})
     flat_config = get_method("ppo").env_config(params, args.task, args.seed, blob)
     algos = {
         RLLIB_PPO: (rllib_ppo(params, flat_config, envs, args.seed), task_steps),
@@ -167,6 +173,8 @@ def main() -> None:
         SAC_METHOD: (library("sac"), task_steps),
         SAC_FRAGMENT_1: (library("sac", rollout_fragment_length=1), task_steps),
         SAC_RLLIB_UPDATES: (library("sac", learner_class=RLlibUpdatesSACLearner), task_steps),
+        SAC_MULTI_STREAM: (library("sac", run_params=params.model_copy(update={"rl": rllib_q})),
+                           task_steps),
         RESKILL_SAC: (library("reskill_sac"), task_steps),
         RESKILL_SAC_RLLIB_UPDATES: (
             library("reskill_sac", learner_class=RLlibUpdatesReSkillSACLearner), task_steps),
@@ -201,6 +209,9 @@ def main() -> None:
     reskill_sac_updates_ratio = medians[RESKILL_SAC] / medians[RESKILL_SAC_RLLIB_UPDATES]
     print(f"reskill_sac / reskill_sac with RLlib's update code: {reskill_sac_updates_ratio:.2f}x")
     print(f"sac method / sac with RLlib's update code: {updates_ratio:.2f}x")
+    q_ratio = medians[SAC_METHOD] / medians[SAC_MULTI_STREAM]
+    print(f"sac with q_network {params.rl.sac.q_network} / with RLlib's multi-stream Q: "
+          f"{q_ratio:.2f}x")
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
@@ -212,6 +223,8 @@ def main() -> None:
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "ratio_sac_over_fragment_1": sac_ratio,
         "ratio_sac_over_rllib_updates": updates_ratio,
+        "sac_q_network": params.rl.sac.q_network,
+        "ratio_sac_over_rllib_q": q_ratio,
         "reskill_sac_time_per_step_over_hierarchy": off_policy_cost,
         "ratio_reskill_sac_over_rllib_updates": reskill_sac_updates_ratio,
         "skill_model_us_per_call": costs,
