@@ -228,7 +228,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     initial_alpha: 1.0
     batch_size: 256
     hidden: [256, 256]
-    q_network: concat   # Q input: concat = one MLP on [s, a] (SAC paper) | multi_stream (RLlib 2.60's default, ~1.7x the update time)
+    q_network: concat   # Q input: concat = one MLP on [s, a] (SAC paper) | multi_stream (RLlib 2.60's default, ~1.9x the trial time)
     buffer_size: 1000000
     learning_starts: 1500
     updates_per_step: 0.05 # RLlib training_intensity = batch_size x this; SAC paper: 1 (~10-16
@@ -351,4 +351,4 @@ exploration:            # Table 1 and Figure 6 from the agents' own untrained po
 report:                 # report stage (pipeline/report)
   baseline_episodes: 200  # seeded episodes of the matching scripted controller per task
   baseline_seed: 0
-  baseline_workers: 2   # processes the scripted baselines run in (the report stage: ~2.4 -> ~1 min on 2 cores)
+  baseline_workers: 2   # processes the scripted baselines run in (the report stage: 2.4 -> 1.4 min in the make run)

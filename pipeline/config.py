@@ -316,7 +316,7 @@ class SACParams(Section):
     q_network: Literal["concat", "multi_stream"] = "concat"
     """The Q-functions' input: ``concat``, one MLP on [s, a] (the SAC paper's); ``multi_stream``,
     RLlib 2.60's default (s and a through their own MLPs, then a dense tanh fusion network
-    [256, 256]: ~9x the multiply-adds, ~1.7x the update time here, docs/learning.md 5l)."""
+    [256, 256]: ~9x the multiply-adds, ~1.9x the trial time here, docs/learning.md 5l)."""
     buffer_size: PositiveInt = 1_000_000
     learning_starts: NonNegativeInt = 1_500
     """Env steps sampled before the first update (RLlib's default)."""

@@ -119,8 +119,8 @@ class SACQCatalog(SACCatalog):
 
     RLlib 2.60 encodes s and a by separate MLPs (``fcnet_hiddens`` each) and fuses them by a
     dense tanh network (``fusionnet_hiddens``, [256, 256] by default, each layer seeing both
-    embeddings again): ~9x the multiply-adds of the SAC paper's Q at [256, 256], and ~half of
-    flat SAC's update time on 2 cores (docs/learning.md 5l). ``concat`` builds the paper's.
+    embeddings again): ~9x the multiply-adds of the SAC paper's Q at [256, 256], and flat SAC's
+    trials ~1.9x as long on 2 cores (docs/learning.md 5l). ``concat`` builds the paper's.
     """
 
     def _build_qf_encoder_continuous(self, framework: str):

@@ -3,8 +3,9 @@ baseline).
 
 The env is the flat methods' ``FlatTaskEnv`` (task steps counted, inputs normalised as for
 every method); RLlib's default SAC module (twin Q, squashed Gaussian policy, learned
-temperature), its Q-functions one MLP on [s, a] as in the SAC paper (``rl.sac.q_network``:
-RLlib's own multi-stream Q costs ~1.9x the trial time, ``pipeline.rl.sac_modules.SACQCatalog``). Its params: ``rl.sac``. One SAC update per env step runs at ~10-16 env steps/s
+temperature), its Q-functions one MLP on [s, a] as in the SAC paper (``rl.sac.q_network``;
+RLlib's own multi-stream Q costs ~1.9x the trial time, ``pipeline.rl.sac_modules.SACQCatalog``).
+Its params: ``rl.sac``. One SAC update per env step runs at ~10-16 env steps/s
 on a 2-core machine (STACK.md), so ``rl.sac.updates_per_step`` sets RLlib's
 ``training_intensity`` (replayed / sampled steps = batch size x updates per step): the budget
 in task steps stays that of every other method, the number of updates is what it buys.
@@ -25,7 +26,7 @@ class FlatSAC(FlatTaskMethod):
     name = "sac"
     summary = "flat SAC on the bare task (no skills)"
     owned_sections = ("sac",)
-    relative_cost = 1.7  # training wall time per 60k-step trial: ~290 s against reskill's ~170 s
+    relative_cost = 1.7  # training wall time per 60k-step trial: 273-347 s against reskill's 162-251 s
     normalize_actions = False
     """The task's actions are [-1, 1], the squashed Gaussian's own range; a subclass whose env
     has other bounds sets True and RLlib maps [-1, 1] onto them (``act`` does the same)."""
