@@ -181,6 +181,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     stochastic: final   # also sample the episodes: at the final evaluation (final) or at every one (every)
     variants_stochastic: false  # rl.tasks.<task>.evaluate_on variants (ComplexHook's held-out objects) sampled too (~2 min of make run)
     drift_states: 20    # methods with a residual: how far it moves the first skill's end positions, from this many start states (0 = off)
+    batch_envs: 10      # episodes stepped side by side, each level acting for all in one forward pass (1 = one at a time)
   gate:                 # residual gate w = 1 / (1 + exp(-growth (steps - centre)))
     centre: 10000       # paper 10k steps; reference code 18k (PyramidStack 45k)
     growth: 3.0e-4      # paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)
@@ -347,6 +348,7 @@ exploration:            # Table 1 and Figure 6 from the agents' own untrained po
   seed: 0               # untrained networks and episode seeds (the same start states for every strategy)
   figure_task: slippery_push  # Figure 6 (reports/exploration.png): this task's first episodes
   figure_episodes: 4
+  workers: 2            # processes the (strategy, task) jobs run in (the stage: 3.0 -> ? min in the make run)
 
 report:                 # report stage (pipeline/report)
   baseline_episodes: 200  # seeded episodes of the matching scripted controller per task

@@ -98,7 +98,8 @@ def main() -> None:
                 f"w {metrics['residual_weight']:.3f} {time.perf_counter() - started:.0f}s {stats}")
         if iteration % args.eval_every == 0 or steps >= budget:
             outcome = evaluate(method, eval_config, method.modules(algo), episodes,
-                               params.rl.evaluation.seed, gate=metrics["residual_weight"])
+                               params.rl.evaluation.seed, gate=metrics["residual_weight"],
+                               batch_envs=params.rl.evaluation.batch_envs)
             curve.append({"env_steps": steps, "success_rate": outcome["success_rate"],
                           "stochastic_success_rate": outcome["stochastic_success_rate"]})
             line += (f" | eval deterministic {outcome['success_rate']:.3f} "

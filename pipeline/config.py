@@ -493,6 +493,10 @@ class RLEvaluationParams(Section):
     """Start states from which each evaluation of a method with a residual measures how far
     the residual moves the first skill's end positions (``pipeline.rl.drift``); 0 = not
     measured."""
+    batch_envs: PositiveInt = 10
+    """Episodes an evaluation steps side by side, in as many envs: each level acts for all of
+    them in one forward pass (``pipeline.rl.evaluate.run_batched``); 1 = one at a time. A
+    batch's actions match one-at-a-time ones to float rounding (~1e-7)."""
 
 
 class RLParams(Section):
@@ -626,6 +630,8 @@ class ExplorationParams(Section):
     """The task whose start states Figure 6 (``reports/exploration.png``) draws."""
     figure_episodes: PositiveInt = 4
     """Start states (the first episodes of every strategy on ``figure_task``) in Figure 6."""
+    workers: PositiveInt = 2
+    """Processes the (strategy, task) jobs run in (1 = in the stage's own process)."""
 
 
 class ReportParams(Section):

@@ -47,10 +47,12 @@ def test_every_strategy_explores_the_same_start_states_for_its_steps(measured, s
         low, high = entry["share_ci"]
         assert 0.0 <= low <= entry["share"] <= high <= 1.0
     assert len(starts) == 1  # every strategy from the same start state
-    # seeded: the same numbers again
-    again = measure_exploration(params, {"block": skills_blob})
-    assert {s: e["moving_steps"] for s, e in again.items()} == \
-        {s: e["moving_steps"] for s, e in results.items()}
+    # seeded: the same numbers again, and the worker processes change none of them
+    assert params.exploration.workers == 2
+    in_process = exploration_params(workers=1)
+    again = measure_exploration(in_process, {"block": skills_blob})
+    assert {s: {t: r["episode_counts"] for t, r in e["tasks"].items()} for s, e in again.items()} \
+        == {s: {t: r["episode_counts"] for t, r in e["tasks"].items()} for s, e in results.items()}
 
 
 def test_the_share_interval_resamples_whole_episodes_per_task():

@@ -138,6 +138,45 @@ def test_flat_ppo_trains_on_the_bare_task_and_counts_its_steps(skills_blob):
         algo.stop()
 
 
+def test_a_batch_of_episodes_acts_as_each_episode_alone(skills_blob, tmp_path):
+    """``rl.evaluation.batch_envs``: one forward pass for a batch gives each row's own action
+    (to float rounding), and a sampled row draws from its own episode's stream."""
+    import torch
+
+    from pipeline.rl.evaluate import SINGLE_AGENT, episode_stream, evaluate
+    from pipeline.runtime import init_ray
+
+    init_ray(1)
+    params = tiny(load_params(), ["ppo"], [0])
+    method = get_method("ppo")
+    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        module = method.modules(algo)[SINGLE_AGENT]
+        obs = np.random.default_rng(0).normal(size=(3, *module.observation_space.shape))
+        obs = obs.astype(np.float32)
+        together = method.act_batch(module, obs, stochastic=False)
+        alone = np.stack([method.act(module, o, stochastic=False) for o in obs])
+        np.testing.assert_allclose(together, alone, atol=1e-6)
+        seeds = [5, 6, 7]
+        streams = [episode_stream(s) for s in seeds]
+        with torch.random.fork_rng():
+            sampled = method.act_batch(module, obs, stochastic=True, streams=streams)
+            again = method.act_batch(module, obs, stochastic=True, streams=streams)
+            for row, seed in enumerate(seeds):  # what the episode of `seed` alone draws first
+                torch.manual_seed(seed)
+                np.testing.assert_allclose(sampled[row], method.act(module, obs[row], True),
+                                           atol=1e-6)
+        assert not np.allclose(sampled, again)  # each stream moved on
+        assert not np.allclose(sampled[0], sampled[1])  # and the streams differ
+        config = method.env_config(params, TASK, 10**6, skills_blob)
+        batched = evaluate(method, config, method.modules(algo), episodes=4, seed=10**6,
+                           gate=0.0, batch_envs=3, video_path=tmp_path / "first.gif")
+        assert len(batched["successes"]) == len(batched["stochastic_successes"]) == 4
+        assert (tmp_path / "first.gif").stat().st_size > 10_000
+    finally:
+        algo.stop()
+
+
 def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills_blob):
     from pipeline.rl.callbacks import TASK_STEPS
     from pipeline.rl.evaluate import SINGLE_AGENT

@@ -10,11 +10,18 @@ seeded per episode inside ``torch.random.fork_rng``, so an evaluation is reprodu
 the eval env draws on torch's global generator too (the skill decoder's modules are initialised
 before their weights load), so every entry point here runs inside ``training_rng_untouched``:
 the training process's torch stream continues after an evaluation as if none had run.
+
+Episodes run ``rl.evaluation.batch_envs`` at a time (``run_batched``), each in its own env and
+in lockstep: at every step each acting module acts for all of them in one forward pass (at one
+observation per call, the per-call cost of torch and RLlib was ~18% of an evaluation, cProfile).
+An env that finishes takes the next seed. Sampled episodes keep one torch generator state each,
+so an episode's noise is its own whatever is batched beside it.
 """
 
 from __future__ import annotations
 
 import functools
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -63,30 +70,100 @@ def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
     return success, frames
 
 
+def episode_stream(seed: int):
+    """The torch generator state a sampled episode of ``seed`` starts from (what
+    ``torch.manual_seed(seed)`` gives the global generator)."""
+    return torch.Generator().manual_seed(seed).get_state()
+
+
+def run_batched(method, envs: list, modules: dict, seeds: list[int], stochastic: bool,
+                render: str = "none") -> tuple[list[int], list]:
+    """One seeded episode per seed, ``len(envs)`` side by side; returns the outcomes (1 =
+    success at the last step) in seed order and the rendered frames: of the first episode
+    (``render="first"``, env 0 renders) or of every episode, one after the other (``"all"``)."""
+    multi_agent = isinstance(envs[0], MultiAgentEnv)
+    outcomes = [0] * len(seeds)
+    frames: dict[int, list] = defaultdict(list)
+    queue = iter(range(len(seeds)))
+    running: dict[int, list] = {}  # env index -> [episode index, observation, torch stream]
+
+    def start(slot: int) -> None:
+        k = next(queue, None)
+        if k is None:
+            return
+        obs, _ = envs[slot].reset(seed=seeds[k])
+        running[slot] = [k, obs, episode_stream(seeds[k]) if stochastic else None]
+
+    def renders(k: int) -> bool:
+        return render == "all" or (render == "first" and k == 0)
+
+    for slot in range(len(envs)):
+        start(slot)
+    while running:
+        acting: dict[str, list[tuple[int, np.ndarray]]] = defaultdict(list)
+        for slot, (_, obs, _) in running.items():
+            if multi_agent:
+                (agent, observation), = obs.items()  # exactly one agent acts next
+            else:
+                agent, observation = SINGLE_AGENT, obs
+            acting[agent].append((slot, observation))
+        actions: dict[int, tuple[str, np.ndarray]] = {}
+        for agent, members in acting.items():
+            slots = [slot for slot, _ in members]
+            streams = [running[slot][2] for slot in slots] if stochastic else None
+            batch = method.act_batch(modules[agent], np.stack([o for _, o in members]),
+                                     stochastic, streams)
+            for i, slot in enumerate(slots):
+                actions[slot] = (agent, batch[i])
+                if stochastic:
+                    running[slot][2] = streams[i]
+        for slot, (agent, action) in actions.items():
+            k = running[slot][0]
+            if multi_agent:
+                obs, _, terminated, truncated, infos = envs[slot].step({agent: action})
+                success = any(info.get("is_success", False) for info in infos.values())
+                done = terminated["__all__"] or truncated["__all__"]
+            else:
+                obs, _, terminated, truncated, info = envs[slot].step(action)
+                success = bool(info.get("is_success", False))
+                done = terminated or truncated
+            if renders(k):
+                frames[k].append(envs[slot].render())
+            running[slot][1] = obs
+            if done:
+                outcomes[k] = int(success)
+                del running[slot]
+                start(slot)
+    return outcomes, [frame for k in sorted(frames) for frame in frames[k]]
+
+
 @training_rng_untouched
 def run_episodes(method, env_config: dict, modules: dict, seeds: list[int], gate: float,
-                 stochastic: bool, video_path: Path | None = None) -> list[int]:
+                 stochastic: bool, video_path: Path | None = None,
+                 batch_envs: int = 1) -> list[int]:
     """Outcomes (1 = success at the last step) of one seeded episode per seed, all acting
-    deterministically or all stochastically; with ``video_path`` every episode is rendered into
-    one GIF there."""
-    env = _eval_env(method, env_config, gate, render=video_path is not None)
-    outcomes, frames = [], []
+    deterministically or all stochastically, ``batch_envs`` side by side; with ``video_path``
+    every episode is rendered into one GIF there."""
+    envs = _eval_envs(method, env_config, gate, min(batch_envs, len(seeds)),
+                      render="all" if video_path is not None else "none")
     try:
-        for seed in seeds:
-            success, episode_frames = run_episode(method, env, modules, seed, stochastic,
-                                                  render=video_path is not None)
-            outcomes.append(int(success))
-            frames.extend(episode_frames)
+        outcomes, frames = run_batched(method, envs, modules, seeds, stochastic,
+                                       render="all" if video_path is not None else "none")
     finally:
-        env.close()
+        for env in envs:
+            env.close()
     if video_path is not None:
         write_gif(video_path, frames)
     return outcomes
 
 
-def _eval_env(method, env_config: dict, gate: float, render: bool):
+def _eval_envs(method, env_config: dict, gate: float, count: int, render: str) -> list:
+    """``count`` evaluation envs at residual weight ``gate``; env 0 renders with ``"first"``,
+    every one with ``"all"``."""
     config = dict(env_config, residual_weight=gate)
-    return method.make_env(dict(config, render_mode="rgb_array") if render else config)
+    rendering = dict(config, render_mode="rgb_array")
+    return [method.make_env(rendering if render == "all" or (render == "first" and i == 0)
+                            else config) for i in range(count)]
 
 
 def write_gif(path: Path, frames: list) -> None:
@@ -99,29 +176,32 @@ def write_gif(path: Path, frames: list) -> None:
 
 @training_rng_untouched
 def evaluate(method, env_config: dict, modules: dict, episodes: int, seed: int, gate: float,
-             video_path: Path | None = None, stochastic: bool = True) -> dict:
+             video_path: Path | None = None, stochastic: bool = True,
+             batch_envs: int = 1) -> dict:
     """Per-episode outcomes of ``episodes`` seeded episodes (seeds ``seed`` .. +episodes-1),
     acting deterministically (``successes``, mean ``success_rate``) and, with ``stochastic``,
     again with sampled actions (``stochastic_successes``, ``stochastic_success_rate``).
 
     ``gate`` is the residual weight used while evaluating (the trained agent's current w; a
     flat method's env ignores it). With ``video_path`` the first deterministic episode is
-    rendered to it (GIF).
+    rendered to it (GIF). ``batch_envs`` episodes run side by side (``run_batched``).
     """
-    env = _eval_env(method, env_config, gate, render=video_path is not None)
-    outcomes: dict[str, list[int]] = {"successes": []}
-    if stochastic:
-        outcomes["stochastic_successes"] = []
-    for k in range(episodes):
-        success, frames = run_episode(method, env, modules, seed + k,
-                                      render=video_path is not None and k == 0)
-        outcomes["successes"].append(int(success))
+    seeds = list(range(seed, seed + episodes))
+    envs = _eval_envs(method, env_config, gate, min(batch_envs, episodes),
+                      render="first" if video_path is not None else "none")
+    try:
+        outcomes = {}
+        outcomes["successes"], frames = run_batched(
+            method, envs, modules, seeds, stochastic=False,
+            render="first" if video_path is not None else "none")
         if frames:
             write_gif(video_path, frames)
         if stochastic:
-            success, _ = run_episode(method, env, modules, seed + k, stochastic=True)
-            outcomes["stochastic_successes"].append(int(success))
-    env.close()
+            outcomes["stochastic_successes"], _ = run_batched(method, envs, modules, seeds,
+                                                              stochastic=True)
+    finally:
+        for env in envs:
+            env.close()
     rates = {"success_rate": float(np.mean(outcomes["successes"]))}
     if stochastic:
         rates["stochastic_success_rate"] = float(np.mean(outcomes["stochastic_successes"]))

@@ -127,27 +127,63 @@ def _append(trace: dict, observation: np.ndarray, gripper: slice, slices: list[s
     trace["objects"].append([np.asarray(observation[sl]).tolist() for sl in slices])
 
 
+def _explore_job(method_name: str, params, task: str, skills_blob: dict, steps: int, seed: int,
+                 traced_episodes: int, torch_threads: int | None) -> dict[str, Any]:
+    """``explore_task`` by method name, as a worker process of ``measure_exploration`` runs it."""
+    from pipeline.rl.methods import get_method
+
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
+    return explore_task(get_method(method_name), params, task, skills_blob, steps, seed,
+                        traced_episodes)
+
+
 def measure_exploration(params, skills_blobs: dict[str, dict], progress: bool = False) -> dict:
     """Every strategy on every task of ``params.exploration``; ``skills_blobs``: data set ->
     its skill model's file dict. Returns per strategy the overall share, its method, the
-    paper's share and the per-task results (with traces on ``figure_task``)."""
-    from pipeline.rl.methods import get_method
+    paper's share and the per-task results (with traces on ``figure_task``).
+
+    The (strategy, task) jobs run in ``exploration.workers`` processes. Each job builds its own
+    seeded modules and seeds its own episodes, so the pool changes no number."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
 
     ex = params.exploration
     tasks = list(ex.tasks)
     per_task_steps = [ex.steps // len(tasks) + (i < ex.steps % len(tasks)) for i in range(len(tasks))]
-    jobs = [(strategy, task, n) for strategy in ex.strategies for task, n in zip(tasks, per_task_steps)]
+    jobs = {(strategy, task): (ex.strategies[strategy], params, task,
+                               skills_blobs[params.rl.tasks[task].skills], n, ex.seed,
+                               ex.figure_episodes if task == ex.figure_task else 0,
+                               params.rl.torch_threads)
+            for strategy in ex.strategies for task, n in zip(tasks, per_task_steps)}
+    bar = None
     if progress:
         from tqdm import tqdm
 
-        jobs = tqdm(jobs, desc="exploration", unit="task")
+        bar = tqdm(total=len(jobs), desc="exploration", unit="task")
+    done: dict[tuple[str, str], dict] = {}
+    workers = min(ex.workers, len(jobs))
+    try:
+        if workers <= 1:
+            for key, job in jobs.items():
+                done[key] = _explore_job(*job)
+                if bar is not None:
+                    bar.update()
+        else:
+            # spawn, not fork: this process may hold torch's and MuJoCo's threads
+            with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+                futures = {pool.submit(_explore_job, *job): key for key, job in jobs.items()}
+                for future in as_completed(futures):
+                    done[futures[future]] = future.result()
+                    if bar is not None:
+                        bar.update()
+    finally:
+        if bar is not None:
+            bar.close()
     results: dict[str, Any] = {}
-    for strategy, task, n in jobs:
-        method = get_method(ex.strategies[strategy])
-        blob = skills_blobs[params.rl.tasks[task].skills]
-        traced = ex.figure_episodes if task == ex.figure_task else 0
-        entry = results.setdefault(strategy, {"method": method.name, "tasks": {}})
-        entry["tasks"][task] = explore_task(method, params, task, blob, n, ex.seed, traced)
+    for (strategy, task) in jobs:  # the jobs' order, whatever order they finished in
+        entry = results.setdefault(strategy, {"method": ex.strategies[strategy], "tasks": {}})
+        entry["tasks"][task] = done[(strategy, task)]
     for strategy, entry in results.items():
         steps = sum(r["steps"] for r in entry["tasks"].values())
         moving = sum(r["moving_steps"] for r in entry["tasks"].values())

@@ -2,8 +2,9 @@
 
 The episodes run exactly as the sweep's evaluation does (``pipeline.rl.evaluate``: the trial's
 own env config, the residual gate at the end of training, episode seeds ``episode_seed`` ..
-``episode_seed + episodes - 1``), so with the evaluation's seed (the default) the success rate
-repeats the trial's final evaluation, episode for episode.
+``episode_seed + episodes - 1``, ``rl.evaluation.batch_envs`` side by side), so with the
+evaluation's seed and episodes (the defaults) the success rate repeats the trial's final
+evaluation, episode for episode.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def rollout(task: str, method: str, seed: int, episodes: int | None = None,
     # the env config of the sweep's evaluation (its seed is rl.evaluation.seed whatever the episodes')
     outcomes = run_episodes(policy.method, policy.env_config(evaluation.seed), policy.modules, seeds,
                             gate=policy.residual_weight, stochastic=stochastic,
-                            video_path=video_path)
+                            video_path=video_path, batch_envs=evaluation.batch_envs)
     return {
         "task": task, "method": method, "seed": seed, "policy": str(folder),
         "trained_env_steps": policy.env_steps, "residual_weight": policy.residual_weight,

@@ -77,6 +77,10 @@ def _flow_inverse(couplings: list[Coupling], g: np.ndarray, s: np.ndarray) -> np
     return x
 
 
+_FROM_CONFIG: dict[int, tuple[dict, "FrozenSkills"]] = {}
+_FROM_CONFIG_SIZE = 4  # file dicts kept (a process holds a trial's one or two skill models)
+
+
 class FrozenSkills:
     def __init__(self, model: SkillModel):
         self.model = model.eval().requires_grad_(False)
@@ -104,7 +108,17 @@ class FrozenSkills:
 
     @classmethod
     def from_config(cls, blob: dict[str, Any]) -> "FrozenSkills":
-        return cls(SkillModel.from_file_dict(blob))
+        """The model of a file dict. Envs built from one env config (an env runner's sub-envs,
+        an evaluation's batch) share one instance: it is read-only, and building one took
+        ~0.25 s, most of an env's construction."""
+        cached = _FROM_CONFIG.get(id(blob))
+        if cached is not None and cached[0] is blob:
+            return cached[1]
+        skills = cls(SkillModel.from_file_dict(blob))
+        if len(_FROM_CONFIG) >= _FROM_CONFIG_SIZE:
+            _FROM_CONFIG.pop(next(iter(_FROM_CONFIG)))
+        _FROM_CONFIG[id(blob)] = (blob, skills)  # holding the blob keeps its id unique
+        return skills
 
     def normalise(self, obs: np.ndarray) -> np.ndarray:
         """(obs - mean) / std with the statistics the model was trained with."""

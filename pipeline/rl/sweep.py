@@ -236,7 +236,8 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
         evaluation_start = time.perf_counter()
         outcome = evaluate(method, eval_config, method.modules(algo), rl.evaluation.episodes,
                            rl.evaluation.seed, gate=metrics["residual_weight"], video_path=video,
-                           stochastic=finished or rl.evaluation.stochastic == "every")
+                           stochastic=finished or rl.evaluation.stochastic == "every",
+                           batch_envs=rl.evaluation.batch_envs)
         metrics[EVAL_KEY] = outcome["success_rate"]
         if "stochastic_success_rate" in outcome:
             metrics[STOCHASTIC_EVAL_KEY] = outcome["stochastic_success_rate"]
@@ -305,7 +306,8 @@ def evaluate_variants(params: Params, task: str, method, algo, eval_config: dict
         config = dict(eval_config, envs_params=envs.model_dump(mode="json"))
         results[variant] = evaluate(method, config, method.modules(algo), rl.evaluation.episodes,
                                     rl.evaluation.seed, gate=gate,
-                                    stochastic=rl.evaluation.variants_stochastic)
+                                    stochastic=rl.evaluation.variants_stochastic,
+                                    batch_envs=rl.evaluation.batch_envs)
     return results
 
 
@@ -385,7 +387,9 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
         tuner = Tuner(
             trainable,
             param_space={"trial": tune.grid_search(list(by_name))},
-            tune_config=TuneConfig(reuse_actors=False),
+            # A trial process runs the next pending trial: no new worker and imports (~6 s per
+            # trial). A trial builds and seeds its own algorithm, so results are the same.
+            tune_config=TuneConfig(reuse_actors=True),
             run_config=RunConfig(
                 name="tune",
                 storage_path=str(run_dir),

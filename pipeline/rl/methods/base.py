@@ -66,19 +66,42 @@ class Method(ABC):
         return {module_id: algo.get_module(module_id) for module_id in sorted(algo.config.policies)}
 
     def act(self, module, obs, stochastic: bool):
-        """One action of ``module`` for one observation through RLlib's action-distribution API:
-        a sample of its inference distribution, or ``to_deterministic()`` of it."""
+        """One action of ``module`` for one observation (``act_batch`` of a batch of one,
+        sampled from torch's global generator)."""
+        return self.act_batch(module, obs[None], stochastic)[0]
+
+    def act_batch(self, module, obs, stochastic: bool, streams: list | None = None):
+        """Actions (n, action dim) of ``module`` for observations (n, obs dim) through RLlib's
+        action-distribution API: ``to_deterministic()`` of its inference distribution, or a
+        sample of it. With ``streams`` (one torch generator state per row, advanced in place)
+        each row is sampled from its own stream, so an episode's noise does not depend on the
+        episodes batched beside it; without, from torch's global generator."""
         import torch
         from ray.rllib.core.columns import Columns
 
         with torch.no_grad():
-            batch = {Columns.OBS: torch.as_tensor(obs[None], dtype=torch.float32)}
-            out = module.forward_inference(batch)
-            dist = module.get_inference_action_dist_cls().from_logits(
-                out[Columns.ACTION_DIST_INPUTS])
+            out = module.forward_inference({Columns.OBS: torch.as_tensor(obs, dtype=torch.float32)})
+            inputs = out[Columns.ACTION_DIST_INPUTS]
+            dist_cls = module.get_inference_action_dist_cls()
             if not stochastic:
-                dist = dist.to_deterministic()
-            return dist.sample()[0].numpy()
+                return dist_cls.from_logits(inputs).to_deterministic().sample().numpy()
+            if streams is None:
+                return dist_cls.from_logits(inputs).sample().numpy()
+            return sample_rows(dist_cls, inputs, streams).numpy()
+
+
+def sample_rows(dist_cls, inputs, streams: list):
+    """One sample of ``dist_cls.from_logits(row)`` per row of ``inputs``, row i drawn from the
+    torch generator state ``streams[i]`` (advanced in place). The global generator carries
+    each draw; callers run inside ``torch.random.fork_rng`` (``pipeline.rl.evaluate``)."""
+    import torch
+
+    rows = []
+    for i in range(inputs.shape[0]):
+        torch.set_rng_state(streams[i])
+        rows.append(dist_cls.from_logits(inputs[i:i + 1]).sample())
+        streams[i] = torch.get_rng_state()
+    return torch.cat(rows)
 
 
 METHODS: dict[str, Method] = {}

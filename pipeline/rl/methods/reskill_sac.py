@@ -139,7 +139,7 @@ class ReSkillSACMethod(ReSkillMethod):
             own[self.section].pop("residual_learner", None)
         return own
 
-    def act(self, module, obs, stochastic: bool):
+    def act_batch(self, module, obs, stochastic: bool, streams: list | None = None):
         # A SAC module acts in u in [-1, 1]; the env takes the level's own bounds, as RLlib's
         # env runners map it with normalize_actions. A PPO residual acts as in reskill: its
         # sampled da as it is (pipeline.rl.algorithm.NormalizeSquashedActions).
@@ -147,7 +147,7 @@ class ReSkillSACMethod(ReSkillMethod):
 
         from pipeline.rl.sac_modules import HierarchySACModule
 
-        action = super().act(module, obs, stochastic)
+        action = super().act_batch(module, obs, stochastic, streams)
         if not isinstance(module, HierarchySACModule):
             return action
         return unsquash_action(action, module.action_space)

@@ -73,18 +73,18 @@ class FlatSAC(FlatTaskMethod):
     def trial_params(self, params, task: str) -> dict[str, Any]:
         return {self.owned_sections[0]: self.section(params).model_dump(mode="json")}
 
-    def act(self, module, obs, stochastic: bool):
+    def act_batch(self, module, obs, stochastic: bool, streams: list | None = None):
         if stochastic:
-            action = super().act(module, obs, stochastic)
+            action = super().act_batch(module, obs, stochastic, streams)
         else:
             import torch
             from ray.rllib.core.columns import Columns
 
             with torch.no_grad():
                 out = module.forward_inference(
-                    {Columns.OBS: torch.as_tensor(obs[None], dtype=torch.float32)})
+                    {Columns.OBS: torch.as_tensor(obs, dtype=torch.float32)})
                 mean, _ = out[Columns.ACTION_DIST_INPUTS].chunk(2, dim=-1)
-                action = torch.tanh(mean)[0].numpy()  # in [-1, 1], the task's own actions
+                action = torch.tanh(mean).numpy()  # in [-1, 1], the task's own actions
         if not self.normalize_actions:
             return action
         from ray.rllib.utils.spaces.space_utils import unsquash_action
