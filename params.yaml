@@ -166,7 +166,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
-  num_envs_per_env_runner: 4  # envs stepped together per runner (1.3-1.6x the steps/s of 1)
+  num_envs_per_env_runner: 8  # envs stepped together per runner (4: 1.3-1.6x the steps/s of 1; 8: 1.15x more for reskill and ppo, docs/learning.md 5m)
   torch_threads: 1      # per trial process (null = all cores: two trials' threads then fight)
   normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
   time_aware: true      # append 1 - t/T to both levels' inputs (paper, reference: no; BlockCollect's no-residual rung 0.77 -> 0.83, docs/learning.md 5j)
@@ -348,7 +348,7 @@ exploration:            # Table 1 and Figure 6 from the agents' own untrained po
   seed: 0               # untrained networks and episode seeds (the same start states for every strategy)
   figure_task: slippery_push  # Figure 6 (reports/exploration.png): this task's first episodes
   figure_episodes: 4
-  workers: 2            # processes the (strategy, task) jobs run in (the stage: 3.0 -> ? min in the make run)
+  workers: 2            # processes the (strategy, task) jobs run in (1 = in the stage; the same numbers either way)
 
 report:                 # report stage (pipeline/report)
   baseline_episodes: 200  # seeded episodes of the matching scripted controller per task

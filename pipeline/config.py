@@ -529,9 +529,11 @@ class RLParams(Section):
     decision as an env step too; ``pipeline.rl.algorithm`` converts)."""
     num_env_runners: NonNegativeInt = 0
     """0 = sample in the trial's own process (fastest on 2 cores, STACK.md)."""
-    num_envs_per_env_runner: PositiveInt = 4
+    num_envs_per_env_runner: PositiveInt = 8
     """Envs each env runner steps together, one batched forward pass for all of them: RLlib's
-    per-step overhead is shared, 1.3-1.6x the task steps/s of one env (``benchmarks/rl_throughput.py``)."""
+    per-step overhead is shared: 4 gave 1.3-1.6x the task steps/s of one env
+    (``benchmarks/rl_throughput.py``), 8 another 1.15x for ``reskill`` and ``ppo`` trials
+    (docs/learning.md 5m)."""
     torch_threads: PositiveInt | None = 1
     """torch intra-op threads in each trial's process (null: torch's default, all cores). Two
     trials run side by side on 2 cores; with torch's default each would start 2 threads that
