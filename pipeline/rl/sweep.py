@@ -387,9 +387,11 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
         tuner = Tuner(
             trainable,
             param_space={"trial": tune.grid_search(list(by_name))},
-            # A trial process runs the next pending trial: no new worker and imports (~6 s per
-            # trial). A trial builds and seeds its own algorithm, so results are the same.
-            tune_config=TuneConfig(reuse_actors=True),
+            # A new process per trial, not Tune's reuse (~6 s of start-up saved per trial, the
+            # same results): RLlib's trial process grows by ~0.1 GB per iteration and does not
+            # give it back, so reused processes ran out of memory at the third ComplexHook
+            # trial of the default make run (docs/learning.md 5m).
+            tune_config=TuneConfig(reuse_actors=False),
             run_config=RunConfig(
                 name="tune",
                 storage_path=str(run_dir),
