@@ -52,22 +52,32 @@ def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
     with torch.random.fork_rng():
         torch.manual_seed(seed)
         while not done:
-            if multi_agent:
-                (acting, observation), = obs.items()  # exactly one agent acts next
-                action = method.act(modules[acting], observation, stochastic)
-                obs, _, terminated, truncated, infos = env.step({acting: action})
-                success = any(info.get("is_success", False) for info in infos.values())
-                done = terminated["__all__"] or truncated["__all__"]
-            else:
-                action = method.act(modules[SINGLE_AGENT], obs, stochastic)
-                obs, _, terminated, truncated, info = env.step(action)
-                success = bool(info.get("is_success", False))
-                done = terminated or truncated
+            agent, observation = _acting(obs, multi_agent)
+            action = method.act(modules[agent], observation, stochastic)
+            obs, success, done = _step(env, multi_agent, agent, action)
             if on_step is not None:
                 on_step()
             if render:
                 frames.append(env.render())
     return success, frames
+
+
+def _acting(obs, multi_agent: bool) -> tuple[str, np.ndarray]:
+    """The module id that acts next and its observation."""
+    if multi_agent:
+        (agent, observation), = obs.items()  # exactly one agent acts next
+        return agent, observation
+    return SINGLE_AGENT, obs
+
+
+def _step(env, multi_agent: bool, agent: str, action) -> tuple[object, bool, bool]:
+    """One env step with ``agent``'s action: (next observation, the task's success flag, done)."""
+    if multi_agent:
+        obs, _, terminated, truncated, infos = env.step({agent: action})
+        return (obs, any(info.get("is_success", False) for info in infos.values()),
+                terminated["__all__"] or truncated["__all__"])
+    obs, _, terminated, truncated, info = env.step(action)
+    return obs, bool(info.get("is_success", False)), terminated or truncated
 
 
 def episode_stream(seed: int):
@@ -102,10 +112,7 @@ def run_batched(method, envs: list, modules: dict, seeds: list[int], stochastic:
     while running:
         acting: dict[str, list[tuple[int, np.ndarray]]] = defaultdict(list)
         for slot, (_, obs, _) in running.items():
-            if multi_agent:
-                (agent, observation), = obs.items()  # exactly one agent acts next
-            else:
-                agent, observation = SINGLE_AGENT, obs
+            agent, observation = _acting(obs, multi_agent)
             acting[agent].append((slot, observation))
         actions: dict[int, tuple[str, np.ndarray]] = {}
         for agent, members in acting.items():
@@ -119,14 +126,7 @@ def run_batched(method, envs: list, modules: dict, seeds: list[int], stochastic:
                     running[slot][2] = streams[i]
         for slot, (agent, action) in actions.items():
             k = running[slot][0]
-            if multi_agent:
-                obs, _, terminated, truncated, infos = envs[slot].step({agent: action})
-                success = any(info.get("is_success", False) for info in infos.values())
-                done = terminated["__all__"] or truncated["__all__"]
-            else:
-                obs, _, terminated, truncated, info = envs[slot].step(action)
-                success = bool(info.get("is_success", False))
-                done = terminated or truncated
+            obs, success, done = _step(envs[slot], multi_agent, agent, action)
             if renders(k):
                 frames[k].append(envs[slot].render())
             running[slot][1] = obs

@@ -165,8 +165,8 @@ def measure_exploration(params, skills_blobs: dict[str, dict], progress: bool = 
     workers = min(ex.workers, len(jobs))
     try:
         if workers <= 1:
-            for key, job in jobs.items():
-                done[key] = _explore_job(*job)
+            for key, job in jobs.items():  # this process's torch threads left as they are
+                done[key] = _explore_job(*job[:-1], torch_threads=None)
                 if bar is not None:
                     bar.update()
         else:
