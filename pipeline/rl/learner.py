@@ -172,6 +172,8 @@ class TwoRatePPOLearner(FiniteLossLearner, PPOTorchLearner):
         with torch.no_grad():
             dist = module.get_train_action_dist_cls().from_logits(fwd_out[Columns.ACTION_DIST_INPUTS])
             log_ratio = batch[Columns.ACTION_LOGP] - dist.logp(batch[Columns.ACTIONS])
+            if Columns.LOSS_MASK in batch:  # not the bootstrap row RLlib adds per episode chunk
+                log_ratio = log_ratio[batch[Columns.LOSS_MASK]]
         kl = self._epoch_kl.setdefault(module_id, [0.0, 0])
         kl[0], kl[1] = kl[0] + float(log_ratio.sum()), kl[1] + len(log_ratio)
         if module_id in self._kl_stopped:
