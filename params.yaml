@@ -246,6 +246,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     tau: 5.0e-3
     batch_size: 256     # transitions per SAC level per update
     hidden: [256, 256]
+    q_network: concat   # SAC paper, SPiRL; multi_stream = RLlib's default (every run before session 16)
     buffer_size: 1000000
     learning_starts: 1500  # task steps
     updates_per_decision: 1.0  # each SAC update trains the SAC level(s)
@@ -279,6 +280,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     tau: 5.0e-3
     batch_size: 256
     hidden: [256, 256]
+    q_network: concat   # SPiRL's critic: an MLP on [s, a]
     buffer_size: 1000000
     learning_starts: 1500  # task steps (SPiRL: 5,000 decisions, ~50k steps: most of this budget)
     updates_per_decision: 1.0  # SPiRL: 1

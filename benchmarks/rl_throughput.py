@@ -30,6 +30,8 @@ networks with a separate value net), all on the same env (``pipeline.rl.task_env
 - ``reskill_sac, RLlib updates``: the same with its SAC learner's three shortcuts replaced by
   RLlib's code, as for ``sac`` below (the multi-agent train batch: the same weights,
   ``tests/test_rl_replay.py``).
+- ``reskill_sac, RLlib's Q``: reskill_sac with ``rl.reskill_sac.q_network: multi_stream``
+  (its high level's Q-functions as RLlib builds them); the ratio is what ``concat`` buys there.
 - ``sac, RLlib updates``: the sac method with its learner's three per-update shortcuts
   (``pipeline.rl.sac_modules.FiniteSACLearner``: the train batch from the buffer's columns, one
   finiteness check of all gradients, the Polyak update in place) replaced by RLlib's own code;
@@ -40,7 +42,8 @@ alike. The skill model is freshly initialised: its cost does not depend on train
 runs, the skill model's two calls are timed on their own: the decoder (every task step) and the
 flow's inverse (every skill).
 
-    .venv/bin/python benchmarks/rl_throughput.py [--task slippery_push] [--iterations 4]
+    .venv/bin/python benchmarks/rl_throughput.py [--task slippery_push] [--iterations 4] \
+        [--runs "reskill_sac" "reskill_sac, RLlib's Q" ...]
 
 Prints a table and writes ``benchmarks/results/rl_throughput.json``.
 """
@@ -81,6 +84,9 @@ SAC_RLLIB_UPDATES = "sac, RLlib updates"
 SAC_MULTI_STREAM = "sac, RLlib's Q"
 RESKILL_SAC = "reskill_sac"
 RESKILL_SAC_RLLIB_UPDATES = "reskill_sac, RLlib updates"
+RESKILL_SAC_MULTI_STREAM = "reskill_sac, RLlib's Q"
+RUNS = (RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD, SAC_FRAGMENT_1, SAC_RLLIB_UPDATES,
+        SAC_MULTI_STREAM, RESKILL_SAC, RESKILL_SAC_RLLIB_UPDATES, RESKILL_SAC_MULTI_STREAM)
 
 
 class RLlibUpdatesReSkillSACLearner(ReSkillSACLearner):
@@ -135,6 +141,24 @@ def task_steps(result: dict) -> float:
     return result["env_runners"][TASK_STEPS]
 
 
+RATIOS = (  # (what it says, numerator run, denominator run): printed where both ran
+    ("hierarchy / RLlib PPO", HIERARCHY, RLLIB_PPO, "ratio_hierarchy_over_rllib_ppo"),
+    ("hierarchy / ppo method", HIERARCHY, PPO_METHOD, "ratio_hierarchy_over_ppo_method"),
+    ("sac at its rollout_fragment_length / fragment 1", SAC_METHOD, SAC_FRAGMENT_1,
+     "ratio_sac_over_fragment_1"),
+    ("sac method / sac with RLlib's update code", SAC_METHOD, SAC_RLLIB_UPDATES,
+     "ratio_sac_over_rllib_updates"),
+    ("sac with its q_network / with RLlib's multi-stream Q", SAC_METHOD, SAC_MULTI_STREAM,
+     "ratio_sac_over_rllib_q"),
+    ("PPO hierarchy / reskill_sac (reskill_sac's wall time per task step, x)", HIERARCHY,
+     RESKILL_SAC, "reskill_sac_time_per_step_over_hierarchy"),
+    ("reskill_sac / reskill_sac with RLlib's update code", RESKILL_SAC, RESKILL_SAC_RLLIB_UPDATES,
+     "ratio_reskill_sac_over_rllib_updates"),
+    ("reskill_sac with its q_network / with RLlib's multi-stream Q", RESKILL_SAC,
+     RESKILL_SAC_MULTI_STREAM, "ratio_reskill_sac_over_rllib_q"),
+)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--task", default="slippery_push")
@@ -143,6 +167,8 @@ def main() -> None:
     parser.add_argument("--envs-per-runner", type=int, default=None,
                         help="vectorised envs per env runner, for every run "
                              "(default: rl.num_envs_per_env_runner)")
+    parser.add_argument("--runs", nargs="+", choices=RUNS, default=list(RUNS), metavar="RUN",
+                        help=f"the runs to time (default: all): {', '.join(map(repr, RUNS))}")
     args = parser.parse_args()
 
     params = load_params()
@@ -163,70 +189,58 @@ def main() -> None:
             config = config.learners(learner_class=learner_class)
         return config.build_algo()
 
-    rllib_q = params.rl.model_copy(
-        update={"sac": params.rl.sac.model_copy(update={"q_network": "multi_stream"})})
+    def multi_stream(section: str):
+        own = getattr(params.rl, section).model_copy(update={"q_network": "multi_stream"})
+        return params.model_copy(update={"rl": params.rl.model_copy(update={section: own})})
+
     flat_config = get_method("ppo").env_config(params, args.task, args.seed, blob)
-    algos = {
-        RLLIB_PPO: (rllib_ppo(params, flat_config, envs, args.seed), task_steps),
-        PPO_METHOD: (library("ppo"), task_steps),
-        HIERARCHY: (library("reskill"), task_steps),
-        SAC_METHOD: (library("sac"), task_steps),
-        SAC_FRAGMENT_1: (library("sac", rollout_fragment_length=1), task_steps),
-        SAC_RLLIB_UPDATES: (library("sac", learner_class=RLlibUpdatesSACLearner), task_steps),
-        SAC_MULTI_STREAM: (library("sac", run_params=params.model_copy(update={"rl": rllib_q})),
-                           task_steps),
-        RESKILL_SAC: (library("reskill_sac"), task_steps),
-        RESKILL_SAC_RLLIB_UPDATES: (
-            library("reskill_sac", learner_class=RLlibUpdatesReSkillSACLearner), task_steps),
+    builders = {
+        RLLIB_PPO: lambda: rllib_ppo(params, flat_config, envs, args.seed),
+        PPO_METHOD: lambda: library("ppo"),
+        HIERARCHY: lambda: library("reskill"),
+        SAC_METHOD: lambda: library("sac"),
+        SAC_FRAGMENT_1: lambda: library("sac", rollout_fragment_length=1),
+        SAC_RLLIB_UPDATES: lambda: library("sac", learner_class=RLlibUpdatesSACLearner),
+        SAC_MULTI_STREAM: lambda: library("sac", run_params=multi_stream("sac")),
+        RESKILL_SAC: lambda: library("reskill_sac"),
+        RESKILL_SAC_RLLIB_UPDATES: lambda: library(
+            "reskill_sac", learner_class=RLlibUpdatesReSkillSACLearner),
+        RESKILL_SAC_MULTI_STREAM: lambda: library("reskill_sac",
+                                                  run_params=multi_stream("reskill_sac")),
     }
+    algos = {name: builders[name]() for name in RUNS if name in args.runs}
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
     for iteration in range(args.iterations + 1):  # the first iteration is a warm-up
-        for name, (algo, steps_of) in algos.items():
+        for name, algo in algos.items():
             start = time.perf_counter()
-            steps = float(steps_of(algo.train()))
+            steps = float(task_steps(algo.train()))
             seconds = time.perf_counter() - start
             if iteration > 0:
                 rates[name].append((steps - last_steps[name]) / seconds)
             last_steps[name] = steps
-    for algo, _ in algos.values():
+    for algo in algos.values():
         algo.stop()
 
     medians = {name: statistics.median(r) for name, r in rates.items()}
-    ratios = {baseline: medians[HIERARCHY] / medians[baseline]
-              for baseline in (RLLIB_PPO, PPO_METHOD)}
-    print(f"{'run':>24} | task env steps/s (median, sample + learn) | per iteration")
+    print(f"{'run':>28} | task env steps/s (median, sample + learn) | per iteration")
     for name, values in rates.items():
-        print(f"{name:>24} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
-    for baseline, ratio in ratios.items():
-        print(f"hierarchy / {baseline}: {ratio:.2f}x")
-    sac_ratio = medians[SAC_METHOD] / medians[SAC_FRAGMENT_1]
-    print(f"sac at rollout_fragment_length {params.rl.sac.rollout_fragment_length} / "
-          f"fragment 1: {sac_ratio:.2f}x")
-    off_policy_cost = medians[HIERARCHY] / medians[RESKILL_SAC]
-    print(f"reskill_sac: {off_policy_cost:.1f}x the wall time per task step of the PPO hierarchy")
-    updates_ratio = medians[SAC_METHOD] / medians[SAC_RLLIB_UPDATES]
-    reskill_sac_updates_ratio = medians[RESKILL_SAC] / medians[RESKILL_SAC_RLLIB_UPDATES]
-    print(f"reskill_sac / reskill_sac with RLlib's update code: {reskill_sac_updates_ratio:.2f}x")
-    print(f"sac method / sac with RLlib's update code: {updates_ratio:.2f}x")
-    q_ratio = medians[SAC_METHOD] / medians[SAC_MULTI_STREAM]
-    print(f"sac with q_network {params.rl.sac.q_network} / with RLlib's multi-stream Q: "
-          f"{q_ratio:.2f}x")
+        print(f"{name:>28} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
+    ratios = {}
+    for label, numerator, denominator, key in RATIOS:
+        if numerator in medians and denominator in medians:
+            ratios[key] = medians[numerator] / medians[denominator]
+            print(f"{label}: {ratios[key]:.2f}x")
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
     RESULTS.write_text(json.dumps({
         "task": args.task, "task_steps_per_iteration": params.rl.task_steps_per_iteration,
         "envs_per_runner": envs, "steps_per_s": medians, "all": rates,
-        "ratio_hierarchy_over_rllib_ppo": ratios[RLLIB_PPO],
-        "ratio_hierarchy_over_ppo_method": ratios[PPO_METHOD],
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
-        "ratio_sac_over_fragment_1": sac_ratio,
-        "ratio_sac_over_rllib_updates": updates_ratio,
         "sac_q_network": params.rl.sac.q_network,
-        "ratio_sac_over_rllib_q": q_ratio,
-        "reskill_sac_time_per_step_over_hierarchy": off_policy_cost,
-        "ratio_reskill_sac_over_rllib_updates": reskill_sac_updates_ratio,
+        "reskill_sac_q_network": params.rl.reskill_sac.q_network,
+        **ratios,
         "skill_model_us_per_call": costs,
     }, indent=2))
 

@@ -354,6 +354,10 @@ class SkillSACParams(Section):
     """Transitions per level per update."""
     hidden: list[PositiveInt] = Field(default=[256, 256], min_length=1)
     """ReLU MLPs of each level's policy and both Q-functions."""
+    q_network: Literal["concat", "multi_stream"] = "concat"
+    """Each SAC level's Q-functions: ``concat``, one MLP on [s, a] (the SAC paper's, SPiRL's
+    critic); ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``; the setting of every
+    ``reskill_sac`` and ``spirl`` run before session 16)."""
     buffer_size: PositiveInt = 1_000_000
     """RLlib env steps kept in the replay buffer (both levels' transitions)."""
     learning_starts: NonNegativeInt = 1_500

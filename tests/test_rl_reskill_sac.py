@@ -116,6 +116,35 @@ def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob)
         algo.stop()
 
 
+def test_both_sac_levels_q_functions_are_one_mlp_on_state_and_action(skills_blob):  # noqa: F811
+    # rl.reskill_sac.q_network: concat, as flat SAC's (SAC paper, SPiRL's critic); RLlib's
+    # multi-stream Q (s and a through their own MLPs, then a fusion net) cost ~1.9x the time.
+    from pipeline.rl.sac_modules import ConcatQEncoder
+    from pipeline.runtime import init_ray
+
+    init_ray(1)
+    params = sac_params(residual_learner="sac", q_network="concat")
+    algo = get_method("reskill_sac").build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        for level in (HIGH, RESIDUAL):
+            module = algo.learner_group._learner.module[level]
+            obs_dim, act_dim = module.observation_space.shape[0], module.action_space.shape[0]
+            for encoder, head in ((module.qf_encoder, module.qf),
+                                  (module.qf_twin_encoder, module.qf_twin)):
+                assert isinstance(encoder, ConcatQEncoder)
+                layers = [m for m in (*encoder.modules(), *head.modules())
+                          if isinstance(m, torch.nn.Linear)]
+                assert [(m.in_features, m.out_features) for m in layers] == [
+                    (obs_dim + act_dim, 16), (16, 1)]
+                s, a = torch.randn(5, obs_dim), torch.randn(5, act_dim)
+                expected = layers[1](torch.relu(layers[0](torch.cat([s, a], dim=-1))))
+                with torch.no_grad():
+                    q = module._qf_forward_train_helper({"obs": s, "actions": a}, encoder, head)
+                torch.testing.assert_close(q, expected.squeeze(-1).detach())
+    finally:
+        algo.stop()
+
+
 def test_reskill_sac_runs_through_the_sweep(skills_file, tmp_path, mlflow_store):  # noqa: F811
     records = run_tiny_sweep(sac_params(), skills_file, tmp_path)
     assert [(r["method"], r["seed"]) for r in records] == [("reskill_sac", 0)]

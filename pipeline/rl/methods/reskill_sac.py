@@ -62,8 +62,9 @@ class ReSkillSACMethod(ReSkillMethod):
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-        from pipeline.rl.sac_modules import (FIXED_STD, LOG_STD_INIT, PRIOR_LIMIT, RESIDUAL_ACTOR_FROM_WEIGHT,
-                                            HierarchySACModule, ReSkillSACLearner)
+        from pipeline.rl.sac_modules import (FIXED_STD, LOG_STD_INIT, PRIOR_LIMIT, Q_NETWORK,
+                                            RESIDUAL_ACTOR_FROM_WEIGHT, HierarchySACModule,
+                                            ReSkillSACLearner, SACQCatalog)
 
         rl, p = params.rl, getattr(params.rl, self.section)
         horizon = int(skills_blob["config"]["horizon"])
@@ -76,14 +77,14 @@ class ReSkillSACMethod(ReSkillMethod):
         steps_per_decision = horizon + 1 if residual else 1
         network = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
                    "head_fcnet_hiddens": [], "head_fcnet_activation": None,
-                   "twin_q": True}
-        modules = {HIGH: RLModuleSpec(module_class=HierarchySACModule,
+                   "twin_q": True, Q_NETWORK: p.q_network}
+        modules = {HIGH: RLModuleSpec(module_class=HierarchySACModule, catalog_class=SACQCatalog,
                                       model_config={**network, PRIOR_LIMIT: rl.high_action_limit})}
         if ppo_residual:  # reskill's residual module, trained by its own PPO learner group
             modules[RESIDUAL] = module_spec(rl.residual)
         elif sac_residual:
             modules[RESIDUAL] = RLModuleSpec(
-                module_class=HierarchySACModule,
+                module_class=HierarchySACModule, catalog_class=SACQCatalog,
                 model_config={**network, LOG_STD_INIT: p.residual_log_std_init,
                               FIXED_STD: p.residual_fixed_std})
         config = (
