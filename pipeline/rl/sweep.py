@@ -388,9 +388,10 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
             trainable,
             param_space={"trial": tune.grid_search(list(by_name))},
             # A new process per trial, not Tune's reuse (~6 s of start-up saved per trial, the
-            # same results): RLlib's trial process grows by ~0.1 GB per iteration and does not
-            # give it back, so reused processes ran out of memory at the third ComplexHook
-            # trial of the default make run (docs/learning.md 5m).
+            # same results): a sweep's trial process grows by ~0.1 GB per iteration and does
+            # not give it back (RLlib's train loop alone does not: docs/learning.md 6), so
+            # reused processes ran out of memory at the third ComplexHook trial of the
+            # default make run (docs/learning.md 5m).
             tune_config=TuneConfig(reuse_actors=False),
             run_config=RunConfig(
                 name="tune",
