@@ -206,6 +206,26 @@ def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills
         algo.stop()
 
 
+def assert_q_is_one_relu_mlp_on_state_and_action(module, hidden: list[int]) -> None:
+    """Both of a SAC module's Q-functions: one ReLU MLP (``hidden``, then 1) on [s, a]."""
+    from pipeline.rl.sac_modules import ConcatQEncoder
+
+    obs_dim, act_dim = module.observation_space.shape[0], module.action_space.shape[0]
+    for encoder, head in ((module.qf_encoder, module.qf), (module.qf_twin_encoder, module.qf_twin)):
+        assert isinstance(encoder, ConcatQEncoder)
+        layers = [m for m in (*encoder.modules(), *head.modules()) if isinstance(m, torch.nn.Linear)]
+        sizes = [obs_dim + act_dim, *hidden, 1]
+        assert [(m.in_features, m.out_features) for m in layers] == list(zip(sizes, sizes[1:]))
+        # the value is the MLP of the concatenated [s, a]: a ReLU net, layer by layer
+        s, a = torch.randn(5, obs_dim), torch.randn(5, act_dim)
+        x = torch.cat([s, a], dim=-1)
+        for i, layer in enumerate(layers):
+            x = layer(x) if i == len(layers) - 1 else torch.relu(layer(x))
+        with torch.no_grad():
+            q = module._qf_forward_train_helper({"obs": s, "actions": a}, encoder, head)
+            torch.testing.assert_close(q, x.squeeze(-1).detach())
+
+
 def test_flat_sacs_q_functions_are_one_mlp_on_state_and_action_as_in_the_sac_paper(skills_blob):
     from pipeline.rl.evaluate import SINGLE_AGENT
     from pipeline.runtime import init_ray
@@ -221,19 +241,7 @@ def test_flat_sacs_q_functions_are_one_mlp_on_state_and_action_as_in_the_sac_pap
             algos[q_network] = algo
         learner = lambda algo: algo.learner_group._learner.module[SINGLE_AGENT]  # noqa: E731
         module = learner(algos["concat"])  # the training module: the runners' have no Q
-        obs_dim, act_dim = module.observation_space.shape[0], module.action_space.shape[0]
-        for encoder, head in ((module.qf_encoder, module.qf), (module.qf_twin_encoder, module.qf_twin)):
-            layers = [m for m in (*encoder.modules(), *head.modules()) if isinstance(m, torch.nn.Linear)]
-            assert [(m.in_features, m.out_features) for m in layers] == [
-                (obs_dim + act_dim, 8), (8, 6), (6, 1)]
-            # the value is the MLP of the concatenated [s, a]: a ReLU net, layer by layer
-            s, a = torch.randn(5, obs_dim), torch.randn(5, act_dim)
-            x = torch.cat([s, a], dim=-1)
-            for i, layer in enumerate(layers):
-                x = layer(x) if i == len(layers) - 1 else torch.relu(layer(x))
-            with torch.no_grad():
-                q = module._qf_forward_train_helper({"obs": s, "actions": a}, encoder, head)
-                torch.testing.assert_close(q, x.squeeze(-1).detach())
+        assert_q_is_one_relu_mlp_on_state_and_action(module, hidden=[8, 6])
         # RLlib's default, still selectable: s and a through their own MLPs, then a fusion net
         rllib = learner(algos["multi_stream"])
         assert set(rllib.qf_encoder.base_encoders) == {"obs", "actions"}

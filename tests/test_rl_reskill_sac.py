@@ -14,7 +14,8 @@ from pipeline.config import load_params
 from pipeline.rl.hierarchy import HIGH, RESIDUAL
 from pipeline.rl.methods import get_method
 from pipeline.rl.sac_modules import SquashedGaussian, prior_relative
-from tests.test_rl_methods import TASK, mlflow_store, run_tiny_sweep, skills_blob, skills_file, tiny  # noqa: F401
+from tests.test_rl_methods import (TASK, assert_q_is_one_relu_mlp_on_state_and_action,  # noqa: F401
+                                   mlflow_store, run_tiny_sweep, skills_blob, skills_file, tiny)
 
 # One thread, as every trial runs (rl.torch_threads): on 2 shared cores torch's thread pool made
 # a tiny SAC update ~10x slower.
@@ -118,8 +119,7 @@ def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob)
 
 def test_both_sac_levels_q_functions_are_one_mlp_on_state_and_action(skills_blob):  # noqa: F811
     # rl.reskill_sac.q_network: concat, as flat SAC's (SAC paper, SPiRL's critic); RLlib's
-    # multi-stream Q (s and a through their own MLPs, then a fusion net) cost ~1.9x the time.
-    from pipeline.rl.sac_modules import ConcatQEncoder
+    # multi-stream Q cost reskill_sac 2.15x the time per task step (docs/offpolicy.md).
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -127,20 +127,8 @@ def test_both_sac_levels_q_functions_are_one_mlp_on_state_and_action(skills_blob
     algo = get_method("reskill_sac").build_config(params, TASK, 0, skills_blob).build_algo()
     try:
         for level in (HIGH, RESIDUAL):
-            module = algo.learner_group._learner.module[level]
-            obs_dim, act_dim = module.observation_space.shape[0], module.action_space.shape[0]
-            for encoder, head in ((module.qf_encoder, module.qf),
-                                  (module.qf_twin_encoder, module.qf_twin)):
-                assert isinstance(encoder, ConcatQEncoder)
-                layers = [m for m in (*encoder.modules(), *head.modules())
-                          if isinstance(m, torch.nn.Linear)]
-                assert [(m.in_features, m.out_features) for m in layers] == [
-                    (obs_dim + act_dim, 16), (16, 1)]
-                s, a = torch.randn(5, obs_dim), torch.randn(5, act_dim)
-                expected = layers[1](torch.relu(layers[0](torch.cat([s, a], dim=-1))))
-                with torch.no_grad():
-                    q = module._qf_forward_train_helper({"obs": s, "actions": a}, encoder, head)
-                torch.testing.assert_close(q, expected.squeeze(-1).detach())
+            assert_q_is_one_relu_mlp_on_state_and_action(algo.learner_group._learner.module[level],
+                                                         hidden=[16])
     finally:
         algo.stop()
 
