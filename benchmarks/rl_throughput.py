@@ -141,7 +141,7 @@ def task_steps(result: dict) -> float:
     return result["env_runners"][TASK_STEPS]
 
 
-RATIOS = (  # (what it says, numerator run, denominator run): printed where both ran
+RATIOS = (  # (what it says, numerator run, denominator run, JSON key): where both ran
     ("hierarchy / RLlib PPO", HIERARCHY, RLLIB_PPO, "ratio_hierarchy_over_rllib_ppo"),
     ("hierarchy / ppo method", HIERARCHY, PPO_METHOD, "ratio_hierarchy_over_ppo_method"),
     ("sac at its rollout_fragment_length / fragment 1", SAC_METHOD, SAC_FRAGMENT_1,
