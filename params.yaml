@@ -78,6 +78,8 @@ collect:                # collection stage (pipeline/collect.py, dvc stage colle
       env: ReSkill/BlockCollect-v0
       controllers: {push: 1.0, pick_and_place: 1.0}   # relative weights per episode
       episodes: 4000
+      carry_height: [0.03, 0.03]  # pick_and_place's carry above the table (m), drawn per
+                                  # episode; paper: <= 3 cm; reference: 10 cm above the goal
     hook:
       env: ReSkill/HookCollect-v0
       controllers: {hook: 1.0}

@@ -11,8 +11,9 @@ the controller that acts and the noise. Shard k holds episodes ``[k E, (k + 1) E
 on scheduling, or on how often the collection was interrupted.
 
 Per episode: draw the controller by its weight, reset env and controller, draw the episode's
-noise ``(T, 4)``; at every step execute ``clip(clip(controller(obs)) + noise_t, -1, 1)`` and
-store it with the observation it was executed in. The trajectory ends at the time limit or
+noise ``(T, 4)`` and the carry height of ``pick_and_place`` (``carry_height``); at every step
+execute ``clip(clip(controller(obs)) + noise_t, -1, 1)`` and store it with the observation it
+was executed in. The trajectory ends at the time limit or
 ``collect.steps_after_success`` steps after its first successful step (so that the data show the
 controller settling and releasing at the goal); it is kept if it is longer than
 ``collect.horizon`` and, unless ``collect.keep_failed``, if it succeeded.
@@ -128,6 +129,12 @@ def prepare(params: Params, name: str) -> Plan:
                 f"{where}.controllers: {controller!r} does not apply to {dataset.env} "
                 f"(it applies to {', '.join(APPLIES_TO[controller])})"
             )
+    default_carry = DatasetParams.model_fields["carry_height"].default
+    if "pick_and_place" not in dataset.controllers and dataset.carry_height != default_carry:
+        raise CollectError(
+            f"{where}.carry_height = {list(dataset.carry_height)}: only pick_and_place carries, "
+            f"and this data set's controllers are {sorted(dataset.controllers)}"
+        )
     env = envs.make_env(dataset.env, params.envs)
     try:
         obs_dim = int(np.prod(env.observation_space.shape))
@@ -184,6 +191,7 @@ def fingerprint_content(params: Params, plan: Plan) -> dict[str, Any]:
         "env": plan.dataset.env,
         "env_params": _env_params(params, plan.dataset.env),
         "controllers": dict(sorted(plan.dataset.controllers.items())),
+        "carry_height": list(plan.dataset.carry_height),
         "noise": params.noise.model_dump(mode="json"),
         "horizon": c.horizon,
         "keep_failed": c.keep_failed,
@@ -218,6 +226,7 @@ class EpisodeRunner:
     def __init__(self, params: Params, name: str):
         import pipeline.envs as envs
         from pipeline.controllers import make_controller
+        from pipeline.controllers.pick_and_place import PickAndPlaceController
 
         self.params = params
         self.name = name
@@ -227,6 +236,9 @@ class EpisodeRunner:
         weights = np.array([self.dataset.controllers[n] for n in self.names], dtype=np.float64)
         self.probabilities = weights / weights.sum()
         self.controllers = {n: make_controller(n) for n in self.names}
+        self.carriers = {n for n, c in self.controllers.items()
+                         if isinstance(c, PickAndPlaceController)}
+        """The controllers whose carry height ``carry_height`` sets per episode."""
         self.max_steps = self.env.spec.max_episode_steps
 
     def ready(self) -> bool:
@@ -247,9 +259,13 @@ class EpisodeRunner:
         name = self.names[int(rng.choice(len(self.names), p=self.probabilities))]
         env_seed = int(rng.integers(2**31))
         noise = perlin_noise(rng, self.max_steps, self.params.noise)
+        # drawn after everything else, so the other draws do not depend on the carry range
+        carry_height = float(rng.uniform(*self.dataset.carry_height))
         controller = self.controllers[name]
         obs, info = self.env.reset(seed=env_seed)
         controller.reset()
+        if name in self.carriers:
+            controller.max_lift = carry_height
         observations, actions, raw_actions = [], [], []
         success, first_success = False, None
         for t in range(self.max_steps):

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
 from pipeline.envs.params import EnvsParams
 from pipeline.sections import (  # noqa: F401  (re-exported)
@@ -91,6 +91,19 @@ class DatasetParams(Section):
     drawn for an episode (the paper: push and pick-and-place with probability 1/2 each)."""
     episodes: PositiveInt
     """Episodes to run (kept trajectories are fewer, see ``collect.horizon``/``keep_failed``)."""
+    carry_height: Annotated[tuple[NonNegativeFloat, NonNegativeFloat], Field(strict=False)] = (
+        0.03, 0.03)
+    """(low, high), m: how far above the table ``pick_and_place`` carries the block, drawn
+    uniformly per episode. The paper's controller never lifts it more than 3 cm (why it fails
+    on TableCleanup and PyramidStack); the reference's carries it 10 cm above the goal and
+    drops it. Higher carries put lifts in the data that the downstream tasks need."""
+
+    @field_validator("carry_height")
+    @classmethod
+    def _an_interval(cls, value: tuple[float, float]) -> tuple[float, float]:
+        if value[0] > value[1]:
+            raise ValueError("low must not exceed high")
+        return value
 
 
 class CollectParams(Section):

@@ -274,6 +274,34 @@ def test_trajectories_run_on_past_the_first_success():
             assert lengths[0][i] == lengths[7][i] == lengths[None][i] == limit
 
 
+def test_carry_height_lifts_pick_and_place_and_leaves_push_episodes_alone():
+    """``carry_height`` sets how high pick_and_place carries the block, drawn per episode
+    after every other draw: the push episodes (same controller, noise and reset seed) do not
+    change with it."""
+    import pipeline.envs as envs
+
+    z = envs.layout("ReSkill/BlockCollect-v0")["object_pos"].start + 2
+    chunks = {}
+    for carry in ((0.03, 0.03), (0.10, 0.12)):
+        d = tiny(steps_after_success=None)
+        d["collect"]["datasets"]["block"]["carry_height"] = list(carry)
+        chunks[carry] = collect_local(params_of(d), "block", 0, 16)
+    low, high = chunks[(0.03, 0.03)], chunks[(0.10, 0.12)]
+    assert [s["controller"] for s in low.summaries] == [s["controller"] for s in high.summaries]
+    lifts = {"low": [], "high": []}
+    for i, summary in enumerate(low.summaries):
+        a, b = low.observations[i], high.observations[i]
+        if summary["controller"] == "push":
+            np.testing.assert_array_equal(a, b)
+        else:
+            lifts["low"].append(a[:, z].max() - a[0, z])
+            lifts["high"].append(b[:, z].max() - b[0, z])
+    assert lifts["low"], "no pick_and_place episode among the first 16"
+    # the paper's controller carries at most 3 cm (+ ~2 cm of noise); 10-12 cm carries clear 7
+    assert max(lifts["low"]) < 0.06
+    assert np.median(lifts["high"]) > 0.07
+
+
 # ---------------------------------------------------------------------------------------------
 # bad input stops before Ray starts, naming the parameter
 # ---------------------------------------------------------------------------------------------
@@ -289,6 +317,8 @@ def test_trajectories_run_on_past_the_first_success():
         (lambda d: d["collect"].update(horizon=50), "block", r"collect\.horizon = 50"),
         (lambda d: d["noise"].update(channels=[True, True, True]), "block", r"noise\.channels"),
         (lambda d: None, "tower", r"collect\.datasets has no data set 'tower'"),
+        (lambda d: d["collect"]["datasets"]["hook"].update(carry_height=[0.1, 0.1]), "hook",
+         r"collect\.datasets\.hook\.carry_height = \[0\.1, 0\.1\]: only pick_and_place"),
     ],
 )
 def test_bad_input_stops_before_ray(edit, name, message, monkeypatch, tmp_path):
@@ -310,6 +340,14 @@ def test_unknown_controller_is_a_parameter_error():
     d["collect"]["datasets"]["block"]["controllers"] = {"wave": 1.0}
     with pytest.raises(ValueError, match=r"collect\.datasets\.block\.controllers\.wave"):
         params_of(d)
+
+
+def test_carry_height_must_be_an_interval(tmp_path):
+    d = tiny()
+    d["collect"]["datasets"]["block"]["carry_height"] = [0.1, 0.05]
+    with pytest.raises(ParamsError, match=r"collect\.datasets\.block\.carry_height = "
+                       r"\[0\.1, 0\.05\]: .*low must not exceed high"):
+        load_params(write_params(tmp_path, d))
 
 
 def test_no_trajectories_requested_is_a_parameter_error(tmp_path):
