@@ -222,6 +222,8 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     hidden: [64, 64]
     log_std_init: -2.5  # std 0.08; -1.0 (std 0.37) wrecked the skills once w opened (README)
     mean_init_scale: 0.01
+    noise_correlation: null  # null: fresh noise every step (paper); rho: drawn per skill and
+                             # n = rho n + sqrt(1 - rho^2) n' within it (1: held over the skill)
   sac:                  # method `sac`: flat SAC on the bare task (SAC paper's settings), no skills
     actor_lr: 3.0e-4    # RLlib's default 3e-5
     critic_lr: 3.0e-4

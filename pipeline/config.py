@@ -313,6 +313,20 @@ class PPOLevelParams(Section):
     """Scale of the policy's last layer at init (small = mean starts near zero)."""
 
 
+class ResidualPPOParams(PPOLevelParams):
+    """The residual's PPO: a level's settings plus how its exploration noise is drawn."""
+
+    noise_correlation: UnitFloat | None = None
+    """How the residual's exploration noise is drawn over a skill (``pipeline.rl.hierarchy``).
+    null: RLlib samples a fresh Gaussian at every step, as the paper (independent noise of std
+    0.08 averages out over a skill, so a consistent correction is rarely tried). A value rho:
+    the env draws the noise n ~ N(0, I) at each skill's start and evolves it within the skill as
+    n = rho n + sqrt(1 - rho^2) n', and the residual acts with mean + std * n; 1 holds one draw
+    over the whole skill, 0 is the per-step noise again. PPO's ratios stay those of the
+    per-step Gaussian (as SB3's gSDE with ``sde_sample_freq``); a deviation from the paper.
+    The PPO residual only (not ``rl.reskill_sac.residual_learner: sac``)."""
+
+
 class SACParams(Section):
     """The flat SAC baseline (method ``sac``); RLlib's SAC on the new API stack."""
 
@@ -600,7 +614,7 @@ class RLParams(Section):
     def seeds_of(self, method: str) -> list[int]:
         """The seeds ``method`` runs with: ``method_seeds[method]``, else ``seeds``."""
         return list(self.method_seeds.get(method, self.seeds))
-    residual: PPOLevelParams = PPOLevelParams(log_std_init=-2.5, mean_init_scale=0.01)
+    residual: ResidualPPOParams = ResidualPPOParams(log_std_init=-2.5, mean_init_scale=0.01)
     """The residual's PPO (``reskill``, ``reskill_no_prior``)."""
     sac: SACParams = SACParams()
     """The flat SAC baseline (method ``sac``)."""
@@ -737,6 +751,14 @@ class Params(Section):
                              "terminal needs rl.time_aware: true (with the time left in the "
                              "inputs the time limit is part of the task; without it no state "
                              "tells that the episode ends: use bootstrap)"))
+        if (self.rl.residual.noise_correlation is not None
+                and self.rl.reskill_sac.residual_learner == "sac"
+                and "reskill_sac" in {*self.rl.methods, *(m for t in self.rl.tasks.values()
+                                                          for m in t.methods or [])}):
+            problems.append(("rl.residual.noise_correlation", self.rl.residual.noise_correlation,
+                             "applies to the PPO residual only; with rl.reskill_sac."
+                             "residual_learner: sac set it to null or drop reskill_sac from "
+                             "rl.methods"))
         if list(self.rl.bc_finetune.hidden) != list(self.bc.hidden):
             problems.append(("rl.bc_finetune.hidden", self.rl.bc_finetune.hidden,
                              f"must equal bc.hidden ({self.bc.hidden}): PPO fine-tunes the BC "

@@ -115,6 +115,42 @@ def test_a_passed_first_seed_replaces_the_configured_one(skills_blob):
     assert not np.array_equal(second[HIGH], first[HIGH])
 
 
+def residual_noise(env, seed: int):
+    """The noise in the residual's observations of one episode, by skill."""
+    obs, _ = env.reset(seed=seed)
+    skills, done = [], False
+    while not done:
+        if HIGH in obs:
+            obs, _, _, truncated, _ = env.step({HIGH: np.zeros(env.skills.latent_dim, np.float32)})
+            skills.append([])
+        else:
+            skills[-1].append(obs[RESIDUAL][-4:].copy())
+            obs, _, _, truncated, _ = env.step({RESIDUAL: np.zeros(4, np.float32)})
+        done = truncated["__all__"]
+    return [np.array(noise) for noise in skills]
+
+
+@pytest.mark.parametrize("rho", [1.0, 0.0])
+def test_residual_noise_is_drawn_per_skill_and_repeats_with_the_seed(skills_blob, rho):
+    env = ReSkillEnv({"task": TASK, "envs_params": None, **wiring("reskill"), "skills": skills_blob,
+                      "high_action_limit": 3.0, "residual_noise_correlation": rho})
+    plain = make_env(skills_blob)
+    assert env.observation_spaces[RESIDUAL].shape[0] == plain.observation_spaces[RESIDUAL].shape[0] + 4
+    skills = residual_noise(env, seed=3)
+    assert len(skills) == env.task.spec.max_episode_steps // env.skills.horizon
+    steps = np.concatenate(skills)
+    assert 0.7 < steps.std() < 1.3  # N(0, I) at every step, whatever rho
+    for noise in skills:
+        if rho == 1.0:  # held: one draw per skill
+            np.testing.assert_array_equal(noise, np.broadcast_to(noise[0], noise.shape))
+        else:  # a fresh draw at every step
+            assert np.all(np.abs(np.diff(noise, axis=0)).max(axis=1) > 0)
+    assert not np.allclose(skills[0][0], skills[1][0])  # each skill draws its own
+    again = residual_noise(env, seed=3)
+    np.testing.assert_array_equal(np.concatenate(again), steps)
+    assert not np.allclose(np.concatenate(residual_noise(env, seed=4)), steps)
+
+
 def test_gate_is_logistic_around_its_centre():
     assert residual_weight(10_000, 10_000, 3e-4, from_zero=False) == pytest.approx(0.5)
     values = [residual_weight(x, 10_000, 3e-4, from_zero=False) for x in range(0, 40_001, 5_000)]
@@ -190,6 +226,63 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
     finally:
         algo.stop()
         shutdown_ray()
+
+
+def test_a_held_noise_residual_acts_with_the_envs_noise_and_trains(skills_blob):
+    """With rl.residual.noise_correlation the sampled residual actions are mean + std * the
+    noise in the observation (one draw per skill at rho = 1), RLlib stores their Gaussian logp,
+    and a PPO iteration trains both levels on them."""
+    from ray.rllib.core.columns import Columns
+
+    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.runtime import init_ray, shutdown_ray
+
+    init_ray(1)
+    params = load_params()
+    rl = params.rl.model_copy(update={
+        "task_steps_per_iteration": 300,
+        "high": params.rl.high.model_copy(update={"minibatch_size": 8, "num_epochs": 1}),
+        "residual": params.rl.residual.model_copy(
+            update={"minibatch_size": 100, "num_epochs": 1, "noise_correlation": 1.0}),
+    })
+    params = params.model_copy(update={"rl": rl})
+    algo = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob).build_algo()
+    try:
+        module = algo.env_runner.module[RESIDUAL]
+        std = module.log_std.exp().detach().numpy()
+        episodes = algo.env_runner.sample(num_timesteps=120, explore=True)
+        checked = 0
+        for episode in episodes:
+            residual = episode.agent_episodes[RESIDUAL]
+            obs = np.asarray(residual.get_observations())[:-1]
+            actions = np.asarray(residual.get_actions())
+            with torch.no_grad():
+                mean = module.pi(torch.as_tensor(obs[:, :-4])).numpy()
+            np.testing.assert_allclose((actions - mean) / std, obs[:, -4:], rtol=1e-4, atol=1e-4)
+            logp = np.asarray(residual.get_extra_model_outputs(Columns.ACTION_LOGP))
+            gaussian = torch.distributions.Normal(torch.as_tensor(mean), torch.as_tensor(std))
+            np.testing.assert_allclose(
+                logp, gaussian.log_prob(torch.as_tensor(actions)).sum(-1).numpy(), rtol=1e-4)
+            checked += len(actions)
+        assert checked >= 100
+        result = algo.train()
+        assert {HIGH, RESIDUAL} <= set(result["learners"])
+        assert np.isfinite(result["learners"][RESIDUAL]["policy_loss"])
+    finally:
+        algo.stop()
+        shutdown_ray()
+
+
+def test_residual_noise_needs_a_ppo_residual():
+    params = load_params()
+    d = params.model_dump(mode="json")
+    d["rl"]["residual"]["noise_correlation"] = 1.0
+    d["rl"]["reskill_sac"]["residual_learner"] = "sac"
+    d["rl"]["methods"] += ["reskill_sac"]
+    with pytest.raises(ValueError, match=r"rl\.residual\.noise_correlation.*PPO residual only"):
+        type(params).model_validate(d)
+    d["rl"]["reskill_sac"]["residual_learner"] = "ppo"
+    assert type(params).model_validate(d).rl.residual.noise_correlation == 1.0
 
 
 def test_numpy_inference_matches_the_torch_skill_model():

@@ -275,7 +275,9 @@ REPLAY_STREAM = 7  # the replay buffer's stream of a trial seed (SeedSequence en
 def module_spec(level, init_policy: dict | None = None, prior: dict | None = None) -> RLModuleSpec:
     """The RLModule of one level (``rl.high``, ``rl.residual``, a flat method's section);
     ``init_policy``: weights of its mean network to start from; ``prior``: the high level's mean
-    lives in the skill space and goes through this prior (``LatentMeanPolicyModule``)."""
+    lives in the skill space and goes through this prior (``LatentMeanPolicyModule``). The
+    residual's (``ResidualPPOParams``) takes its noise from the env when it is correlated."""
+    held_noise = getattr(level, "noise_correlation", None) is not None
     return RLModuleSpec(
         module_class=GaussianPolicyModule if prior is None else LatentMeanPolicyModule,
         model_config={
@@ -283,6 +285,7 @@ def module_spec(level, init_policy: dict | None = None, prior: dict | None = Non
             "log_std_init": level.log_std_init,
             "mean_init_scale": level.mean_init_scale,
             "init_policy": init_policy,
+            **({"held_noise": True} if held_noise else {}),
             **({"prior": prior} if prior is not None else {}),
         },
     )
@@ -325,6 +328,7 @@ def env_config(params, task: str, uses_prior: bool, uses_residual: bool, seed: i
         "time_limit": rl.time_limit,
         "seed": seed,
         "residual_weight": residual_weight(0, rl.gate.centre, rl.gate.growth, rl.gate.from_zero),
+        "residual_noise_correlation": rl.residual.noise_correlation if uses_residual else None,
     }
 
 

@@ -12,6 +12,12 @@ the rewards of an agent that is waiting, so the high level's reward is the sum o
 rewards for free; the residual is rewarded per step. At the end of an episode every agent that
 acted gets its last observation (RLlib requires it).
 
+With ``residual_noise_correlation`` rho (``rl.residual.noise_correlation``) the env also draws
+the residual's exploration noise n ~ N(0, I) at each skill's start, evolves it within the skill
+(n = rho n + sqrt(1 - rho^2) n'), and appends it to the residual's observation; the residual's
+module acts with mean + std * n (``pipeline.rl.modules.HeldNoiseGaussian``). The draws come from
+the env's own stream, seeded with the episode seed, so seeded episodes repeat.
+
 Without a residual (``reskill_no_residual``) there is only ``high``, and one of its steps runs the
 whole decoded skill (H task steps).
 
@@ -34,6 +40,8 @@ from pipeline.rl.task_env import make_task
 HIGH = "high"
 RESIDUAL = "residual"
 PRIORS = ("flow", "gaussian")
+NOISE_STREAM = 11
+"""The residual noise's stream of an episode seed (SeedSequence entropy word)."""
 
 
 class ReSkillEnv(MultiAgentEnv):
@@ -45,7 +53,9 @@ class ReSkillEnv(MultiAgentEnv):
     (the levels see the state normalised by the skill model's statistics), ``time_aware`` (they
     also see the share of the episode left), ``time_limit`` (``bootstrap``: the episode's end is
     a truncation; ``terminal``: a termination, nothing valued past it), ``seed``,
-    ``residual_weight`` (the gate's value until the driver sends another), ``render_mode``."""
+    ``residual_weight`` (the gate's value until the driver sends another),
+    ``residual_noise_correlation`` (None: no noise in the residual's observation; rho: the
+    env's noise, above), ``render_mode``."""
 
     def __init__(self, env_config: dict[str, Any]):
         super().__init__()
@@ -63,15 +73,20 @@ class ReSkillEnv(MultiAgentEnv):
         self.t = 0
         self._seed = env_config.get("seed")
         self.w = float(env_config.get("residual_weight", 0.0))
+        self.noise_correlation = env_config.get("residual_noise_correlation")
+        self._noise_rng = np.random.default_rng()  # replaced at every seeded reset
+        self.noise = None
 
         obs_dim = int(self.task.observation_space.shape[0]) + int(self.time_aware)
         act_dim = int(self.task.action_space.shape[0])
         latent = self.skills.latent_dim
         limit = self.high_action_limit
+        noise_dim = act_dim if self.noise_correlation is not None else 0
         self.agents = self.possible_agents = [HIGH] + ([RESIDUAL] if self.uses_residual else [])
         self.observation_spaces = {
             HIGH: gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32),
-            RESIDUAL: gym.spaces.Box(-np.inf, np.inf, (obs_dim + latent + act_dim,), np.float32),
+            RESIDUAL: gym.spaces.Box(-np.inf, np.inf, (obs_dim + latent + act_dim + noise_dim,),
+                                     np.float32),
         }
         self.action_spaces = {
             HIGH: gym.spaces.Box(-limit, limit, (latent,), np.float32),
@@ -91,6 +106,8 @@ class ReSkillEnv(MultiAgentEnv):
         # Only the first episode falls back on env_config's seed: later ones continue the
         # task's random stream unless a seed is passed.
         seed, self._seed = (self._seed if seed is None else seed), None
+        if seed is not None:
+            self._noise_rng = np.random.default_rng([seed, NOISE_STREAM])
         self.state, _ = self.task.reset(seed=seed)
         self.state = self.state.astype(np.float32)
         self.t = 0
@@ -116,6 +133,14 @@ class ReSkillEnv(MultiAgentEnv):
         else:
             self.z = self.skills.prior_inverse(g, self.state)
         self.skill_step = 0
+        if self.noise_correlation is not None:
+            self.noise = self._noise_rng.standard_normal(self.task.action_space.shape[0])
+
+    def _evolve_noise(self) -> None:
+        """The next step's residual noise within a skill: n = rho n + sqrt(1 - rho^2) n'."""
+        rho = self.noise_correlation
+        fresh = self._noise_rng.standard_normal(self.noise.shape)
+        self.noise = rho * self.noise + np.sqrt(1.0 - rho * rho) * fresh
 
     def _task_step(self, action: np.ndarray) -> tuple[float, bool, bool]:
         self.state, reward, terminated, truncated, info = self.task.step(np.clip(action, -1.0, 1.0))
@@ -138,7 +163,10 @@ class ReSkillEnv(MultiAgentEnv):
 
     def _residual_obs(self) -> np.ndarray:
         self.proposal = self.skills.decode(self.state, self.z)
-        return np.concatenate([self._policy_state(), self.z, self.proposal]).astype(np.float32)
+        parts = [self._policy_state(), self.z, self.proposal]
+        if self.noise_correlation is not None:
+            parts.append(self.noise)
+        return np.concatenate(parts).astype(np.float32)
 
     def _ask_residual(self, success: bool, rewards=None):
         info = {"is_success": success}
@@ -147,6 +175,8 @@ class ReSkillEnv(MultiAgentEnv):
 
     def _apply_residual(self, delta: np.ndarray):
         reward, done, success = self._task_step(self.proposal + self.w * delta)
+        if self.noise_correlation is not None:
+            self._evolve_noise()
         rewards = {HIGH: reward, RESIDUAL: reward}
         info = {"is_success": success}
         if done:

@@ -14,6 +14,10 @@ module, which shares one trunk (``vf_share_layers``).
   skills before it has learned anything.
 - ``init_policy`` (optional): a state dict for the mean network ``pi`` to start from (the BC
   policy of ``bc_finetune``, ``pipeline.rl.bc``).
+- ``held_noise`` (optional, the residual with ``rl.residual.noise_correlation``): the last
+  action-dim entries of the observation are exploration noise the env drew
+  (``pipeline.rl.hierarchy``); neither network sees them, and the action distribution
+  (``HeldNoiseGaussian``) samples mean + std * that noise.
 
 RLlib's ``TorchRLModule`` puts the module in eval mode and back around every inference and
 exploration forward pass: two recursive walks over the submodules at every env step. Only
@@ -23,6 +27,7 @@ it skips the switch (and keeps it, should such a layer be added).
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from ray.rllib.core.columns import Columns
 from ray.rllib.core.distribution.torch.torch_distribution import TorchDiagGaussian
@@ -56,12 +61,42 @@ def widened(state: dict, in_features: int) -> dict:
     return {**state, "0.weight": torch.cat([first, first.new_zeros(first.shape[0], missing)], 1)}
 
 
+class HeldNoiseGaussian(TorchDiagGaussian):
+    """A diagonal Gaussian whose sample is loc + scale * a noise that comes with its inputs
+    ([loc, log_std, noise]), so that the env decides how the noise is correlated over time;
+    logp, entropy and KL are the Gaussian's own, so PPO's loss is unchanged."""
+
+    def __init__(self, loc, scale, noise):
+        super().__init__(loc=loc, scale=scale)
+        self.noise = noise
+
+    def rsample(self, *, sample_shape=None):
+        if sample_shape:
+            raise ValueError("HeldNoiseGaussian draws no samples of its own: one per noise row")
+        return self.loc + self._dist.scale * self.noise
+
+    def sample(self, *, sample_shape=None):
+        return self.rsample(sample_shape=sample_shape).detach()
+
+    @staticmethod
+    def required_input_dim(space, **kwargs) -> int:
+        return 3 * int(np.prod(space.shape))
+
+    @classmethod
+    def from_logits(cls, logits, **kwargs) -> "HeldNoiseGaussian":
+        loc, log_std, noise = logits.chunk(3, dim=-1)
+        return cls(loc=loc, scale=log_std.exp(), noise=noise)
+
+
 class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
     """Diagonal Gaussian policy with state-independent log-std, plus a separate value MLP."""
 
     def setup(self):
-        obs_dim = int(self.observation_space.shape[0])
         act_dim = int(self.action_space.shape[0])
+        # with held noise, the observation's last act_dim entries are the env's noise
+        self._noise_dim = act_dim if self.model_config.get("held_noise") else 0
+        obs_dim = int(self.observation_space.shape[0]) - self._noise_dim
+        self._obs_dim = obs_dim
         hidden = list(self.model_config["hidden"])
         self.pi = mlp(obs_dim, hidden, act_dim)
         with torch.no_grad():
@@ -73,7 +108,7 @@ class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
         self.log_std = nn.Parameter(torch.full((act_dim,), float(self.model_config["log_std_init"])))
         # Built on env runners too (inference-only): weight syncs send the whole state dict.
         self.vf = mlp(obs_dim, hidden, 1)
-        self.action_dist_cls = TorchDiagGaussian
+        self.action_dist_cls = HeldNoiseGaussian if self._noise_dim else TorchDiagGaussian
         self._mode_free = self._is_mode_free()
 
     def _is_mode_free(self) -> bool:
@@ -90,14 +125,18 @@ class GaussianPolicyModule(TorchRLModule, ValueFunctionAPI):
         return super().forward_inference(batch, **kwargs)
 
     def _dist_inputs(self, obs: torch.Tensor) -> torch.Tensor:
-        mean = self.pi(obs)
-        return torch.cat([mean, self.log_std.expand_as(mean)], dim=-1)
+        mean = self.pi(obs[..., :self._obs_dim])
+        inputs = [mean, self.log_std.expand_as(mean)]
+        if self._noise_dim:
+            inputs.append(obs[..., self._obs_dim:])
+        return torch.cat(inputs, dim=-1)
 
     def _forward(self, batch, **kwargs):
         return {Columns.ACTION_DIST_INPUTS: self._dist_inputs(batch[Columns.OBS])}
 
     def compute_values(self, batch, embeddings=None):
-        return self.vf(batch[Columns.OBS]).squeeze(-1)
+        # never the noise: a critic that saw it would explain away the action it decides
+        return self.vf(batch[Columns.OBS][..., :self._obs_dim]).squeeze(-1)
 
 
 class LatentMeanPolicyModule(GaussianPolicyModule):
