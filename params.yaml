@@ -305,6 +305,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     tau: 5.0e-3         # HAC: no target networks (Q bounded by a sigmoid)
     batch_size: 256     # HAC: 1024
     hidden: [64, 64, 64]  # HAC: 3 x 64
+    q_network: concat   # Q input: concat = one MLP on [s, a] (HAC, SAC paper) | multi_stream (RLlib 2.60's default)
     buffer_size: 300000 # transitions per level, relabelled copies included
     learning_starts: 1000  # RLlib env steps (low steps + high decisions)
     updates_per_step: 0.25 # per RLlib env step (HAC: 40 per level per episode)

@@ -462,6 +462,10 @@ class HACParams(Section):
     """Transitions per level per update (HAC: 1024)."""
     hidden: list[PositiveInt] = Field(default=[64, 64, 64], min_length=1)
     """ReLU MLPs of each level's policy and Q-functions (HAC: 3 x 64)."""
+    q_network: Literal["concat", "multi_stream"] = "concat"
+    """Each level's Q-functions: ``concat``, one MLP on [s, a] (HAC's critic, the SAC paper's);
+    ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``; the setting of every run
+    before the seventeenth session)."""
     buffer_size: PositiveInt = 300_000
     """Transitions kept per level (relabelled copies included)."""
     learning_starts: NonNegativeInt = 1_000

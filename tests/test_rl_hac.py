@@ -10,7 +10,15 @@ import torch
 from pipeline.config import load_params
 from pipeline.rl.hac import HIGH, LOW, DETERMINISTIC_LOG_STD
 from pipeline.rl.methods import get_method
-from tests.test_rl_methods import TASK, mlflow_store, run_tiny_sweep, skills_blob, skills_file, tiny  # noqa: F401
+from tests.test_rl_methods import (  # noqa: F401
+    TASK,
+    assert_q_is_one_relu_mlp_on_state_and_action,
+    mlflow_store,
+    run_tiny_sweep,
+    skills_blob,
+    skills_file,
+    tiny,
+)
 
 torch.set_num_threads(1)
 
@@ -160,6 +168,9 @@ def test_hac_trains_both_levels_and_runs_through_the_sweep(skills_blob, skills_f
     method = get_method("hac")
     algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
     try:
+        for level in (HIGH, LOW):  # HAC's critics: one MLP on [s, a] (params.rl.hac.q_network)
+            assert_q_is_one_relu_mlp_on_state_and_action(
+                algo.learner_group._learner.module[level], params.rl.hac.hidden)
         before = {level: [p.detach().clone() for p in algo.learner_group._learner.module[level].pi.parameters()]
                   for level in (HIGH, LOW)}
         result = algo.train()
