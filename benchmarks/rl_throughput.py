@@ -32,6 +32,9 @@ networks with a separate value net), all on the same env (``pipeline.rl.task_env
   ``tests/test_rl_replay.py``).
 - ``reskill_sac, RLlib's Q``: reskill_sac with ``rl.reskill_sac.q_network: multi_stream``
   (its high level's Q-functions as RLlib builds them); the ratio is what ``concat`` buys there.
+- ``hac`` and ``hac, RLlib's Q``: the HAC baseline (``pipeline.rl.methods.hac``: two SAC
+  levels on relabelled transitions) with ``rl.hac.q_network`` at ``concat`` and at
+  ``multi_stream``; the ratio is what ``concat`` buys there.
 - ``sac, RLlib updates``: the sac method with its learner's three per-update shortcuts
   (``pipeline.rl.sac_modules.FiniteSACLearner``: the train batch from the buffer's columns, one
   finiteness check of all gradients, the Polyak update in place) replaced by RLlib's own code;
@@ -85,8 +88,11 @@ SAC_MULTI_STREAM = "sac, RLlib's Q"
 RESKILL_SAC = "reskill_sac"
 RESKILL_SAC_RLLIB_UPDATES = "reskill_sac, RLlib updates"
 RESKILL_SAC_MULTI_STREAM = "reskill_sac, RLlib's Q"
+HAC_METHOD = "hac"
+HAC_MULTI_STREAM = "hac, RLlib's Q"
 RUNS = (RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD, SAC_FRAGMENT_1, SAC_RLLIB_UPDATES,
-        SAC_MULTI_STREAM, RESKILL_SAC, RESKILL_SAC_RLLIB_UPDATES, RESKILL_SAC_MULTI_STREAM)
+        SAC_MULTI_STREAM, RESKILL_SAC, RESKILL_SAC_RLLIB_UPDATES, RESKILL_SAC_MULTI_STREAM,
+        HAC_METHOD, HAC_MULTI_STREAM)
 
 
 class RLlibUpdatesReSkillSACLearner(ReSkillSACLearner):
@@ -156,6 +162,8 @@ RATIOS = (  # (what it says, numerator run, denominator run, JSON key): where bo
      "ratio_reskill_sac_over_rllib_updates"),
     ("reskill_sac with its q_network / with RLlib's multi-stream Q", RESKILL_SAC,
      RESKILL_SAC_MULTI_STREAM, "ratio_reskill_sac_over_rllib_q"),
+    ("hac with its q_network / with RLlib's multi-stream Q", HAC_METHOD, HAC_MULTI_STREAM,
+     "ratio_hac_over_rllib_q"),
 )
 
 
@@ -207,6 +215,8 @@ def main() -> None:
             "reskill_sac", learner_class=RLlibUpdatesReSkillSACLearner),
         RESKILL_SAC_MULTI_STREAM: lambda: library("reskill_sac",
                                                   run_params=multi_stream("reskill_sac")),
+        HAC_METHOD: lambda: library("hac"),
+        HAC_MULTI_STREAM: lambda: library("hac", run_params=multi_stream("hac")),
     }
     algos = {name: builders[name]() for name in RUNS if name in args.runs}
     rates: dict[str, list[float]] = {name: [] for name in algos}
@@ -240,6 +250,7 @@ def main() -> None:
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "sac_q_network": params.rl.sac.q_network,
         "reskill_sac_q_network": params.rl.reskill_sac.q_network,
+        "hac_q_network": params.rl.hac.q_network,
         **ratios,
         "skill_model_us_per_call": costs,
     }, indent=2))
