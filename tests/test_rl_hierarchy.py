@@ -182,6 +182,19 @@ def test_batch_holds_the_same_task_steps_for_every_method():
     assert rllib_batch_size(55, 10, uses_residual=True) == 61
 
 
+def tiny_ppo_params(task_steps: int, **residual):
+    """The default params with tiny PPO batches (one epoch per level); ``residual`` overrides
+    more of ``rl.residual``."""
+    params = load_params()
+    rl = params.rl.model_copy(update={
+        "task_steps_per_iteration": task_steps,
+        "high": params.rl.high.model_copy(update={"minibatch_size": 8, "num_epochs": 1}),
+        "residual": params.rl.residual.model_copy(
+            update={"minibatch_size": 100, "num_epochs": 1, **residual}),
+    })
+    return params.model_copy(update={"rl": rl})
+
+
 @pytest.mark.parametrize("method", ["reskill", "reskill_no_residual"])
 def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, method):
     """Real RLlib PPO on the real task: both levels learn, the gate reaches the env."""
@@ -190,13 +203,8 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
-    params = load_params()
-    rl = params.rl.model_copy(update={
-        "task_steps_per_iteration": 300,
-        "high": params.rl.high.model_copy(update={"minibatch_size": 8, "num_epochs": 1}),
-        "residual": params.rl.residual.model_copy(update={"minibatch_size": 100, "num_epochs": 1}),
-    })
-    params = params.model_copy(update={"rl": rl})
+    params = tiny_ppo_params(300)
+    rl = params.rl
     algo = build_ppo_config(params, "slippery_push", method, 0, skills_blob).build_algo()
     try:
         result = algo.train()
@@ -238,14 +246,7 @@ def test_a_held_noise_residual_acts_with_the_envs_noise_and_trains(skills_blob):
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
-    params = load_params()
-    rl = params.rl.model_copy(update={
-        "task_steps_per_iteration": 300,
-        "high": params.rl.high.model_copy(update={"minibatch_size": 8, "num_epochs": 1}),
-        "residual": params.rl.residual.model_copy(
-            update={"minibatch_size": 100, "num_epochs": 1, "noise_correlation": 1.0}),
-    })
-    params = params.model_copy(update={"rl": rl})
+    params = tiny_ppo_params(300, noise_correlation=1.0)
     algo = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob).build_algo()
     try:
         module = algo.env_runner.module[RESIDUAL]
@@ -521,14 +522,7 @@ def small_algo(skills_blob):
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
-    params = load_params()
-    rl = params.rl.model_copy(update={
-        "task_steps_per_iteration": 200,
-        "high": params.rl.high.model_copy(update={"minibatch_size": 8, "num_epochs": 1}),
-        "residual": params.rl.residual.model_copy(
-            update={"minibatch_size": 100, "num_epochs": 1, "gamma": 0.0}),
-    })
-    algo = build_ppo_config(params.model_copy(update={"rl": rl}), "slippery_push", "reskill", 0,
+    algo = build_ppo_config(tiny_ppo_params(200, gamma=0.0), "slippery_push", "reskill", 0,
                             skills_blob).build_algo()
     yield algo
     algo.stop()
