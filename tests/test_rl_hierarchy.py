@@ -135,7 +135,8 @@ def test_residual_noise_is_drawn_per_skill_and_repeats_with_the_seed(skills_blob
     env = ReSkillEnv({"task": TASK, "envs_params": None, **wiring("reskill"), "skills": skills_blob,
                       "high_action_limit": 3.0, "residual_noise_correlation": rho})
     plain = make_env(skills_blob)
-    assert env.observation_spaces[RESIDUAL].shape[0] == plain.observation_spaces[RESIDUAL].shape[0] + 4
+    widths = [e.observation_spaces[RESIDUAL].shape[0] for e in (env, plain)]
+    assert widths[0] == widths[1] + 4  # the noise, one entry per action dimension
     skills = residual_noise(env, seed=3)
     assert len(skills) == env.task.spec.max_episode_steps // env.skills.horizon
     steps = np.concatenate(skills)

@@ -1,4 +1,4 @@
-"""Pick and place that carries the block low: by default at most 3 cm above the table (paper Alg. 3)."""
+"""Pick and place that carries the block low: at most 3 cm above the table by default (Alg. 3)."""
 
 from __future__ import annotations
 
