@@ -78,6 +78,18 @@ def test_pick_and_place_never_lifts_above_3cm():
             assert obs[BLOCK_LAYOUT["object_pos"]][2] - rest <= 0.03 + 0.003
 
 
+def test_a_higher_carry_stacks_the_pyramid_and_a_wrong_constant_is_refused(capsys):
+    """The 3 cm cap is what keeps pick_and_place off PyramidStack (docs/learning.md 5o)."""
+    from stages.controllers import main
+
+    args = ["--env", "ReSkill/PyramidStack-v0", "--controller", "pick_and_place", "--episodes", "5"]
+    assert main([*args, "--constant", "max_lift=0.09"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["constants"] == {"max_lift": 0.09} and result["success_rate"] >= 0.8
+    assert main([*args, "--constant", "lift=0.09"]) == 2
+    assert "not all are constants of controller 'pick_and_place'" in capsys.readouterr().err
+
+
 def test_evaluate_command(capsys):
     from stages.controllers import main
 

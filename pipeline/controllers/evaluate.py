@@ -37,12 +37,18 @@ def evaluate(
     episodes: int,
     seed: int = 0,
     envs_params: EnvsParams | None = None,
+    constants: dict[str, float] | None = None,
 ) -> dict:
-    """Run ``episodes`` seeded episodes; success rate and when success was first reached."""
+    """Run ``episodes`` seeded episodes; success rate and when success was first reached.
+    ``constants`` override the controller's own (e.g. ``{"max_lift": 0.09}``)."""
     if episodes <= 0:
         raise ValueError(f"episodes must be positive, got {episodes}")
+    try:
+        ctrl = make_controller(controller, **(constants or {}))
+    except TypeError:
+        raise ValueError(f"constants {sorted(constants or {})}: not all are constants of "
+                         f"controller {controller!r}") from None
     env = make_env(env_id, envs_params)
-    ctrl = make_controller(controller)
     start = time.perf_counter()
     successes, ever, first_success, steps = 0, 0, [], 0
     try:
@@ -68,6 +74,7 @@ def evaluate(
     return {
         "env": env_id,
         "controller": controller,
+        "constants": dict(constants or {}),
         "applies": env_id in APPLIES_TO.get(controller, ()),
         "episodes": episodes,
         "seed": seed,
