@@ -114,6 +114,14 @@ class ConcatQEncoder(torch.nn.Module):
         return self.mlp({Columns.OBS: joint})
 
 
+def sac_model_config(level, **extra) -> dict:
+    """The ``model_config`` of a SAC module built by ``SACQCatalog`` from one method's section
+    (``hidden``, ``q_network``): ReLU MLPs, no extra head layers; ``extra`` adds keys."""
+    return {"fcnet_hiddens": list(level.hidden), "fcnet_activation": "relu",
+            "head_fcnet_hiddens": [], "head_fcnet_activation": None,
+            Q_NETWORK: level.q_network, **extra}
+
+
 class SACQCatalog(SACCatalog):
     """RLlib's SAC catalog, whose continuous Q-functions follow ``model_config["q_network"]``.
 

@@ -69,15 +69,13 @@ class HACMethod(Method):
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hac import HAC, HIGH, LOW, HACConfig, HACEnv, HACLowModule
         from pipeline.rl.methods.sac import sac_training
-        from pipeline.rl.sac_modules import (Q_NETWORK, HierarchySACModule, ReSkillSACLearner,
-                                            SACQCatalog)
+        from pipeline.rl.sac_modules import (HierarchySACModule, ReSkillSACLearner, SACQCatalog,
+                                            sac_model_config)
 
         rl, p = params.rl, params.rl.hac
         env_config = self.env_config(params, task, seed, skills_blob)
         task_steps = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
-        network = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
-                   "head_fcnet_hiddens": [], "head_fcnet_activation": None, "twin_q": True,
-                   Q_NETWORK: p.q_network}
+        network = sac_model_config(p, twin_q=True)
         modules = {HIGH: RLModuleSpec(module_class=HierarchySACModule, catalog_class=SACQCatalog,
                                       model_config=network),
                    LOW: RLModuleSpec(module_class=HACLowModule, catalog_class=SACQCatalog,

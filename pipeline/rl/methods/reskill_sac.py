@@ -62,9 +62,9 @@ class ReSkillSACMethod(ReSkillMethod):
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
         from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-        from pipeline.rl.sac_modules import (FIXED_STD, LOG_STD_INIT, PRIOR_LIMIT, Q_NETWORK,
+        from pipeline.rl.sac_modules import (FIXED_STD, LOG_STD_INIT, PRIOR_LIMIT,
                                             RESIDUAL_ACTOR_FROM_WEIGHT, HierarchySACModule,
-                                            ReSkillSACLearner, SACQCatalog)
+                                            ReSkillSACLearner, SACQCatalog, sac_model_config)
 
         rl, p = params.rl, getattr(params.rl, self.section)
         horizon = int(skills_blob["config"]["horizon"])
@@ -75,9 +75,7 @@ class ReSkillSACMethod(ReSkillMethod):
         episode = rllib_batch_size(task_steps, horizon, uses_residual=residual)
         # RLlib env steps per decision: H task steps + the decision itself, or one whole skill
         steps_per_decision = horizon + 1 if residual else 1
-        network = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
-                   "head_fcnet_hiddens": [], "head_fcnet_activation": None,
-                   "twin_q": True, Q_NETWORK: p.q_network}
+        network = sac_model_config(p, twin_q=True)
         modules = {HIGH: RLModuleSpec(module_class=HierarchySACModule, catalog_class=SACQCatalog,
                                       model_config={**network, PRIOR_LIMIT: rl.high_action_limit})}
         if ppo_residual:  # reskill's residual module, trained by its own PPO learner group

@@ -44,13 +44,11 @@ class FlatSAC(FlatTaskMethod):
         from pipeline.rl.algorithm import ReSkillSAC
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import FlatEnvRunner
-        from pipeline.rl.sac_modules import Q_NETWORK, FiniteSACLearner, SACQCatalog
+        from pipeline.rl.sac_modules import FiniteSACLearner, SACQCatalog, sac_model_config
         from pipeline.rl.task_env import FlatTaskEnv
 
         rl, p = params.rl, self.section(params)
-        hidden = {"fcnet_hiddens": list(p.hidden), "fcnet_activation": "relu",
-                  "head_fcnet_hiddens": [], "head_fcnet_activation": None,
-                  Q_NETWORK: p.q_network}
+        hidden = sac_model_config(p)
         return (
             SACConfig(algo_class=ReSkillSAC)
             .environment(FlatTaskEnv, env_config=self.env_config(params, task, seed, skills_blob),
