@@ -158,13 +158,14 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
       env: ReSkill/ComplexHook-v0
       skills: hook
       evaluate_on: {held_out: {object_set: held_out}}
-  methods: [reskill, reskill_no_prior, reskill_no_residual, ppo, sac, bc_finetune]  # pipeline/rl/methods/
+  methods: [reskill, reskill_no_prior, reskill_no_residual, reskill_sac, ppo, sac, bc_finetune]  # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
-  method_seeds:         # a method's own seeds instead of `seeds`: the flat baselines and the
-    ppo: [0]            # no-prior ablation run one seed at the default scale so that `make run`
-    sac: [0]            # ends within 2 hours on 2 cores (sac ~7-9 min per 60k-step trial; a
-    bc_finetune: [0]    # no-prior seed ~3-4 min with its evaluations: its 3 seeds cost ~14 min);
-    reskill_no_prior: [0]  # params/paper.yaml runs every method at 5 seeds
+  method_seeds:         # a method's own seeds instead of `seeds`: the flat baselines, the
+    ppo: [0]            # no-prior ablation and reskill_sac run one seed at the default scale so
+    sac: [0]            # that `make run` ends within 3 hours on 2 cores (sac ~7-9 min per
+    bc_finetune: [0]    # 60k-step trial, reskill_sac ~9-12; a no-prior seed ~3-4 min with its
+    reskill_no_prior: [0]  # evaluations); params/paper.yaml runs every method at 5 seeds
+    reskill_sac: [0]
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)

@@ -25,6 +25,7 @@ rl:
     sac: [0, 1, 2, 3, 4]
     bc_finetune: [0, 1, 2, 3, 4]
     reskill_no_prior: [0, 1, 2, 3, 4]
+    reskill_sac: [0, 1, 2, 3, 4]
   env_steps: 3000000        # the reference runs ~24M; meant for a cluster (RAY_ADDRESS)
   task_steps_per_iteration: 30000   # the reference: 15 workers x 200 skills x 10 steps
   num_env_runners: 3

@@ -42,6 +42,10 @@ rl:
     batch_size: 32
     hidden: [32, 32]
     learning_starts: 100
+  reskill_sac:
+    batch_size: 32
+    hidden: [32, 32]
+    learning_starts: 100
   evaluation:
     episodes: 2
     drift_states: 2
