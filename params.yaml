@@ -362,3 +362,7 @@ report:                 # report stage (pipeline/report)
   baseline_episodes: 200  # seeded episodes of the matching scripted controller per task
   baseline_seed: 0
   baseline_workers: 2   # processes the scripted baselines run in (the report stage: 2.4 -> 1.4 min in the make run)
+  efficiency_pairs:     # [method, against]: task steps and wall time each needs to reach the
+    - [reskill_sac, reskill]  # success both reach (pipeline/report/efficiency.py); a pair is skipped
+                          # on a task that does not run both
+  efficiency_min_success: 0.1  # no ratio below this matched success

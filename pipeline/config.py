@@ -547,14 +547,15 @@ class RLParams(Section):
     """The RL tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task. ``block_collect`` is the
     sanity check: the skills' own collection env, where the agent must match the controllers."""
     methods: list[str] = Field(
-        default=["reskill", "reskill_no_prior", "reskill_no_residual", "ppo", "sac", "bc_finetune"],
+        default=["reskill", "reskill_no_prior", "reskill_no_residual", "reskill_sac", "ppo", "sac",
+                 "bc_finetune"],
         min_length=1,
     )
     """Names of registered methods (``pipeline.rl.methods``: ``reskill``, ``reskill_no_prior``,
     ``reskill_no_residual``, ``ppo``, and any ``register``-ed); each (method, seed) is a trial."""
     seeds: list[NonNegativeInt] = Field(default=[0, 1, 2], min_length=1)
     method_seeds: dict[str, list[NonNegativeInt]] = {"ppo": [0], "sac": [0], "bc_finetune": [0],
-                                                      "reskill_no_prior": [0]}
+                                                      "reskill_no_prior": [0], "reskill_sac": [0]}
     """Seeds of a method instead of ``seeds`` (e.g. ``{sac: [0]}`` for a baseline too slow for
     every seed at this scale); the report gives each method's number of seeds."""
     env_steps: PositiveInt = 60_000
@@ -677,6 +678,13 @@ class ReportParams(Section):
     baseline_seed: NonNegativeInt = 0
     baseline_workers: PositiveInt = 2
     """Processes the scripted baselines run in (one env each; 1 = in the report's own)."""
+    efficiency_pairs: list[Annotated[tuple[str, str], Field(strict=False)]] = [
+        ("reskill_sac", "reskill")]
+    """[method, against] pairs the report compares at matched success
+    (``pipeline.report.efficiency``): task steps and wall time to the success both reach."""
+    efficiency_min_success: UnitFloat = 0.1
+    """Below this matched success (the lower of the pair's final rates) no ratio is given:
+    a few lucky episodes are no level to compare the steps to."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -789,6 +797,14 @@ class Params(Section):
         if self.exploration.figure_task not in self.exploration.tasks:
             problems.append(("exploration.figure_task", self.exploration.figure_task,
                              f"not in exploration.tasks ({', '.join(self.exploration.tasks)})"))
+        for pair in self.report.efficiency_pairs:
+            for method in pair:
+                if method not in METHODS:
+                    problems.append(("report.efficiency_pairs", list(pair),
+                                     f"unknown method {method!r}; allowed: {', '.join(METHODS)}"))
+            if pair[0] == pair[1]:
+                problems.append(("report.efficiency_pairs", list(pair),
+                                 "compares a method with itself; name two methods"))
         if problems:
             # one problem per line: the messages themselves contain "; allowed: ..."
             raise ValueError("\n".join(f"{k} = {v!r}: {why}" for k, v, why in problems))

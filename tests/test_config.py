@@ -103,6 +103,19 @@ def test_names_that_refer_to_nothing_are_one_line_each(tmp_path):
                    for line in lines[3:])
 
 
+def test_efficiency_pairs_name_two_known_methods(tmp_path):
+    unknown = with_value(BASE, ("report", "efficiency_pairs"), [["reskill_sac", "resk1ll"]])
+    with pytest.raises(ParamsError, match=r"report.efficiency_pairs = \['reskill_sac', 'resk1ll'\]: "
+                                          r"unknown method 'resk1ll'; allowed: reskill"):
+        load_params(_write_params(tmp_path, unknown))
+    itself = with_value(BASE, ("report", "efficiency_pairs"), [["reskill", "reskill"]])
+    with pytest.raises(ParamsError, match="compares a method with itself"):
+        load_params(_write_params(tmp_path, itself))
+    three = with_value(BASE, ("report", "efficiency_pairs"), [["reskill", "ppo", "sac"]])
+    with pytest.raises(ParamsError, match=r"report.efficiency_pairs"):
+        load_params(_write_params(tmp_path, three))
+
+
 def test_the_skills_action_target_needs_one_allowed_value_per_data_set(tmp_path):
     missing = with_value(BASE, ("skills", "action_target"), {"block": "controller"})
     with pytest.raises(ParamsError, match=r"skills.action_target = \{'block': 'controller'\}: "

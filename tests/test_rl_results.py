@@ -122,3 +122,38 @@ def test_stochastic_rates_sampled_only_at_the_end_reach_the_summary_and_no_earli
             .read_text().splitlines())
     stochastic = {row.split(",")[3]: row.split(",")[-1] for row in rows[1:]}
     assert stochastic == {"100": "", "200": "0.3000"}
+
+
+def test_matched_success_compares_the_steps_to_the_lower_final_rate_and_the_wall_per_step():
+    from pipeline.report.efficiency import compare, table_lines
+
+    def curve(method, seed, rates, wall_per_step, drift=None):
+        out = []
+        for i, k in enumerate(rates, start=1):
+            r = record(method, seed, 1000 * i, [1] * k + [0] * (10 - k), wall=wall_per_step * 1000 * i)
+            if drift is not None:
+                r["skill_drift"] = {"object_m": drift * i}
+            out.append(r)
+        return out
+
+    # fast: mean curve 0.2, 0.5, 0.6, 0.6; slow: 0.0, 0.1, 0.3, 0.4 -> matched level 0.4
+    records = (curve("fast", 0, [2, 6, 6, 6], 0.03, drift=0.01) + curve("fast", 1, [2, 4, 6, 6], 0.05, drift=0.02)
+               + curve("slow", 0, [0, 1, 3, 4], 0.01) + curve("slow", 1, [0, 1, 3, 4], 0.01))
+    entry = compare(records, "fast", "slow", min_success=0.1)
+    assert entry["level"] == pytest.approx(0.4)
+    assert entry["steps"]["fast"]["env_steps"] == 2000 and entry["steps"]["slow"]["env_steps"] == 4000
+    assert entry["ratio"] == pytest.approx(2.0)
+    assert entry["wall_s_per_step"]["fast"] == pytest.approx(0.04)
+    assert entry["wall_ratio"] == pytest.approx(4.0)
+    assert entry["skill_drift_object_m"] == {"fast": pytest.approx(0.06), "slow": None}
+    # the slower method is the reference: its ratio is the inverse
+    assert compare(records, "slow", "fast", min_success=0.1)["ratio"] == pytest.approx(0.5)
+    row = table_lines({"t": [entry]}, 0.1)[-1]
+    assert "0.40" in row and "2.00x" in row and "(4.0x)" in row
+
+    # a level below the minimum gives no ratio, and a method without records no entry
+    flat = curve("flat", 0, [0, 0, 1, 0], 0.01)
+    low = compare(records + flat, "fast", "flat", min_success=0.1)
+    assert low["level"] == 0.0 and low["ratio"] is None and low["steps"] == {}
+    assert "none (level < 0.10)" in table_lines({"t": [low]}, 0.1)[-1]
+    assert compare(records, "fast", "absent", min_success=0.1) is None

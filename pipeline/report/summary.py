@@ -10,8 +10,9 @@ controller"), and writes to ``reports/``:
   the scripted controller dashed.
 - ``summary.md``: per task and method the final deterministic and stochastic success rates
   (pooled over seeds x episodes, 95% bootstrap intervals), the IQM and normalised AUC (95%
-  intervals over seeds), the task steps and wall time to 0.5 success, the scripted baseline (95% Wilson interval), the exploration table of the skill
-  models, Table 1 from the agents' own untrained policies (``results/exploration.json``, dvc stage
+  intervals over seeds), the task steps and wall time to 0.5 success, the scripted baseline
+  (95% Wilson interval), the sample efficiency of ``report.efficiency_pairs`` at matched success
+  (``pipeline.report.efficiency``), the exploration table of the skill models, Table 1 from the agents' own untrained policies (``results/exploration.json``, dvc stage
   ``exploration``) with the paper's numbers, and links to the figures and videos;
 - ``exploration.png``: Figure 6, the strategies' exploratory paths from the same start states;
 - ``curves.csv``: the mean curve over seeds of every task and method, for ``dvc plots``;
@@ -204,6 +205,28 @@ def generalisation_lines(params: Params, summary: dict,
     return lines
 
 
+def efficiency_lines(params: Params, summary: dict, records_by_task: dict[str, list[dict]]
+                     ) -> list[str]:
+    """``pipeline.report.efficiency`` per task and ``report.efficiency_pairs`` entry the task
+    runs both methods of; stored in ``summary[task]["efficiency"]``."""
+    from pipeline.report.efficiency import compare, table_lines
+
+    comparisons: dict[str, list[dict]] = {}
+    for task in params.rl.tasks:
+        task_methods = params.rl.methods_of(task)
+        for method, against in params.report.efficiency_pairs:
+            if method not in task_methods or against not in task_methods:
+                continue
+            entry = compare(records_by_task.get(task, []), method, against,
+                            params.report.efficiency_min_success)
+            if entry is not None:
+                comparisons.setdefault(task, []).append(entry)
+                summary.setdefault(task, {}).setdefault("efficiency", []).append(entry)
+    if not comparisons:
+        return []
+    return ["", *table_lines(comparisons, params.report.efficiency_min_success)]
+
+
 def _fmt_wilson(baseline: dict) -> str:
     low, high = baseline["ci95"]
     return f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}]"
@@ -284,6 +307,7 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
 
     write_curves_csv(records_by_task, methods, out_dir / CURVES_CSV)
     lines += generalisation_lines(params, summary, baselines)
+    lines += efficiency_lines(params, summary, records_by_task)
 
     lines += ["", "## Success-rate curves", ""]
     for task in params.rl.tasks:
