@@ -252,7 +252,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     batch_size: 256     # transitions per SAC level per update
     hidden: [256, 256]
     q_network: concat   # SAC paper, SPiRL; multi_stream = RLlib's default (every run before session 16)
-    buffer_size: 1000000
+    buffer_size: 1000000  # RLlib env steps (H + 1 per decision with a residual), oldest episodes evicted first: 22000 keeps the last ~20k task steps
     learning_starts: 1500  # task steps
     updates_per_decision: 1.0  # each SAC update trains the SAC level(s)
     target_divergence: 5.0     # KL(pi_HL || prior) the temperature steers to (SPiRL kitchen: 5)

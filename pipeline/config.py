@@ -386,7 +386,10 @@ class SkillSACParams(Section):
     critic); ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``; the setting of every
     ``reskill_sac`` and ``spirl`` run before session 16)."""
     buffer_size: PositiveInt = 1_000_000
-    """RLlib env steps kept in the replay buffer (both levels' transitions)."""
+    """RLlib env steps of the episodes whose SAC-level transitions the replay buffer keeps,
+    oldest evicted first: H + 1 per decision with a residual (each task step and the decision),
+    1 without. A bounded window against the residual's drift: 22,000 keeps the last ~20k task
+    steps."""
     learning_starts: NonNegativeInt = 1_500
     """Task steps sampled before the first update (converted to RLlib env steps: without a
     residual an RLlib step is a whole skill, and 1,500 of them delayed learning to 15k task
