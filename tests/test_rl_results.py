@@ -148,12 +148,15 @@ def test_matched_success_compares_the_steps_to_the_lower_final_rate_and_the_wall
     assert entry["skill_drift_object_m"] == {"fast": pytest.approx(0.06), "slow": None}
     # the slower method is the reference: its ratio is the inverse
     assert compare(records, "slow", "fast", min_success=0.1)["ratio"] == pytest.approx(0.5)
-    row = table_lines({"t": [entry]}, 0.1)[-1]
+    assert entry["evaluated_at"] == [1000, 2000, 3000, 4000]
+    lines = table_lines({"t": [entry]}, 0.1)
+    row = next(line for line in lines if line.startswith("| t |"))
     assert "0.40" in row and "2.00x" in row and "(4.0x)" in row
+    assert "(1k, 2k, 3k, 4k task steps" in lines[-1]
 
     # a level below the minimum gives no ratio, and a method without records no entry
     flat = curve("flat", 0, [0, 0, 1, 0], 0.01)
     low = compare(records + flat, "fast", "flat", min_success=0.1)
     assert low["level"] == 0.0 and low["ratio"] is None and low["steps"] == {}
-    assert "none (level < 0.10)" in table_lines({"t": [low]}, 0.1)[-1]
+    assert any("none (level < 0.10)" in line for line in table_lines({"t": [low]}, 0.1))
     assert compare(records, "fast", "absent", min_success=0.1) is None

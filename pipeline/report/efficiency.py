@@ -47,7 +47,10 @@ def compare(records: list[dict], method: str, against: str, min_success: float) 
              "final": finals,
              "wall_s_per_step": {m: _wall_per_step(records, m) for m in (method, against)},
              "skill_drift_object_m": {m: _final_drift(records, m) for m in (method, against)},
-             "steps": {}, "ratio": None}
+             "steps": {}, "ratio": None,
+             # steps_to_reach resolves to these: a ratio is only as fine as the grid
+             "evaluated_at": sorted({float(r["env_steps"]) for r in records
+                                     if r["method"] in (method, against)})}
     walls = entry["wall_s_per_step"]
     entry["wall_ratio"] = (walls[method] / walls[against]
                            if walls[method] and walls[against] else None)
@@ -99,4 +102,9 @@ def table_lines(comparisons: dict[str, list[dict]], min_success: float) -> list[
             drift = " vs ".join(_fmt_optional(e["skill_drift_object_m"][x], ".3f") for x in (m, a))
             lines.append(f"| {task} | `{m}` vs `{a}` | {final} | {e['level']:.2f} | {steps} | "
                          f"{ratio} | {wall} | {drift} |")
+    grids = sorted({tuple(e["evaluated_at"]) for entries in comparisons.values() for e in entries})
+    if grids:
+        points = "; ".join(", ".join(f"{s / 1000:g}k" for s in grid) for grid in grids)
+        lines += ["", f"The steps resolve to the evaluation points ({points} task steps, every "
+                      "`rl.checkpoint_every` iterations): a ratio is only as fine as they are."]
     return lines
