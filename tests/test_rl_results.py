@@ -132,7 +132,7 @@ def test_matched_success_compares_the_steps_to_the_lower_final_rate_and_the_wall
         for i, k in enumerate(rates, start=1):
             r = record(method, seed, 1000 * i, [1] * k + [0] * (10 - k), wall=wall_per_step * 1000 * i)
             if drift is not None:
-                r["skill_drift"] = {"object_m": drift * i}
+                r["skill_drift"] = {"gripper_m": 2 * drift * i, "object_m": drift * i}
             out.append(r)
         return out
 
@@ -145,13 +145,14 @@ def test_matched_success_compares_the_steps_to_the_lower_final_rate_and_the_wall
     assert entry["ratio"] == pytest.approx(2.0)
     assert entry["wall_s_per_step"]["fast"] == pytest.approx(0.04)
     assert entry["wall_ratio"] == pytest.approx(4.0)
-    assert entry["skill_drift_object_m"] == {"fast": pytest.approx(0.06), "slow": None}
+    assert entry["skill_drift"] == {"fast": {"gripper_m": pytest.approx(0.12),
+                                             "object_m": pytest.approx(0.06)}, "slow": None}
     # the slower method is the reference: its ratio is the inverse
     assert compare(records, "slow", "fast", min_success=0.1)["ratio"] == pytest.approx(0.5)
     assert entry["evaluated_at"] == [1000, 2000, 3000, 4000]
     lines = table_lines({"t": [entry]}, 0.1)
     row = next(line for line in lines if line.startswith("| t |"))
-    assert "0.40" in row and "2.00x" in row and "(4.0x)" in row
+    assert "0.40" in row and "2.00x" in row and "(4.0x)" in row and "12.0 / 6.0 vs -" in row
     assert "(1k, 2k, 3k, 4k task steps" in lines[-1]
 
     # a level below the minimum gives no ratio, and a method without records no entry

@@ -8,8 +8,9 @@ gives, for each method, the task steps and training wall time until its mean-ove
 first reaches that level (``pipeline.rl.results.steps_to_reach``), their ratio (``against``'s
 steps over ``method``'s: above 1, ``method`` needs that many times fewer), the wall time per task
 step of each (the trials' training seconds over their task steps; evaluations excluded) and, for
-methods with a residual, how far it had moved a skill's object by the end (``skill_drift``,
-``pipeline.rl.drift``). Below ``report.efficiency_min_success`` no ratio is given.
+methods with a residual, how far it had moved the end of a skill, gripper and object, by the
+end of training (``skill_drift``, ``pipeline.rl.drift``): how much the skills a replayed
+decision describes have changed since the gate was closed. Below ``report.efficiency_min_success`` no ratio is given.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.rl.results import final_records, steps_to_reach
+
+DRIFT_PARTS = ("gripper_m", "object_m")
 
 
 def _final_mean(records: list[dict], method: str) -> float | None:
@@ -30,10 +33,11 @@ def _wall_per_step(records: list[dict], method: str) -> float | None:
     return float(np.mean([r["wall_s"] / r["env_steps"] for r in finals])) if finals else None
 
 
-def _final_drift(records: list[dict], method: str) -> float | None:
-    drifts = [r["skill_drift"]["object_m"] for r in final_records(records, method).values()
+def _final_drift(records: list[dict], method: str) -> dict | None:
+    drifts = [r["skill_drift"] for r in final_records(records, method).values()
               if "skill_drift" in r]
-    return float(np.mean(drifts)) if drifts else None
+    return ({part: float(np.mean([d[part] for d in drifts])) for part in DRIFT_PARTS}
+            if drifts else None)
 
 
 def compare(records: list[dict], method: str, against: str, min_success: float) -> dict | None:
@@ -46,7 +50,7 @@ def compare(records: list[dict], method: str, against: str, min_success: float) 
     entry = {"method": method, "against": against, "level": level,
              "final": finals,
              "wall_s_per_step": {m: _wall_per_step(records, m) for m in (method, against)},
-             "skill_drift_object_m": {m: _final_drift(records, m) for m in (method, against)},
+             "skill_drift": {m: _final_drift(records, m) for m in (method, against)},
              "steps": {}, "ratio": None,
              # steps_to_reach resolves to these: a ratio is only as fine as the grid
              "evaluated_at": sorted({float(r["env_steps"]) for r in records
@@ -70,8 +74,10 @@ def _fmt_reach(reached: dict) -> str:
     return f"{reached['env_steps'] / 1000:.0f}k{wall}"
 
 
-def _fmt_optional(value: float | None, spec: str) -> str:
-    return "-" if value is None else format(value, spec)
+def _fmt_drift(drift: dict | None) -> str:
+    if drift is None:
+        return "-"
+    return " / ".join(f"{drift[part] * 100:.1f}" for part in DRIFT_PARTS)
 
 
 def table_lines(comparisons: dict[str, list[dict]], min_success: float) -> list[str]:
@@ -82,8 +88,9 @@ def table_lines(comparisons: dict[str, list[dict]], min_success: float) -> list[
              "over seeds), which both curves reach; the task steps (training wall time) each "
              "needs to first reach it; *fewer steps* = against's steps / method's (above 1: "
              "method needs that many times fewer); *wall / step*: training seconds per task step "
-             "(method's over against's); *drift*: how far the residual moves the first skill's "
-             f"object at the end (m, `skill_drift`). No ratio below {min_success:.2f}.", "",
+             "(method's over against's); *drift*: how far the residual moves the end of the first "
+             "skill of an episode at the end of training, gripper / farthest-moved object (cm, "
+             f"`skill_drift`; `-`: no residual). No ratio below {min_success:.2f}.", "",
              "| task | method vs against | final | matched level | steps to it | fewer steps "
              "| wall / step | drift |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -99,7 +106,7 @@ def table_lines(comparisons: dict[str, list[dict]], min_success: float) -> list[
             walls = e["wall_s_per_step"]
             wall = ("-" if e["wall_ratio"] is None else
                     f"{walls[m] * 1000:.1f} vs {walls[a] * 1000:.1f} ms ({e['wall_ratio']:.1f}x)")
-            drift = " vs ".join(_fmt_optional(e["skill_drift_object_m"][x], ".3f") for x in (m, a))
+            drift = " vs ".join(_fmt_drift(e["skill_drift"][x]) for x in (m, a))
             lines.append(f"| {task} | `{m}` vs `{a}` | {final} | {e['level']:.2f} | {steps} | "
                          f"{ratio} | {wall} | {drift} |")
     grids = sorted({tuple(e["evaluated_at"]) for entries in comparisons.values() for e in entries})
