@@ -64,7 +64,9 @@ def compare(records: list[dict], method: str, against: str, min_success: float) 
     for m in (method, against):
         entry["steps"][m] = steps_to_reach(records, m, level)
     mine, theirs = entry["steps"][method], entry["steps"][against]
-    if mine["env_steps"] > 0:  # an evaluation before any training has no ratio
+    # None only if seeds end at different steps (the level is then above a held-flat curve);
+    # an evaluation before any training has no ratio either
+    if mine and theirs and mine["env_steps"] > 0:
         entry["ratio"] = theirs["env_steps"] / mine["env_steps"]
     return entry
 
@@ -101,7 +103,8 @@ def table_lines(comparisons: dict[str, list[dict]], min_success: float) -> list[
             if not e["steps"]:
                 steps, ratio = "-", f"none (level < {min_success:.2f})"
             else:
-                steps = f"{_fmt_reach(e['steps'][m])} vs {_fmt_reach(e['steps'][a])}"
+                steps = " vs ".join(_fmt_reach(e["steps"][x]) if e["steps"][x] else "not reached"
+                                    for x in (m, a))
                 ratio = "-" if e["ratio"] is None else f"{e['ratio']:.2f}x"
             walls = e["wall_s_per_step"]
             wall = ("-" if e["wall_ratio"] is None else
