@@ -158,14 +158,17 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
       env: ReSkill/ComplexHook-v0
       skills: hook
       evaluate_on: {held_out: {object_set: held_out}}
-  methods: [reskill, reskill_no_prior, reskill_no_residual, reskill_sac, ppo, sac, bc_finetune]  # pipeline/rl/methods/
+  methods: [reskill, reskill_no_prior, reskill_no_residual, reskill_sac, spirl, parrot, hac, ppo, sac, bc_finetune]  # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
-  method_seeds:         # a method's own seeds instead of `seeds`: the flat baselines, the
-    ppo: [0]            # no-prior ablation and reskill_sac run one seed at the default scale so
-    sac: [0]            # that `make run` ends within 3 hours on 2 cores (sac ~7-9 min per
-    bc_finetune: [0]    # 60k-step trial, reskill_sac ~9-12; a no-prior seed ~3-4 min with its
-    reskill_no_prior: [0]  # evaluations); params/paper.yaml runs every method at 5 seeds
-    reskill_sac: [0]
+  method_seeds:         # a method's own seeds instead of `seeds`: the baselines, the no-prior
+    ppo: [0]            # ablation and reskill_sac run one seed at the default scale so that
+    sac: [0]            # `make run` ends within 3 hours on 2 cores (per 60k-step trial: sac
+    bc_finetune: [0]    # ~5-6 min, reskill_sac ~9-12, spirl ~6, parrot ~4, hac ~11, a no-prior
+    reskill_no_prior: [0]  # seed ~3-4, with their evaluations); params/paper.yaml runs every
+    reskill_sac: [0]    # method at 5 seeds
+    spirl: [0]
+    parrot: [0]
+    hac: [0]
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
@@ -309,7 +312,8 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     q_network: concat   # Q input: concat = one MLP on [s, a] (HAC, SAC paper) | multi_stream (RLlib 2.60's default)
     buffer_size: 300000 # transitions per level, relabelled copies included
     learning_starts: 1000  # RLlib env steps (low steps + high decisions)
-    updates_per_step: 0.25 # per RLlib env step (HAC: 40 per level per episode)
+    updates_per_step: 0.1  # per RLlib env step (HAC: 40 per level per episode, ~0.36 at 100-step episodes;
+                           # 0.25 learned nothing on any task at 60k and cost 2.4x the trial time)
   bc_finetune:          # method `bc_finetune`: PPO from the BC policy of the task's data set
     lr: 3.0e-4
     vf_lr: 1.0e-3

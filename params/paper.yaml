@@ -26,9 +26,14 @@ rl:
     bc_finetune: [0, 1, 2, 3, 4]
     reskill_no_prior: [0, 1, 2, 3, 4]
     reskill_sac: [0, 1, 2, 3, 4]
+    spirl: [0, 1, 2, 3, 4]
+    parrot: [0, 1, 2, 3, 4]
+    hac: [0, 1, 2, 3, 4]
   env_steps: 3000000        # the reference runs ~24M; meant for a cluster (RAY_ADDRESS)
   task_steps_per_iteration: 30000   # the reference: 15 workers x 200 skills x 10 steps
   num_env_runners: 3
   time_aware: false         # the paper's and reference's inputs: the state alone
+  hac:
+    updates_per_step: 0.36  # HAC: 40 updates per level per episode (100 task steps + 10 decisions)
 report:
   baseline_episodes: 500

@@ -46,6 +46,18 @@ rl:
     batch_size: 32
     hidden: [32, 32]
     learning_starts: 100
+  spirl:
+    batch_size: 32
+    hidden: [32, 32]
+    learning_starts: 100
+  parrot:
+    batch_size: 32
+    hidden: [32, 32]
+    learning_starts: 100
+  hac:
+    batch_size: 32
+    hidden: [32, 32]
+    learning_starts: 200
   evaluation:
     episodes: 2
     drift_states: 2

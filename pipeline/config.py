@@ -473,9 +473,11 @@ class HACParams(Section):
     """Transitions kept per level (relabelled copies included)."""
     learning_starts: NonNegativeInt = 1_000
     """RLlib env steps (low-level steps and high-level decisions) before the first update."""
-    updates_per_step: PositiveFloat = 0.25
+    updates_per_step: PositiveFloat = 0.1
     """SAC updates (each trains both levels on one batch each) per RLlib env step (HAC: 40 per
-    level after each episode, ~0.5 per step at 50-step episodes)."""
+    level after each episode, ~0.36 per step at 100-step episodes, params/paper.yaml). 0.25
+    learned nothing on any task at 60k steps and cost ~2.4x the trial time of 0.1
+    (docs/baselines.md), so the default scale takes 0.1 for the make run's budget."""
 
 
 class GateParams(Section):
@@ -550,15 +552,16 @@ class RLParams(Section):
     """The RL tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task. ``block_collect`` is the
     sanity check: the skills' own collection env, where the agent must match the controllers."""
     methods: list[str] = Field(
-        default=["reskill", "reskill_no_prior", "reskill_no_residual", "reskill_sac", "ppo", "sac",
-                 "bc_finetune"],
+        default=["reskill", "reskill_no_prior", "reskill_no_residual", "reskill_sac", "spirl",
+                 "parrot", "hac", "ppo", "sac", "bc_finetune"],
         min_length=1,
     )
     """Names of registered methods (``pipeline.rl.methods``: ``reskill``, ``reskill_no_prior``,
     ``reskill_no_residual``, ``ppo``, and any ``register``-ed); each (method, seed) is a trial."""
     seeds: list[NonNegativeInt] = Field(default=[0, 1, 2], min_length=1)
-    method_seeds: dict[str, list[NonNegativeInt]] = {"ppo": [0], "sac": [0], "bc_finetune": [0],
-                                                      "reskill_no_prior": [0], "reskill_sac": [0]}
+    method_seeds: dict[str, list[NonNegativeInt]] = {
+        "ppo": [0], "sac": [0], "bc_finetune": [0], "reskill_no_prior": [0], "reskill_sac": [0],
+        "spirl": [0], "parrot": [0], "hac": [0]}
     """Seeds of a method instead of ``seeds`` (e.g. ``{sac: [0]}`` for a baseline too slow for
     every seed at this scale); the report gives each method's number of seeds."""
     env_steps: PositiveInt = 60_000

@@ -20,7 +20,7 @@ class HACMethod(Method):
     name = "hac"
     summary = "HAC: two goal-conditioned SAC levels (subgoals: gripper and object positions), no prior"
     owned_sections = ("hac",)
-    relative_cost = 3.0  # not yet timed: two small SAC levels at 0.25 updates per step
+    relative_cost = 1.3  # SlipperyPush 60k-step trial: 251 s of training at 0.1 updates per step (596 s at 0.25)
 
     def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
         from pipeline.rl.task_env import flat_env_config

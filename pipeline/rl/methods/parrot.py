@@ -26,6 +26,7 @@ class Parrot(FlatSAC):
     summary = "PaRRot: flat SAC in the base space of a single-step behaviour prior"
     owned_sections = ("parrot",)
     normalize_actions = True  # RLlib maps SAC's [-1, 1] onto +-base_action_limit
+    relative_cost = 1.0  # SlipperyPush's 60k-step trial trained in 207 s
 
     def section(self, params):
         return params.rl.parrot

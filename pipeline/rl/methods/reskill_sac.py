@@ -44,8 +44,11 @@ class ReSkillSACMethod(ReSkillMethod):
     relative_cost = 8.0  # ~40-50 s per 2,000-step iteration beside a make run, PPO's ~3-5 s
 
     def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str,
-                 section: str = "reskill_sac", prior: str = "flow"):
+                 section: str = "reskill_sac", prior: str = "flow",
+                 relative_cost: float | None = None):
         super().__init__(name, uses_prior, uses_residual, summary)
+        if relative_cost is not None:
+            self.relative_cost = relative_cost
         self.section = section
         """Its params, ``rl.<section>``: ``SkillSACParams`` (+ the residual's: ``ReSkillSACParams``)."""
         self.owned_sections = (section,)

@@ -23,4 +23,6 @@ from pipeline.rl.methods.reskill_sac import ReSkillSACMethod
 SPIRL = register(ReSkillSACMethod(
     "spirl", uses_prior=True, uses_residual=False,
     summary="SPiRL: SAC over a Gaussian skill prior (KL-regularised), decoded skills as they are",
-    section="spirl", prior="gaussian"))
+    section="spirl", prior="gaussian",
+    # no residual: SlipperyPush's 60k-step trial trained in 326 s (its own make-run-scale sweep)
+    relative_cost=1.6))
