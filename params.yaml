@@ -163,7 +163,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   method_seeds:         # a method's own seeds instead of `seeds`: the baselines, the no-prior
     ppo: [0]            # ablation and reskill_sac run one seed at the default scale so that
     sac: [0]            # `make run` ends within 3 hours on 2 cores (per 60k-step trial: sac
-    bc_finetune: [0]    # ~5-6 min, reskill_sac ~9-12, spirl ~6, parrot ~4, hac ~11, a no-prior
+    bc_finetune: [0]    # ~5-6 min, reskill_sac ~9-12, spirl ~6, parrot ~4, hac ~5, a no-prior
     reskill_no_prior: [0]  # seed ~3-4, with their evaluations); params/paper.yaml runs every
     reskill_sac: [0]    # method at 5 seeds
     spirl: [0]
