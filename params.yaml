@@ -249,7 +249,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
                            # levels SAC (measured to wreck the skills)
     actor_lr: 3.0e-4
     critic_lr: 3.0e-4
-    alpha_lr: 3.0e-4
+    alpha_lr: 3.0e-4    # 0 = a fixed temperature (high_initial_alpha; target_divergence unused)
     gamma: 0.99         # per decision (high), per task step (sac residual)
     tau: 5.0e-3
     batch_size: 256     # transitions per SAC level per update
@@ -283,7 +283,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   spirl:                # method `spirl`: SAC over SPiRL's Gaussian skill prior, no residual (pipeline/rl/methods/spirl.py)
     actor_lr: 3.0e-4    # SPiRL: 3e-4
     critic_lr: 3.0e-4
-    alpha_lr: 3.0e-4
+    alpha_lr: 3.0e-4    # 0 = a fixed temperature (high_initial_alpha)
     gamma: 0.99         # per decision
     tau: 5.0e-3
     batch_size: 256

@@ -372,7 +372,9 @@ class SkillSACParams(Section):
     actor_lr: PositiveFloat = 3e-4
     """SAC paper 3e-4 (actor, critics and temperature); RLlib's default actor lr: 3e-5."""
     critic_lr: PositiveFloat = 3e-4
-    alpha_lr: PositiveFloat = 3e-4
+    alpha_lr: NonNegativeFloat = 3e-4
+    """The learned temperature's lr; 0 keeps it at ``high_initial_alpha``: a fixed weight on the
+    KL to the prior, ``target_divergence`` unused (with a SAC residual, its temperature too)."""
     gamma: UnitFloat = 0.99
     """Per RLlib step of a level: per decision for the high level (it sees the H rewards summed),
     per task step for the residual."""

@@ -444,6 +444,31 @@ def test_the_residual_learner_param_refuses_a_bad_value_by_name():
     assert "rl.reskill_sac.residual_learner = 'td3'" in message and "'ppo' or 'sac'" in message
 
 
+def test_a_zero_alpha_lr_holds_the_high_levels_temperature_while_it_learns(skills_blob):  # noqa: F811
+    """``alpha_lr: 0`` is a fixed temperature: one iteration's SAC updates move the high level's
+    policy and leave its KL weight at ``high_initial_alpha``; a negative lr is refused by name."""
+    from pipeline.config import ParamsError, validate_params
+    from pipeline.runtime import init_ray
+
+    raw = load_params().model_dump(mode="json")
+    raw["rl"]["reskill_sac"]["alpha_lr"] = -1e-4
+    with pytest.raises(ParamsError, match=r"rl\.reskill_sac\.alpha_lr = -0\.0001"):
+        validate_params(raw)
+
+    init_ray(1)
+    params = ppo_params(alpha_lr=0.0, high_initial_alpha=0.3)
+    algo = get_method("reskill_sac").build_config(params, TASK, 0, skills_blob).build_algo()
+    try:
+        high = algo.learner_group._learner.module[HIGH]
+        before = _state(high.pi)
+        learners = algo.train()["learners"]
+        assert learners[HIGH]["num_module_steps_trained"] > 0
+        assert _moved(_state(high.pi), before) > 0
+        assert learners[HIGH]["alpha_value"] == pytest.approx(0.3, rel=1e-6)
+    finally:
+        algo.stop()
+
+
 def test_the_residual_learner_is_part_of_reskill_sacs_trials_only():
     ppo, sac = ppo_params(), sac_params(residual_learner="sac")
     with_residual = get_method("reskill_sac").trial_params(ppo, TASK)
