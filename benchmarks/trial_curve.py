@@ -6,7 +6,7 @@ checkpoints, MLflow or DVC outputs, so it can run beside a ``make run`` without 
 files. Every ``--eval-every`` iterations it evaluates as the sweep does (``--episodes`` seeded
 episodes, deterministic and stochastic) and prints one line per iteration with the per-level
 critic statistics. ``--set`` overrides any parameter (YAML values); ``--out`` writes the curve
-as JSON.
+as JSON after each evaluation (with those statistics; ``benchmarks/plot_curves.py`` plots it).
 
     .venv/bin/python benchmarks/trial_curve.py --task block_collect --method reskill --seed 0 \\
         --env-steps 100000 --episodes 100 --set rl.high.lr=1e-3 --out /tmp/curve.json
@@ -15,13 +15,13 @@ as JSON.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import yaml
 
 from pipeline.config import Params, load_params
+from pipeline.data.shards import write_json_atomic
 from pipeline.rl.methods import METHODS
 
 STATISTICS = ("vf_explained_var_before_update", "value_target_mean", "advantage_std",
@@ -101,13 +101,14 @@ def main() -> None:
                                params.rl.evaluation.seed, gate=metrics["residual_weight"],
                                batch_envs=params.rl.evaluation.batch_envs)
             curve.append({"env_steps": steps, "success_rate": outcome["success_rate"],
-                          "stochastic_success_rate": outcome["stochastic_success_rate"]})
+                          "stochastic_success_rate": outcome["stochastic_success_rate"],
+                          "train_success_rate": metrics["train_success_rate"],
+                          "wall_s": round(time.perf_counter() - started, 1), "learners": stats})
             line += (f" | eval deterministic {outcome['success_rate']:.3f} "
                      f"stochastic {outcome['stochastic_success_rate']:.3f}")
             if args.out:
-                args.out.parent.mkdir(parents=True, exist_ok=True)
                 run_args = vars(args) | {"out": str(args.out), "model": str(model)}
-                args.out.write_text(json.dumps({"args": run_args, "curve": curve}, indent=2))
+                write_json_atomic(args.out, {"args": run_args, "curve": curve})
         print(line, flush=True)
     algo.stop()
 
