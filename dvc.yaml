@@ -9,9 +9,11 @@ stages:
       deps:
         - stages/collect.py
         - pipeline/config.py
+        - pipeline/paths.py
         - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/collect.py
+        - pipeline/collect_params.py
         - pipeline/noise.py
         - pipeline/data
         - pipeline/envs
@@ -44,6 +46,7 @@ stages:
       deps:
         - stages/skills.py
         - pipeline/config.py
+        - pipeline/paths.py
         - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/skills
@@ -77,8 +80,9 @@ stages:
       deps:
         - stages/bc.py
         - pipeline/config.py
+        - pipeline/paths.py
         - pipeline/sections.py
-        - pipeline/rl/bc.py
+        - pipeline/bc
         - pipeline/rl/modules.py
         - pipeline/skills
         - pipeline/data
@@ -108,9 +112,11 @@ stages:
       deps:
         - stages/rl.py
         - pipeline/config.py
+        - pipeline/paths.py
         - pipeline/sections.py
         - pipeline/runtime.py
         - pipeline/rl
+        - pipeline/bc
         - pipeline/skills
         - pipeline/data/shards.py
         - pipeline/envs
@@ -134,14 +140,16 @@ stages:
             cache: false
 
   # exploration: the paper's Table 1 and Figure 6 from the methods' own untrained policies
-  # (exploration.strategies) on exploration.tasks; the report draws them (pipeline/rl/exploration.py).
+  # (exploration.strategies) on exploration.tasks; the report draws them (pipeline/exploration/tables.py).
   exploration:
     cmd: python -m stages.exploration
     deps:
       - stages/exploration.py
       - pipeline/config.py
+      - pipeline/paths.py
       - pipeline/sections.py
       - pipeline/runtime.py
+      - pipeline/exploration
       - pipeline/rl
       - pipeline/skills
       - pipeline/data/shards.py
@@ -168,6 +176,7 @@ stages:
     deps:
       - stages/report.py
       - pipeline/config.py
+      - pipeline/paths.py
       - pipeline/sections.py
       - pipeline/runtime.py
       - pipeline/data/shards.py

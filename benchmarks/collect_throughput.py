@@ -36,7 +36,8 @@ import numpy as np
 
 from pipeline.collect import collect_dataset, collect_local
 from pipeline.runtime import init_ray
-from pipeline.config import REPO_ROOT, Params, load_params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import Params, load_params
 from pipeline.runtime import shutdown_ray
 
 PAPER_TRAJECTORIES = 40_000

@@ -30,7 +30,7 @@ import torch
 import pipeline.envs
 from pipeline.config import load_params
 from pipeline.rl.evaluate import evaluate
-from pipeline.rl.exploration import untrained_modules
+from pipeline.exploration.tables import untrained_modules
 from pipeline.rl.methods import get_method
 from pipeline.rl.skill_policy import FrozenSkills
 from pipeline.skills.model import SkillModel, model_config

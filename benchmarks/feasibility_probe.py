@@ -41,7 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.config import REPO_ROOT, load_params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import load_params
 from pipeline.controllers.evaluate import wilson_interval
 from pipeline.rl.skill_policy import FrozenSkills
 

@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.collect import collect_local
-from pipeline.config import REPO_ROOT, NoiseParams, load_params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import NoiseParams, load_params
 from pipeline.noise import REFERENCE_NOISE
 
 SETTINGS: dict[str, NoiseParams] = {

@@ -26,7 +26,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pipeline.config import REPO_ROOT, load_params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import load_params
 from pipeline.skills import synthetic
 from pipeline.skills import windows as W
 from pipeline.skills.model import SkillModel, model_config

@@ -41,7 +41,8 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline import runtime
-from pipeline.config import DatasetParams, Params
+from pipeline.collect_params import DatasetParams
+from pipeline.config import Params
 from pipeline.data import shards as shard_io
 from pipeline.data.schema import SCHEMA_VERSION, fixed_size_column, trajectory_schema
 from pipeline.noise import perlin_noise

@@ -20,8 +20,32 @@ action unit. The default in ``params.yaml`` was chosen by measuring skill divers
 from __future__ import annotations
 
 import numpy as np
+from pydantic import Field
 
-from pipeline.config import NoiseParams
+from pipeline.sections import NonNegativeFloat, PositiveFloat, PositiveInt, Section
+
+
+class NoiseParams(Section):
+    """Seeded 1-D Perlin noise added to the controllers' actions (pipeline/noise.py).
+
+    Default chosen by measuring skill diversity (README, "Data collection"). The reference code's
+    setting is ``octaves=3, period=1000, amplitude=0.5, random_phase=false``: sampled at
+    step/1000 it is a drift of a few hundredths of an action unit per episode.
+    """
+
+    octaves: PositiveInt = 2
+    """Octaves summed; octave k runs 2**k times faster with weight persistence**k."""
+    period: PositiveFloat = 20.0
+    """Env steps per noise period of the first (slowest) octave."""
+    amplitude: NonNegativeFloat = 0.2
+    """Peak absolute noise in action units (the octave sum is normalised to [-1, 1] first)."""
+    persistence: PositiveFloat = 0.5
+    """Weight ratio between consecutive octaves."""
+    random_phase: bool = True
+    """Start each octave and channel at a random point of its lattice (false: at a lattice
+    point, where Perlin noise is 0: the noise then starts at 0 as in the reference code)."""
+    channels: list[bool] = Field(default=[True, True, True, False], min_length=1)
+    """Per action channel: add noise or not (x, y, z on; the gripper off)."""
 
 REFERENCE_NOISE = NoiseParams(
     octaves=3, period=1000.0, amplitude=0.5, persistence=0.5, random_phase=False

@@ -17,7 +17,17 @@ import os
 import secrets
 from pathlib import Path
 
-from pipeline.config import REPO_ROOT
+from pipeline.paths import REPO_ROOT
+from pipeline.sections import NonNegativeInt, PositiveInt, Section
+
+
+class RunParams(Section):
+    """What every stage shares (``params.yaml`` section ``run``)."""
+
+    seed: NonNegativeInt = 0
+    """Root seed; every stage derives its own streams from it (numpy SeedSequence spawn keys)."""
+    num_cpus: PositiveInt | None = None
+    """CPUs for the embedded Ray cluster; null = all of this machine. Ignored with RAY_ADDRESS."""
 
 MLFLOW_DB = REPO_ROOT / "mlflow.db"
 MLFLOW_ARTIFACTS = REPO_ROOT / "mlartifacts"

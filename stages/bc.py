@@ -13,7 +13,8 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline.config import DEFAULT_PARAMS, REPO_ROOT, load_or_exit
+from pipeline.paths import DEFAULT_PARAMS, REPO_ROOT
+from pipeline.config import load_or_exit
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
     from pipeline.data.shards import DatasetError
-    from pipeline.rl.bc import run_bc_stage
+    from pipeline.bc.train import run_bc_stage
 
     out = Path(args.out) if args.out else REPO_ROOT / "models" / "bc" / args.dataset
     try:

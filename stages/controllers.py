@@ -14,7 +14,8 @@ import json
 import sys
 from pathlib import Path
 
-from pipeline.config import DEFAULT_PARAMS, load_or_exit
+from pipeline.paths import DEFAULT_PARAMS
+from pipeline.config import load_or_exit
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -11,7 +11,8 @@ import argparse
 import json
 import sys
 
-from pipeline.config import DEFAULT_PARAMS, REPO_ROOT, load_or_exit
+from pipeline.paths import DEFAULT_PARAMS, REPO_ROOT
+from pipeline.config import load_or_exit
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="parameter file (default: params.yaml; its 'scale' picks the overlay)")
     args = parser.parse_args(argv)
     params = load_or_exit(args.params)
-    from pipeline.rl.exploration import run_exploration_stage
+    from pipeline.exploration.tables import run_exploration_stage
     from pipeline.rl.stage import RLStageError
 
     try:

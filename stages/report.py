@@ -8,7 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from pipeline.config import DEFAULT_PARAMS, load_or_exit
+from pipeline.paths import DEFAULT_PARAMS
+from pipeline.config import load_or_exit
 
 
 def main(argv: list[str] | None = None) -> int:

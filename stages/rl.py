@@ -11,7 +11,8 @@ import argparse
 import json
 import sys
 
-from pipeline.config import DEFAULT_PARAMS, load_or_exit
+from pipeline.paths import DEFAULT_PARAMS
+from pipeline.config import load_or_exit
 from pipeline.runtime import check_services_or_exit
 
 

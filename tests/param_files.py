@@ -7,7 +7,8 @@ from pathlib import Path
 
 import yaml
 
-from pipeline.config import REPO_ROOT, load_params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import load_params
 
 
 def small_collect(scale: str, episodes: int, per_shard: int, per_task: int, **collect) -> dict:

@@ -13,7 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from pipeline.config import REPO_ROOT
+from pipeline.paths import REPO_ROOT
 
 VENV_BIN = Path(sys.executable).parent
 

@@ -184,7 +184,7 @@ def test_a_skill_model_that_carries_code_is_refused_without_running_it(skill_mod
 
 
 def test_a_bc_policy_that_carries_code_is_refused_without_running_it(tmp_path):
-    from pipeline.rl.bc import load_policy
+    from pipeline.bc.train import load_policy
 
     marker, path = tmp_path / "code-ran", tmp_path / "policy.pt"
     torch.save({"format": "x", "payload": _TouchOnLoad(marker)}, path)
@@ -222,10 +222,10 @@ def test_a_shard_that_does_not_match_the_manifest_stops_the_skills_stage(tmp_pat
 
 
 def test_the_exploration_stage_names_a_missing_skill_model(tmp_path, monkeypatch, capsys):
-    import pipeline.config
+    import pipeline.paths
     from stages.exploration import main
 
-    monkeypatch.setattr(pipeline.config, "REPO_ROOT", tmp_path)  # a checkout without models
+    monkeypatch.setattr(pipeline.paths, "REPO_ROOT", tmp_path)  # a checkout without models
     code = main([])
     err = capsys.readouterr().err
     missing = tmp_path / "models" / "skills" / "block" / "skill_model.pt"

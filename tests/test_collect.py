@@ -30,7 +30,8 @@ from pipeline.collect import (
     episode_seed,
     prepare,
 )
-from pipeline.config import REPO_ROOT, Params, ParamsError, load_params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import Params, ParamsError, load_params
 from pipeline.data import shards as shard_io
 
 EPISODES, PER_SHARD = 24, 4

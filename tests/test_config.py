@@ -12,7 +12,8 @@ import pytest
 import yaml
 
 from param_files import with_value  # tests/param_files.py
-from pipeline.config import REPO_ROOT, SCALES, ParamsError, load_params, set_scale
+from pipeline.paths import REPO_ROOT
+from pipeline.config import SCALES, ParamsError, load_params, set_scale
 
 BASE = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
 

@@ -19,7 +19,8 @@ if __name__ == "__main__":  # `python tests/test_params_catalogue.py` prints the
     sys.path[:0] = [str(Path(__file__).resolve().parent.parent), str(Path(__file__).parent)]
 
 from param_files import with_value  # tests/param_files.py
-from pipeline.config import REPO_ROOT, ParamsError, validate_params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import ParamsError, validate_params
 
 BASE = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
 

@@ -26,7 +26,8 @@ from param_files import small_collect, write_params  # tests/param_files.py
 from ray_cluster import LocalRayCluster  # tests/ray_cluster.py
 from repo_copy import copy_checkout, run, stage_env  # tests/repo_copy.py
 
-from pipeline.config import REPO_ROOT, load_params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import load_params
 from pipeline.data import shards as shard_io
 
 EPISODES, PER_SHARD, PER_TASK = 40, 20, 5

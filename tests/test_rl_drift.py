@@ -15,7 +15,7 @@ def drift(skills_blob, gate: float, push: float | None) -> dict:
     """``skill_drift`` of reskill's untrained modules on the task; with ``push`` the residual's
     mean is that constant in the first action dimension (gripper x) and 0 elsewhere."""
     from pipeline.rl.drift import skill_drift
-    from pipeline.rl.exploration import GRIPPER, untrained_modules
+    from pipeline.exploration.tables import GRIPPER, untrained_modules
     from pipeline.rl.methods import get_method
     from pipeline.skills.exploration import object_slices
 
@@ -55,7 +55,7 @@ def test_measuring_and_evaluating_leave_the_training_rng_where_it_was(skills_blo
     # measurement) sampled different actions than the same trial without one.
     from pipeline.rl.drift import skill_drift
     from pipeline.rl.evaluate import evaluate
-    from pipeline.rl.exploration import GRIPPER, untrained_modules
+    from pipeline.exploration.tables import GRIPPER, untrained_modules
     from pipeline.rl.methods import get_method
     from pipeline.skills.exploration import object_slices
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import Params, load_params
-from pipeline.rl.exploration import measure_exploration
+from pipeline.exploration.tables import measure_exploration
 from pipeline.skills.exploration import object_moved
 from tests.test_rl_methods import skills_blob, skills_file  # noqa: F401
 
@@ -56,7 +56,7 @@ def test_every_strategy_explores_the_same_start_states_for_its_steps(measured, s
 
 
 def test_the_share_interval_resamples_whole_episodes_per_task():
-    from pipeline.rl.exploration import share_interval
+    from pipeline.exploration.tables import share_interval
 
     same = [[[10, 3]] * 20, [[10, 3]] * 5]  # every episode alike: no spread to resample
     assert share_interval(same, seed=0) == pytest.approx((0.3, 0.3))

@@ -206,7 +206,7 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
     init_ray(1)
     params = tiny_ppo_params(300)
     rl = params.rl
-    algo = build_ppo_config(params, "slippery_push", method, 0, skills_blob).build_algo()
+    algo = build_ppo_config(params, "slippery_push", get_method(method), 0, skills_blob).build_algo()
     try:
         result = algo.train()
         task_steps = result["env_runners"][TASK_STEPS]
@@ -248,7 +248,7 @@ def test_a_held_noise_residual_acts_with_the_envs_noise_and_trains(skills_blob):
 
     init_ray(1)
     params = tiny_ppo_params(300, noise_correlation=1.0)
-    algo = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob).build_algo()
+    algo = build_ppo_config(params, "slippery_push", get_method("reskill"), 0, skills_blob).build_algo()
     try:
         module = algo.env_runner.module[RESIDUAL]
         std = module.log_std.exp().detach().numpy()
@@ -391,7 +391,7 @@ def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
             return super()._try_env_reset(seed=seed, options=options)
 
     params = load_params()
-    config = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob)
+    config = build_ppo_config(params, "slippery_push", get_method("reskill"), 0, skills_blob)
     # one RLlib step per task step plus one per skill decision: episodes end mid-sample
     episode = params.envs.slippery_push.max_episode_steps * 11 // 10
     steps = (episode + 14) * params.rl.num_envs_per_env_runner  # whole vector steps
@@ -440,7 +440,7 @@ def test_sub_envs_episodes_and_trial_seeds_start_from_distinct_states(skills_blo
 
     params = load_params()
     assert params.rl.num_envs_per_env_runner > 1
-    config = build_ppo_config(params, "slippery_push", "reskill", 0, skills_blob)
+    config = build_ppo_config(params, "slippery_push", get_method("reskill"), 0, skills_blob)
     steps = 3 * params.rl.num_envs_per_env_runner * 55  # ~3 episodes of 50 task steps per sub-env
     starts = {seed: _episode_starts(config, seed, steps) for seed in (0, 1)}
     assert len(starts[0]) >= 2 * params.rl.num_envs_per_env_runner
@@ -523,7 +523,7 @@ def small_algo(skills_blob):
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
-    algo = build_ppo_config(tiny_ppo_params(200, gamma=0.0), "slippery_push", "reskill", 0,
+    algo = build_ppo_config(tiny_ppo_params(200, gamma=0.0), "slippery_push", get_method("reskill"), 0,
                             skills_blob).build_algo()
     yield algo
     algo.stop()
@@ -611,7 +611,7 @@ def test_kl_early_stop_ends_a_levels_policy_updates_and_keeps_its_critic_learnin
         "residual": params.rl.residual.model_copy(update={"minibatch_size": 100, "num_epochs": 1}),
     })
     algo = build_ppo_config(params.model_copy(update={"rl": rl}), "slippery_push",
-                            "reskill_no_residual", 0, skills_blob).build_algo()
+                            get_method("reskill_no_residual"), 0, skills_blob).build_algo()
     try:
         module = algo.learner_group._learner.module[HIGH]
         value_before = [p.detach().clone() for p in module.vf.parameters()]

@@ -292,7 +292,7 @@ def test_parrot_acts_through_the_action_prior_and_trains_through_the_sweep(
 
 def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
     import pipeline.rl.methods.bc_finetune as bc_finetune
-    from pipeline.rl.bc import load_policy, run_bc_stage
+    from pipeline.bc.train import load_policy, run_bc_stage
     from pipeline.rl.evaluate import SINGLE_AGENT
     from pipeline.rl.skill_policy import FrozenSkills
     from pipeline.runtime import init_ray
@@ -708,7 +708,7 @@ def test_a_nan_loss_stops_the_update_before_any_weight_changes(skills_blob):
 
     init_ray(1)
     params = tiny(load_params(), ["reskill"], [0])
-    algo = build_ppo_config(params, TASK, "reskill", 0, skills_blob).build_algo()
+    algo = build_ppo_config(params, TASK, get_method("reskill"), 0, skills_blob).build_algo()
     try:
         learner = algo.learner_group._learner
         high = learner.module["high"]

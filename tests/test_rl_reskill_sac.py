@@ -324,7 +324,7 @@ def test_a_ppo_residual_trains_beside_the_sac_high_level(skills_blob):  # noqa: 
     method = get_method("reskill_sac")
     config = method.build_config(params, TASK, 0, skills_blob)
     # the residual's PPO settings are reskill's (build_ppo_config applies them per module)
-    reskill = build_ppo_config(params, TASK, "reskill", 0, skills_blob)
+    reskill = build_ppo_config(params, TASK, get_method("reskill"), 0, skills_blob)
     ours, theirs = (c.get_config_for_module(RESIDUAL) for c in (config.residual_ppo, reskill))
     for key in (*_loss_settings(params.rl.residual), "learner_config_dict", "use_kl_loss",
                 "use_critic", "use_gae", "grad_clip", "grad_clip_by", "shuffle_batch_per_epoch"):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.config import REPO_ROOT
+from pipeline.paths import REPO_ROOT
 
 SOURCES = [p for folder in ("pipeline", "stages", "benchmarks")
            for p in sorted((REPO_ROOT / folder).rglob("*.py"))]

@@ -13,7 +13,8 @@ import pytest
 import torch
 
 from pipeline.config import Params, SkillsParams
-from pipeline.skills import SkillModel, synthetic
+from pipeline.skills import synthetic
+from pipeline.skills.model import SkillModel
 from pipeline.skills import windows as W
 from pipeline.skills.exploration import InteractionCounter, object_moved
 from pipeline.skills.flow import ConditionalRealNVP

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from pipeline.config import EnvsParams
+from pipeline.envs.params import EnvsParams
 from pipeline.controllers import APPLIES_TO, make_controller
 from pipeline.envs import make_env
 

@@ -47,3 +47,5 @@ BLOCK_OBS_DIM = BLOCK_LAYOUT["goal"].stop
 HOOK_OBS_DIM = HOOK_LAYOUT["goal"].stop
 FETCH_FEATURES_DIM = 25
 """The robot + object part that every layout starts with (Fetch's own observation)."""
+GRIPPER = "grip_pos"
+"""The field of the gripper's position, in every layout."""

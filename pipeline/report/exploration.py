@@ -1,5 +1,5 @@
 """The report's exploration part: Table 1 (ours beside the paper's) and Figure 6 from
-``results/exploration.json`` (dvc stage ``exploration``, ``pipeline.rl.exploration``)."""
+``results/exploration.json`` (dvc stage ``exploration``, ``pipeline.exploration.tables``)."""
 
 from __future__ import annotations
 

@@ -26,7 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.config import REPO_ROOT, Params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import Params
 from pipeline.data.shards import write_json_atomic
 from pipeline.rl.stage import summarize
 

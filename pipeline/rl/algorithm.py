@@ -40,7 +40,6 @@ from pipeline.rl.gate import residual_weight
 from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
 from pipeline.rl.learner import (KL_EARLY_STOP, MINIBATCH_SIZE, NUM_EPOCHS, VALUE_LR,
                                  TwoRatePPOLearner)
-from pipeline.rl.methods import get_method
 from pipeline.rl.modules import GaussianPolicyModule, LatentMeanPolicyModule
 from pipeline.rl.task_env import FlatTaskEnv
 from pipeline.rl.rllib_overrides import check_rllib
@@ -343,10 +342,9 @@ def rllib_batch_size(task_steps: int, horizon: int, uses_residual: bool) -> int:
 
 
 def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict) -> PPOConfig:
-    """The PPO configuration of one hierarchy trial (task x method x seed); ``method`` is a
-    ``ReSkillMethod`` or its name."""
+    """The PPO configuration of one hierarchy trial (task x method x seed) of ``method``, a
+    ``ReSkillMethod``."""
     rl = params.rl
-    method = get_method(method) if isinstance(method, str) else method
     uses_residual = method.uses_residual
     horizon = int(skills_blob["config"]["horizon"])
     batch = rllib_batch_size(rl.task_steps_per_iteration, horizon, uses_residual)

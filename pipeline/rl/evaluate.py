@@ -28,8 +28,7 @@ import numpy as np
 import torch
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
-SINGLE_AGENT = "default_policy"
-"""The module key of a flat method (RLlib's ``DEFAULT_MODULE_ID``)."""
+from pipeline.rl.agents import SINGLE_AGENT  # noqa: F401  (a flat method's module id)
 
 
 def training_rng_untouched(function):
@@ -45,7 +44,7 @@ def training_rng_untouched(function):
 def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,
                 render: bool = False, on_step=None):
     """One seeded episode; returns (success at the last step, frames). ``on_step()`` is called
-    after every env step (``pipeline.rl.exploration`` reads the task's state there)."""
+    after every env step (``pipeline.exploration.tables`` reads the task's state there)."""
     multi_agent = isinstance(env, MultiAgentEnv)
     obs, _ = env.reset(seed=seed)
     frames, success, done = [], False, False

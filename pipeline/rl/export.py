@@ -104,7 +104,8 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     """
     import torch
 
-    from pipeline.config import REPO_ROOT, Params
+    from pipeline.paths import REPO_ROOT
+    from pipeline.config import Params
     from pipeline.data.shards import sha256_file
     from pipeline.rl.methods import get_method
     from pipeline.rl.skill_policy import FrozenSkills

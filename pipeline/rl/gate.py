@@ -22,6 +22,20 @@ from __future__ import annotations
 
 import math
 
+from pipeline.sections import NonNegativeFloat, PositiveFloat, Section
+
+
+class GateParams(Section):
+    """The residual gate w = 1 / (1 + exp(-growth (steps - centre))) over global task steps."""
+
+    centre: NonNegativeFloat = 10_000
+    """Paper 10k steps; reference code 18k (PyramidStack 45k)."""
+    growth: PositiveFloat = 3e-4
+    """Paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)."""
+    from_zero: bool = True
+    """Rescale the logistic to start at exactly 0 (the paper's description); false = the raw
+    logistic, 0.047 at step 0 with the paper's centre and growth (``pipeline.rl.gate``)."""
+
 
 def _logistic(env_steps: float, centre: float, growth: float) -> float:
     exponent = -growth * (env_steps - centre)

@@ -36,7 +36,8 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
 
 from pipeline.envs.base import relabelling_reward
-from pipeline.rl.hac import HIGH, LOW, SubgoalSpace
+from pipeline.rl.agents import HIGH, LOW
+from pipeline.rl.hac_env import SubgoalSpace
 from pipeline.rl.replay import OneStepEpisodes
 
 COLUMNS = (Columns.OBS, Columns.NEXT_OBS, Columns.ACTIONS, Columns.REWARDS, Columns.TERMINATEDS)

@@ -34,11 +34,10 @@ import gymnasium as gym
 import numpy as np
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
+from pipeline.rl.agents import HIGH, RESIDUAL  # noqa: F401  (the hierarchy's agent ids)
 from pipeline.rl.skill_policy import FrozenSkills
 from pipeline.rl.task_env import make_task
 
-HIGH = "high"
-RESIDUAL = "residual"
 PRIORS = ("flow", "gaussian")
 NOISE_STREAM = 11
 """The residual noise's stream of an episode seed (SeedSequence entropy word)."""

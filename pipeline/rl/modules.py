@@ -13,7 +13,7 @@ module, which shares one trunk (``vf_share_layers``).
   starts the mean near zero, which the residual needs so that it does not distort the decoded
   skills before it has learned anything.
 - ``init_policy`` (optional): a state dict for the mean network ``pi`` to start from (the BC
-  policy of ``bc_finetune``, ``pipeline.rl.bc``).
+  policy of ``bc_finetune``, ``pipeline.bc.train``).
 - ``held_noise`` (optional, the residual with ``rl.residual.noise_correlation``): the last
   action-dim entries of the observation are exploration noise the env drew
   (``pipeline.rl.hierarchy``); neither network sees them, and the action distribution

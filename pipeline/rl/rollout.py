@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.config import REPO_ROOT
+from pipeline.paths import REPO_ROOT
 from pipeline.rl.export import PolicyFileError, load_policy
 
 

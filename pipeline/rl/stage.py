@@ -21,7 +21,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from pipeline.config import REPO_ROOT, Params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import Params
 from pipeline.data.shards import write_json_atomic
 
 

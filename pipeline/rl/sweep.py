@@ -40,17 +40,12 @@ from pipeline.rl.export import export_policy
 from pipeline.rl.faults import NonFiniteValue, non_finite_cause
 from pipeline.rl.learner import LEVEL_STATISTICS
 from pipeline.rl.methods import METHODS, get_method, register
+from pipeline.rl.trial_files import (CHECKPOINT_DIR, POLICY_DIR, RESULT_FILE, STATE_FILE, TRIAL_FILE,
+                                     VIDEO_NAME, trial_dir)
 
 EVAL_KEY = "eval_success_rate"
 STOCHASTIC_EVAL_KEY = "eval_stochastic_success_rate"
 DRIFT_KEY = "skill_drift_object_m"  # pipeline.rl.drift: how far the residual moves a skill's object
-VIDEO_NAME = "episode.gif"
-STATE_FILE = "trial_state.json"
-TRIAL_FILE = "trial.json"
-RESULT_FILE = "result.json"
-CHECKPOINT_DIR = "checkpoint"
-POLICY_DIR = "policy"
-"""The trial's exported final policy (``pipeline.rl.export``), published under ``models/rl/``."""
 SHARED_EXCLUDED = ("methods", "seeds", "method_seeds", "tasks")
 """``rl`` keys that are not part of every trial's fingerprint (the grid itself; the task's own
 entry is added separately)."""
@@ -107,10 +102,6 @@ def schedule(trials) -> list[dict]:
     """The order Tune starts ``trials`` in: costliest method first (``Method.relative_cost``),
     else as planned (``rl.methods`` x seeds)."""
     return sorted(trials, key=lambda t: -get_method(t["method"]).relative_cost)
-
-
-def trial_dir(run_dir: Path, method: str, seed: int) -> Path:
-    return Path(run_dir) / "trials" / method / f"seed-{seed}"
 
 
 def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str) -> list[dict]:
@@ -275,8 +266,8 @@ def measure_drift(params: Params, task: str, method, algo, eval_config: dict,
     """``pipeline.rl.drift.skill_drift`` of the trial's current modules from
     ``rl.evaluation.drift_states`` start states (seeds after the evaluation episodes'), the
     gripper and the task objects of ``skills.exploration.objects``."""
+    from pipeline.envs.layout import GRIPPER
     from pipeline.rl.drift import skill_drift
-    from pipeline.rl.exploration import GRIPPER
     from pipeline.skills.exploration import object_slices
 
     rl = params.rl
@@ -410,7 +401,7 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
 def _relative_to_repo(path: Path) -> str:
     """``path`` relative to the repository root where it lies inside it (exports then load in
     any checkout), else absolute."""
-    from pipeline.config import REPO_ROOT
+    from pipeline.paths import REPO_ROOT
 
     path = path.resolve()
     return str(path.relative_to(REPO_ROOT)) if path.is_relative_to(REPO_ROOT) else str(path)

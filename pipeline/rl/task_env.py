@@ -15,14 +15,14 @@ from typing import Any, Iterator
 import gymnasium as gym
 import numpy as np
 
-from pipeline.config import EnvsParams
+from pipeline.envs.params import EnvsParams
 from pipeline.rl.faults import check_action
 
 
 class TaskStepCounter(gym.Wrapper):
     """Counts the task steps taken; ``take_task_steps`` hands over the count since its last call.
     ``observation`` and ``previous_observation`` are the task's raw observations after and before
-    its latest step (``None`` before the first): what ``pipeline.rl.exploration`` reads, whatever
+    its latest step (``None`` before the first): what ``pipeline.exploration.tables`` reads, whatever
     wrappers or hierarchy sit above."""
 
     def __init__(self, env: gym.Env):

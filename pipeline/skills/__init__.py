@@ -1,7 +1,6 @@
-"""Skill model: VAE skill embedding + conditional real NVP skill prior (see model.py)."""
+"""Skill model: VAE skill embedding + conditional real NVP skill prior (``model.py``), their
+training (``train.py``, ``stage.py``) and parameters (``params.py``).
 
-from pipeline.skills.flow import ConditionalRealNVP
-from pipeline.skills.model import MODEL_FILE, SkillModel
-from pipeline.skills.vae import SkillVAE
-
-__all__ = ["MODEL_FILE", "ConditionalRealNVP", "SkillModel", "SkillVAE"]
+Nothing is imported here, so that ``pipeline.config`` reads ``pipeline.skills.params`` without
+torch: import the modules themselves (``from pipeline.skills.model import SkillModel``).
+"""

@@ -33,7 +33,8 @@ from typing import Any
 
 import torch
 
-from pipeline.config import REPO_ROOT, Params
+from pipeline.paths import REPO_ROOT
+from pipeline.config import Params
 from pipeline.data.shards import MANIFEST, read_manifest, sha256_file, write_json_atomic
 from pipeline.skills import windows as W
 from pipeline.skills.exploration import measure_all

@@ -16,6 +16,8 @@ from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any
 
+from pipeline.sections import Problem, Section
+
 
 class Method(ABC):
     """One entry of ``rl.methods``. Subclass, set ``name`` and ``summary``, implement the
@@ -33,6 +35,17 @@ class Method(ABC):
     """Keys of ``rl`` that belong to this method (its own params section, e.g. ``("ppo",)``):
     they are left out of every other method's trial fingerprint, so changing them re-runs only
     the methods that read them."""
+
+    sections: dict[str, Section] = {}
+    """The sections of ``rl`` this method defines, by key, with their defaults (``{"ppo":
+    PPOLevelParams(...)}``): ``pipeline.config`` adds them to the ``rl`` section when the method
+    is registered, so ``params.rl.<key>`` is typed and validated. Methods that share a section
+    (the ReSkill family's ``high``) declare it with the same default."""
+
+    def check_params(self, params) -> list[Problem]:
+        """What is wrong with the whole parameter file ``params`` for this method, when a sweep
+        trains it: settings it reads from other sections that do not fit its own."""
+        return []
 
     @abstractmethod
     def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
@@ -116,6 +129,11 @@ def register(method: Method) -> Method:
         raise ValueError(f"{type(method).__name__} has no name")
     if method.name in METHODS and METHODS[method.name] is not method:
         raise ValueError(f"a method named {method.name!r} is already registered")
+    known = method_sections()
+    for key, default in method.sections.items():
+        if key in known and known[key] != default:
+            raise ValueError(f"{method.name}'s section rl.{key} = {default!r} differs from the one "
+                             f"another method declares: {known[key]!r}")
     METHODS[method.name] = method
     return method
 
@@ -123,6 +141,11 @@ def register(method: Method) -> Method:
 def unregister(name: str) -> None:
     """Remove a registered method (tests that register toy methods clean up with it)."""
     METHODS.pop(name, None)
+
+
+def method_sections() -> dict[str, Section]:
+    """Every registered method's sections of ``rl``, by key, with their defaults."""
+    return {key: default for method in METHODS.values() for key, default in method.sections.items()}
 
 
 def get_method(name: str) -> Method:

@@ -2,7 +2,7 @@
 (the paper's "BC + fine-tuning" baseline: "supervised learning on state-action pairs, then RL
 fine-tuning"; the architecture and the fine-tuning algorithm are ours).
 
-The BC policy (``bc@<dataset>``, ``pipeline.rl.bc``; params ``bc``) is the mean network of the
+The BC policy (``bc@<dataset>``, ``pipeline.bc.train``; params ``bc``) is the mean network of the
 flat PPO policy, so fine-tuning starts from it: the PPO module's mean network is loaded with the
 BC weights, its log-std is ``rl.bc_finetune.log_std_init`` and its value network starts fresh.
 PPO settings: ``rl.bc_finetune`` (as ``rl.ppo``; ``hidden`` must equal ``bc.hidden``). The
@@ -15,9 +15,10 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-from pipeline.config import REPO_ROOT
+from pipeline.paths import REPO_ROOT
 from pipeline.rl.methods.base import register
 from pipeline.rl.methods.ppo import FlatPPO
+from pipeline.rl.params import PPOLevelParams
 
 
 BC_ROOT = REPO_ROOT / "models" / "bc"
@@ -32,10 +33,18 @@ class BCFinetune(FlatPPO):
     name = "bc_finetune"
     summary = "behaviour cloning on the task's data set, then flat PPO"
     owned_sections = ("bc_finetune",)
+    sections = {"bc_finetune": PPOLevelParams(log_std_init=-1.0)}
+    # log-std -1 (std 0.37): exploration around the cloned policy rather than from scratch
+
+    def check_params(self, params):
+        if list(params.rl.bc_finetune.hidden) == list(params.bc.hidden):
+            return []
+        return [("rl.bc_finetune.hidden", params.rl.bc_finetune.hidden,
+                 f"must equal bc.hidden ({params.bc.hidden}): PPO fine-tunes the BC policy")]
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from pipeline.rl.algorithm import build_flat_ppo_config
-        from pipeline.rl.bc import load_policy
+        from pipeline.bc.train import load_policy
 
         path = bc_policy_path(params, task)
         if not path.exists():

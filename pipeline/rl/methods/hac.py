@@ -13,13 +13,67 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from typing import Annotated, Literal
+
+from pydantic import Field
+
 from pipeline.rl.methods.base import Method, register
+from pipeline.sections import NonNegativeInt, PositiveFloat, PositiveInt, Section, UnitFloat
+
+
+class HACParams(Section):
+    """HAC (Levy et al. 2019), two levels (method ``hac``, ``pipeline.rl.hac``): both levels SAC
+    (RLlib has no DDPG on its new stack; HAC's paper uses DDPG), trained on relabelled
+    transitions (``pipeline.rl.hac_replay``). HAC's own settings (../shared/REFERENCE.md) where
+    this budget allows; the departures are listed in docs/baselines.md."""
+
+    horizon: PositiveInt = 10
+    """H: the low level's steps per subgoal at most (the issue's and the skills' H)."""
+    subgoal_range: list[PositiveFloat] = Field(default=[0.3, 0.3, 0.25], min_length=3, max_length=3)
+    """Half-range (x, y, z, m) of the subgoal box around the gripper's start position, for the
+    gripper's and the object's part of a subgoal alike."""
+    subgoal_threshold: PositiveFloat = 0.05
+    """A subgoal is reached when the gripper and the object are each within this (m) of theirs."""
+    subgoal_test_rate: UnitFloat = 0.3
+    """Share of attempts that test their subgoal (the low level acts without noise; HAC: 0.3);
+    evaluation episodes test none."""
+    test_penalty: PositiveFloat = 10.0
+    """A missed test subgoal's terminal reward is minus this (HAC: -H)."""
+    her_goals: NonNegativeInt = 3
+    """Hindsight goal copies per transition and level (HAC: 3, the attempt's last state among them)."""
+    actor_lr: PositiveFloat = 1e-3
+    """HAC: 1e-3 for actor and critic."""
+    critic_lr: PositiveFloat = 1e-3
+    alpha_lr: PositiveFloat = 3e-4
+    initial_alpha: PositiveFloat = 0.1
+    gamma: UnitFloat = 0.98
+    """Per RLlib step of a level: per attempt (high), per task step (low); HAC: 0.98."""
+    tau: PositiveFloat = 5e-3
+    """Target networks' Polyak rate (HAC has none, its Q bounded by a sigmoid instead)."""
+    batch_size: PositiveInt = 256
+    """Transitions per level per update (HAC: 1024)."""
+    hidden: list[PositiveInt] = Field(default=[64, 64, 64], min_length=1)
+    """ReLU MLPs of each level's policy and Q-functions (HAC: 3 x 64)."""
+    q_network: Literal["concat", "multi_stream"] = "concat"
+    """Each level's Q-functions: ``concat``, one MLP on [s, a] (HAC's critic, the SAC paper's);
+    ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``; the setting of every run
+    before the seventeenth session)."""
+    buffer_size: PositiveInt = 300_000
+    """Transitions kept per level (relabelled copies included)."""
+    learning_starts: NonNegativeInt = 1_000
+    """RLlib env steps (low-level steps and high-level decisions) before the first update."""
+    updates_per_step: PositiveFloat = 0.1
+    """SAC updates (each trains both levels on one batch each) per RLlib env step (HAC: 40 per
+    level after each episode, ~0.36 per step at 100-step episodes, params/paper.yaml). 0.25
+    learned nothing on any task at 60k steps and cost ~2.4x the trial time of 0.1
+    (docs/baselines.md), so the default scale takes 0.1 for the make run's budget."""
 
 
 class HACMethod(Method):
     name = "hac"
     summary = "HAC: two goal-conditioned SAC levels (subgoals: gripper and object positions), no prior"
     owned_sections = ("hac",)
+    sections = {"hac": HACParams()}
     relative_cost = 1.3  # SlipperyPush 60k-step trial: 251 s of training at 0.1 updates per step (596 s at 0.25)
 
     def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
@@ -32,7 +86,7 @@ class HACMethod(Method):
 
     def make_env(self, env_config: dict[str, Any]):
         # evaluation's env: no subgoal is tested there (the low level acts as the episode asks)
-        from pipeline.rl.hac import HACEnv
+        from pipeline.rl.hac_env import HACEnv
 
         return HACEnv({**env_config, "subgoal_test_rate": 0.0})
 
@@ -41,7 +95,7 @@ class HACMethod(Method):
         import numpy as np
 
         import pipeline.envs
-        from pipeline.rl.hac import HACEnv
+        from pipeline.rl.hac_env import HACEnv
 
         p, env_id = params.rl.hac, params.rl.tasks[task].env
         env = HACEnv(env_config)  # the subgoal box is centred on the task's own gripper start
@@ -67,7 +121,9 @@ class HACMethod(Method):
         from pipeline.rl.algorithm import agent_is_module
         from pipeline.rl.callbacks import make_callbacks
         from pipeline.rl.env_runner import ReSkillEnvRunner
-        from pipeline.rl.hac import HAC, HIGH, LOW, HACConfig, HACEnv, HACLowModule
+        from pipeline.rl.agents import HIGH, LOW
+        from pipeline.rl.hac import HAC, HACConfig, HACLowModule
+        from pipeline.rl.hac_env import HACEnv
         from pipeline.rl.methods.sac import sac_training
         from pipeline.rl.sac_modules import (HierarchySACModule, ReSkillSACLearner, SACQCatalog,
                                             sac_model_config)

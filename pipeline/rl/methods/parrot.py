@@ -18,13 +18,24 @@ from __future__ import annotations
 from typing import Any
 
 from pipeline.rl.methods.base import register
-from pipeline.rl.methods.sac import FlatSAC
+from pipeline.rl.methods.sac import FlatSAC, SACParams
+from pipeline.sections import PositiveFloat
+
+
+class ParrotParams(SACParams):
+    """The PaRRot baseline (method ``parrot``): the flat SAC's settings, acting in the base space
+    of the skill model's single-step action prior."""
+
+    base_action_limit: PositiveFloat = 3.0
+    """The agent's actions u are squashed to [-limit, limit] in the prior's N(0, I) base space
+    (as ``rl.high_action_limit`` for a skill prior); PaRRot's paper does not bound them."""
 
 
 class Parrot(FlatSAC):
     name = "parrot"
     summary = "PaRRot: flat SAC in the base space of a single-step behaviour prior"
     owned_sections = ("parrot",)
+    sections = {"parrot": ParrotParams()}
     normalize_actions = True  # RLlib maps SAC's [-1, 1] onto +-base_action_limit
     relative_cost = 1.0  # SlipperyPush's 60k-step trial trained in 207 s
 

@@ -13,12 +13,15 @@ from typing import Any
 
 from pipeline.rl.methods.base import register
 from pipeline.rl.methods.flat import FlatTaskMethod
+from pipeline.rl.params import PPOLevelParams
 
 
 class FlatPPO(FlatTaskMethod):
     name = "ppo"
     summary = "flat PPO on the bare task (no skills)"
     owned_sections = ("ppo",)
+    sections = {"ppo": PPOLevelParams(log_std_init=-0.5)}
+    # SpinningUp's settings, log-std -0.5 as the reference code's Gaussian policies
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from pipeline.rl.algorithm import build_flat_ppo_config

@@ -14,11 +14,35 @@ from __future__ import annotations
 
 from typing import Any
 
+from pipeline.rl.gate import GateParams
 from pipeline.rl.methods.base import Method, register
+from pipeline.rl.params import PPOLevelParams
+from pipeline.sections import UnitFloat
+
+
+class ResidualPPOParams(PPOLevelParams):
+    """The residual's PPO: a level's settings plus how its exploration noise is drawn."""
+
+    noise_correlation: UnitFloat | None = None
+    """How the residual's exploration noise is drawn over a skill (``pipeline.rl.hierarchy``).
+    null: RLlib samples a fresh Gaussian at every step, as the paper (independent noise of std
+    0.08 averages out over a skill, so a consistent correction is rarely tried). A value rho:
+    the env draws the noise n ~ N(0, I) at each skill's start and evolves it within the skill as
+    n = rho n + sqrt(1 - rho^2) n', and the residual acts with mean + std * n; 1 holds one draw
+    over the whole skill, 0 is the per-step noise again. PPO's ratios stay those of the
+    per-step Gaussian (as SB3's gSDE with ``sde_sample_freq``); a deviation from the paper.
+    The PPO residual only (not ``rl.reskill_sac.residual_learner: sac``)."""
 
 
 class ReSkillMethod(Method):
     owned_sections = ("high", "residual", "gate", "high_action_limit", "high_mean_space")
+    sections = {
+        "high": PPOLevelParams(lr=1e-3, minibatch_size=64, num_epochs=30),
+        # The high level's PPO (every ReSkill method's, ``reskill_sac``'s SAC high level aside).
+        "residual": ResidualPPOParams(log_std_init=-2.5, mean_init_scale=0.01),
+        # The residual's PPO (``reskill``, ``reskill_no_prior``, ``reskill_sac``'s PPO residual).
+        "gate": GateParams(),
+    }
 
     prior = "flow"
     """Which of the skill model's priors high-level actions go through (``ReSkillEnv``)."""

@@ -34,10 +34,86 @@ decision off its summed rewards (STACK.md).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Literal
+
+from pydantic import Field
 
 from pipeline.rl.methods.base import register
 from pipeline.rl.methods.reskill import ReSkillMethod
+from pipeline.sections import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Section, UnitFloat
+
+
+class SkillSACParams(Section):
+    """A SAC high level over a skill prior's base space, regularised towards the prior (methods
+    ``spirl``; ``reskill_sac*`` extend it with a residual, ``pipeline.rl.sac_modules``)."""
+
+    actor_lr: PositiveFloat = 3e-4
+    """SAC paper 3e-4 (actor, critics and temperature); RLlib's default actor lr: 3e-5."""
+    critic_lr: PositiveFloat = 3e-4
+    alpha_lr: NonNegativeFloat = 3e-4
+    """The learned temperature's lr; 0 keeps it at ``high_initial_alpha``: a fixed weight on the
+    KL to the prior, ``target_divergence`` unused (with a SAC residual, its temperature too)."""
+    gamma: UnitFloat = 0.99
+    """Per RLlib step of a level: per decision for the high level (it sees the H rewards summed),
+    per task step for the residual."""
+    tau: PositiveFloat = 5e-3
+    batch_size: PositiveInt = 256
+    """Transitions per level per update."""
+    hidden: list[PositiveInt] = Field(default=[256, 256], min_length=1)
+    """ReLU MLPs of each level's policy and both Q-functions."""
+    q_network: Literal["concat", "multi_stream"] = "concat"
+    """Each SAC level's Q-functions: ``concat``, one MLP on [s, a] (the SAC paper's, SPiRL's
+    critic); ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``; the setting of every
+    ``reskill_sac`` and ``spirl`` run before session 16)."""
+    buffer_size: PositiveInt = 1_000_000
+    """RLlib env steps of the episodes whose SAC-level transitions the replay buffer keeps,
+    oldest evicted first: H + 1 per decision with a residual (each task step and the decision),
+    1 without. A bounded window against the residual's drift: 22,000 keeps the last ~20k task
+    steps."""
+    learning_starts: NonNegativeInt = 1_500
+    """Task steps sampled before the first update (converted to RLlib env steps: without a
+    residual an RLlib step is a whole skill, and 1,500 of them delayed learning to 15k task
+    steps in a first version)."""
+    updates_per_decision: PositiveFloat = 1.0
+    """SAC updates per high-level decision (each update trains both levels on one batch each;
+    RLlib's ``training_intensity`` = batch_size x this / (H + 1))."""
+    target_divergence: PositiveFloat = 5.0
+    """KL(pi_HL(g | s) || N(0, I)) the high level's learned temperature steers towards (nats;
+    SPiRL's target divergence on its kitchen tasks: 5)."""
+    high_initial_alpha: PositiveFloat = 0.1
+    """Initial weight of the high level's KL term (SPiRL starts it at 1, ../shared/REFERENCE.md
+    section 8; ``rl.spirl`` does, ``rl.reskill_sac`` starts at 0.1)."""
+
+
+class ReSkillSACParams(SkillSACParams):
+    """Off-policy ReSkill (method ``reskill_sac``): the high level trained by RLlib's SAC,
+    regularised towards the skill prior (``pipeline.rl.sac_modules``); the residual by PPO beside
+    it (``residual_learner: ppo``) or by the same SAC (``sac``). The ``residual_*`` settings
+    below are the SAC residual's; a PPO residual takes ``rl.residual``'s."""
+
+    residual_learner: Literal["ppo", "sac"] = "ppo"
+    """How the residual trains. ``ppo``: ``reskill``'s residual (module and PPO settings
+    ``rl.residual``) on each iteration's freshly sampled episodes, by a second learner group
+    beside the SAC one (``pipeline.rl.algorithm.ReSkillSAC``); ``sac``: both levels SAC in one
+    learner group, which wrecked the decoded skills on BlockCollect (docs/offpolicy.md)."""
+    residual_target_entropy: float | None = None
+    """The residual's SAC target entropy; null = RLlib's -action_dim."""
+    residual_initial_alpha: PositiveFloat = 0.01
+    """The residual's entropy weight at the start. RLlib's 1.0 made the entropy bonus (~3 per
+    step) outweigh the sparse reward (<= 1 per step): the residual stayed at maximal noise and,
+    as the gate opened, BlockCollect's training success fell from 0.25 to 0 (docs/offpolicy.md)."""
+    residual_actor_from_weight: UnitFloat = 0.5
+    """The residual's actor and temperature start learning once the gate w reaches this (its
+    critics learn from the start: a critic burn-in, as residual policy learning); 0 = always."""
+    residual_log_std_init: float = -2.5
+    """The residual policy's initial pre-tanh log-std (std 0.08, as ``rl.residual``), mean ~0."""
+    residual_fixed_std: bool = False
+    """Keep the residual's std at ``residual_log_std_init`` (only its mean is learned): a learned
+    std grew ~6x under the critic's gradient and wrecked the skills (docs/offpolicy.md)."""
+
+
+RESKILL_SAC_PARAMS = ReSkillSACParams()
+"""The default of ``rl.reskill_sac`` (off-policy ReSkill, with and without its residual)."""
 
 
 class ReSkillSACMethod(ReSkillMethod):
@@ -45,14 +121,25 @@ class ReSkillSACMethod(ReSkillMethod):
 
     def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str,
                  section: str = "reskill_sac", prior: str = "flow",
-                 relative_cost: float | None = None):
+                 relative_cost: float | None = None,
+                 section_default: SkillSACParams | None = None):
         super().__init__(name, uses_prior, uses_residual, summary)
+        self.sections = {**ReSkillMethod.sections,
+                         section: section_default if section_default is not None else RESKILL_SAC_PARAMS}
         if relative_cost is not None:
             self.relative_cost = relative_cost
         self.section = section
         """Its params, ``rl.<section>``: ``SkillSACParams`` (+ the residual's: ``ReSkillSACParams``)."""
         self.owned_sections = (section,)
         self.prior = prior
+
+    def check_params(self, params):
+        if (self.uses_residual and params.rl.residual.noise_correlation is not None
+                and getattr(params.rl, self.section).residual_learner == "sac"):
+            return [("rl.residual.noise_correlation", params.rl.residual.noise_correlation,
+                     f"applies to the PPO residual only; with rl.{self.section}.residual_learner: "
+                     f"sac set it to null or drop {self.name} from rl.methods")]
+        return []
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from ray.rllib.algorithms.sac import SACConfig

@@ -16,16 +16,49 @@ squashed Gaussian returns the pre-tanh mean, which the env would then clip (STAC
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
+
+from pydantic import Field
 
 from pipeline.rl.methods.base import register
 from pipeline.rl.methods.flat import FlatTaskMethod
+from pipeline.sections import NonNegativeInt, PositiveFloat, PositiveInt, Section, UnitFloat
+
+
+class SACParams(Section):
+    """The flat SAC baseline (method ``sac``); RLlib's SAC on the new API stack."""
+
+    actor_lr: PositiveFloat = 3e-4
+    """SAC paper (Haarnoja et al. 2018) 3e-4 for all three; RLlib's default actor lr: 3e-5."""
+    critic_lr: PositiveFloat = 3e-4
+    alpha_lr: PositiveFloat = 3e-4
+    gamma: UnitFloat = 0.99
+    tau: PositiveFloat = 5e-3
+    initial_alpha: PositiveFloat = 1.0
+    batch_size: PositiveInt = 256
+    hidden: list[PositiveInt] = Field(default=[256, 256], min_length=1)
+    """ReLU MLPs of the policy and both Q-functions."""
+    q_network: Literal["concat", "multi_stream"] = "concat"
+    """The Q-functions' input: ``concat``, one MLP on [s, a] (the SAC paper's); ``multi_stream``,
+    RLlib 2.60's default (s and a through their own MLPs, then a dense tanh fusion network
+    [256, 256]: ~9x the multiply-adds, ~1.9x the trial time here, docs/learning.md 5l)."""
+    buffer_size: PositiveInt = 1_000_000
+    learning_starts: NonNegativeInt = 1_500
+    """Env steps sampled before the first update (RLlib's default)."""
+    updates_per_step: PositiveFloat = 0.05
+    """SAC updates per env step (RLlib's ``training_intensity`` = batch_size x this). 1 is the
+    SAC paper's; at ~10-16 env steps/s on 2 cores it would not fit the default budget."""
+    rollout_fragment_length: PositiveInt = 25
+    """Env steps per sub-env between two rounds of updates. RLlib's SAC default, 1, pays an
+    iteration's fixed overhead every num_envs steps (the throughput cap, benchmarks/
+    rl_throughput.py); the update-to-data ratio is set by updates_per_step either way."""
 
 
 class FlatSAC(FlatTaskMethod):
     name = "sac"
     summary = "flat SAC on the bare task (no skills)"
     owned_sections = ("sac",)
+    sections = {"sac": SACParams()}
     relative_cost = 1.7  # training wall time per 60k-step trial: 273-347 s against reskill's 162-251 s
     normalize_actions = False
     """The task's actions are [-1, 1], the squashed Gaussian's own range; a subclass whose env

@@ -18,11 +18,13 @@ time-outs as terminal) is listed in docs/baselines.md.
 from __future__ import annotations
 
 from pipeline.rl.methods.base import register
-from pipeline.rl.methods.reskill_sac import ReSkillSACMethod
+from pipeline.rl.methods.reskill_sac import ReSkillSACMethod, SkillSACParams
 
 SPIRL = register(ReSkillSACMethod(
     "spirl", uses_prior=True, uses_residual=False,
     summary="SPiRL: SAC over a Gaussian skill prior (KL-regularised), decoded skills as they are",
     section="spirl", prior="gaussian",
+    # SPiRL starts the KL weight at 1 (../shared/REFERENCE.md section 8)
+    section_default=SkillSACParams(high_initial_alpha=1.0),
     # no residual: SlipperyPush's 60k-step trial trained in 326 s (its own make-run-scale sweep)
     relative_cost=1.6))

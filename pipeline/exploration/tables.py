@@ -27,12 +27,11 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipeline.envs.layout import GRIPPER
+
 PAPER_SHARES = {"skill_prior": 0.454, "skill_space": 0.0939, "behaviour_prior": 0.0472,
                 "gaussian": 0.0056}
 """The paper's Table 1 (share of the first 20k steps that move an object, over its tasks)."""
-
-GRIPPER = "grip_pos"
-
 
 def untrained_modules(method, params, task: str, seed: int, skills_blob: dict) -> dict:
     """The method's modules as its trial starts them (seeded by ``seed``), in eval mode."""
@@ -198,7 +197,7 @@ def run_exploration_stage(params, results_path: Path, metrics_path: Path,
                           progress: bool = True) -> dict:
     """dvc stage ``exploration``: ``results_path`` gets every number and trace (the report draws
     Table 1 and Figure 6 from it), ``metrics_path`` the shares (``dvc metrics``)."""
-    from pipeline.config import REPO_ROOT
+    from pipeline.paths import REPO_ROOT
     from pipeline.data.shards import write_json_atomic
     from pipeline.rl.skill_policy import FrozenSkills
     from pipeline.rl.stage import RLStageError, check_skill_model
