@@ -20,10 +20,12 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.config import Params, PPOLevelParams, load_params
+from pipeline.config import Params, ParamsError, load_params
 from pipeline.rl.methods import METHODS, get_method, register, unregister
 from pipeline.rl.methods.flat import FlatTaskMethod
+from pipeline.rl.params import PPOLevelParams
 from pipeline.rl.task_env import FlatTaskEnv, flat_env_config, task_step_counters
+from pipeline.sections import PositiveInt, Section
 
 TASK = "slippery_push"
 
@@ -62,7 +64,7 @@ def tiny(params: Params, methods: list[str], seeds: list[int], **rl_changes) -> 
             rl[section][field] = value
         else:
             rl[section] = value
-    return Params.model_validate(raw)
+    return type(params).model_validate(raw)
 
 
 def run_tiny_sweep(params: Params, skills_file: Path, out: Path) -> list[dict]:
@@ -352,21 +354,33 @@ def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
 # -- a method from this file alone --------------------------------------------------------------
 
 
+class TinyPPOParams(Section):
+    """The toy method's own section, ``rl.toy_tiny_ppo``."""
+
+    hidden: list[PositiveInt] = [8]
+    """Hidden sizes of its policy and value networks."""
+    minibatch_size: PositiveInt = 50
+
+
 class TinyFlatPPO(FlatTaskMethod):
-    """A toy method: flat PPO with an 8-unit policy and its own (code-only) settings."""
+    """A toy method: flat PPO with a small policy, its settings in its own params section. This is
+    all a new method is (README, "Extending"): its module, a ``register`` line, its YAML keys."""
 
     name = "toy_tiny_ppo"
-    summary = "flat PPO with 8 hidden units (a test's toy)"
+    summary = "flat PPO with a tiny network (a test's toy)"
+    owned_sections = ("toy_tiny_ppo",)
+    sections = {"toy_tiny_ppo": TinyPPOParams()}
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from pipeline.rl.algorithm import build_flat_ppo_config
 
-        level = PPOLevelParams(hidden=[8], minibatch_size=50, num_epochs=1)
+        own = params.rl.toy_tiny_ppo
+        level = PPOLevelParams(hidden=own.hidden, minibatch_size=own.minibatch_size, num_epochs=1)
         return build_flat_ppo_config(params, level, self.env_config(params, task, seed, skills_blob),
                                      seed)
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
-        return {"hidden": [8]}
+        return {"toy_tiny_ppo": params.rl.toy_tiny_ppo.model_dump(mode="json")}
 
 
 @contextlib.contextmanager
@@ -389,16 +403,50 @@ def toy_method():
         yield method
 
 
+def params_with_toy_section(tmp_path: Path, section: dict) -> Path:
+    """params.yaml and its overlays copied to ``tmp_path``, ``rl.toy_tiny_ppo`` added to
+    params.yaml (the overlays may only change keys params.yaml has)."""
+    import shutil
+
+    import yaml
+
+    from pipeline.paths import REPO_ROOT
+
+    raw = yaml.safe_load((REPO_ROOT / "params.yaml").read_text())
+    raw["rl"]["toy_tiny_ppo"] = section
+    (tmp_path / "params.yaml").write_text(yaml.safe_dump(raw))
+    shutil.copytree(REPO_ROOT / "params", tmp_path / "params", dirs_exist_ok=True)
+    return tmp_path / "params.yaml"
+
+
 def test_a_method_registered_from_a_test_file_runs_through_the_sweep(
         toy_method, skills_file, tmp_path, mlflow_store):
     assert toy_method.name in METHODS
-    params = tiny(load_params(), [toy_method.name], [0])
+    loaded = load_params(params_with_toy_section(tmp_path, {"hidden": [6], "minibatch_size": 40}),
+                         scale="default")
+    assert loaded.rl.toy_tiny_ppo == TinyPPOParams(hidden=[6], minibatch_size=40)
+    params = tiny(loaded, [toy_method.name], [0])
     records = run_tiny_sweep(params, skills_file, tmp_path)
     assert [(r["method"], r["seed"]) for r in records] == [(toy_method.name, 0)]
     assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
     (run,) = mlflow_runs(mlflow_store)
     assert run.data.tags["method"] == toy_method.name and run.info.status == "FINISHED"
     assert "eval_success_rate" in run.data.metrics
+    state = torch.load(next((tmp_path / "run").rglob("policy/*.pt")), weights_only=True)
+    hidden = {w.shape[0] for w in state.values() if w.ndim == 2}
+    assert 6 in hidden and 8 not in hidden, "trained with its own section's hidden sizes"
+
+
+def test_a_methods_own_section_is_validated_with_the_rest_of_the_file(toy_method, tmp_path):
+    path = params_with_toy_section(tmp_path, {"hiden": [6]})
+    with pytest.raises(ParamsError, match=r"rl.toy_tiny_ppo.hiden = \[6\]: unknown key "
+                                          r"\(allowed: hidden, minibatch_size\)"):
+        load_params(path, scale="default")
+    assert load_params(params_with_toy_section(tmp_path, {}), scale="default").rl.toy_tiny_ppo \
+        == TinyPPOParams()
+    unregister(toy_method.name)  # without the method, its section is an unknown key of rl
+    with pytest.raises(ParamsError, match="rl.toy_tiny_ppo = .*: unknown key"):
+        load_params(path, scale="default")
 
 
 def test_an_unregistered_method_is_refused_by_name():

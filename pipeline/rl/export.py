@@ -104,16 +104,16 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     """
     import torch
 
-    from pipeline.paths import REPO_ROOT
-    from pipeline.config import Params
+    from pipeline.config import params_model
     from pipeline.data.shards import sha256_file
+    from pipeline.paths import REPO_ROOT
     from pipeline.rl.methods import get_method
     from pipeline.rl.skill_policy import FrozenSkills
 
     folder = Path(folder)
     description = read_description(folder)
     method = get_method(description["method"])
-    params = Params.model_validate(description["params"])
+    params = params_model().model_validate(description["params"])
     skills_file = Path(skills_file) if skills_file else REPO_ROOT / description["skill_model"]
     if not skills_file.is_file():
         raise PolicyFileError(f"{folder / POLICY_FILE}: its skill model {skills_file} does not "

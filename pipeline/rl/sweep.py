@@ -32,7 +32,7 @@ from typing import Any
 import torch
 from ray import tune
 
-from pipeline.config import Params
+from pipeline.config import Params, params_model
 from pipeline.data.shards import write_json_atomic
 from pipeline.rl.callbacks import SUCCESS, TASK_STEPS
 from pipeline.rl.evaluate import evaluate
@@ -177,7 +177,7 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
     for method in methods.values():  # a method registered in the driver only (e.g. by a test)
         if method.name not in METHODS:
             register(method)
-    params = Params.model_validate(params)
+    params = params_model().model_validate(params)  # with the sections of methods just registered
     rl, task, seed = params.rl, trial["task"], trial["seed"]
     method = methods[trial["method"]]
     folder = Path(trial["dir"])
