@@ -47,7 +47,10 @@ run: setup
 test: setup
 	$(PY) -m pytest $(PYTEST_ARGS)
 
+# First the link to each experiment's runs table (MLflow 3 opens a bare #/experiments/<id> on its
+# GenAI overview in a fresh browser), then the UI; a failed listing does not stop the UI.
 ui: setup
+	-@$(PY) -m pipeline.mlflow_ui --tracking-uri sqlite:///$(CURDIR)/mlflow.db --base-url http://127.0.0.1:5000
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 \
 		--backend-store-uri sqlite:///$(CURDIR)/mlflow.db --default-artifact-root $(CURDIR)/mlartifacts
 

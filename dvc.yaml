@@ -83,7 +83,7 @@ stages:
         - pipeline/paths.py
         - pipeline/sections.py
         - pipeline/bc
-        - pipeline/rl/modules.py
+        - pipeline/rl/modules/ppo.py
         - pipeline/skills
         - pipeline/data
         - data/trajectories/${key}
@@ -104,7 +104,7 @@ stages:
   # rl@<task>: Tune sweep of rl.methods x rl.seeds, one RLlib run per trial (the hierarchy with the
   # frozen skill model, or a flat baseline); one MLflow run per trial (experiment rl-<task>). The
   # sweep folder is persisted (and not cached): an interrupted sweep resumes from its checkpoints,
-  # and a rerun trains only the trials whose own fingerprint changed (pipeline/rl/sweep.py).
+  # and a rerun trains only the trials whose own fingerprint changed (pipeline/rl/sweep/run.py).
   rl:
     foreach: ${rl.tasks}
     do:
@@ -182,7 +182,7 @@ stages:
       - pipeline/data/shards.py
       - pipeline/report
       - pipeline/rl/stage.py
-      - pipeline/rl/results.py
+      - pipeline/rl/evaluation/results.py
       - pipeline/controllers
       - pipeline/envs
       - results

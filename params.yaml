@@ -101,7 +101,7 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   activation: leaky_relu        # paper: ReLU; reference code: LeakyReLU
   batch_norm: true
   beta: 1.0e-4          # KL weight; paper: beta in [0, 1] (no value); reference code: 1e-8
-  action_target:        # per data set, the action learnt at each noisy state (docs/learning.md 5g):
+  action_target:        # per data set, the action learnt at each noisy state (docs/decisions.md#action-target):
     block: controller   # the controller's own, before the noise (BlockCollect 0.90 against 0.63)
     hook: executed      # controller + noise, the paper's and reference's (ComplexHook 0.30 against 0.12)
   flow_layers: 4        # affine coupling layers, alternating halves
@@ -112,7 +112,7 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
   gaussian_prior_loss: nll  # nll of the detached z (SPiRL's default) | kl: KL(sg(q) || p) (its alternative)
   action_prior_hidden: 128  # PaRRot's single-step flow p(a | s) beside the skill flow (method parrot)
   action_prior_steps_per_window: 1  # (s, a) pairs it fits per window and batch (H = every step: 1.4x the stage's training time)
-  lr: 1.0e-3            # Adam; paper and reference: 1e-4 (measured worse at this budget, README)
+  lr: 1.0e-3            # Adam; paper and reference: 1e-4 (measured worse at this budget, docs/decisions.md#skills-lr)
   prior_lr: 1.0e-3      # paper: 1e-4; reference code: 1e-3 with exponential decay
   prior_lr_decay: 1.0   # per-epoch factor (1 = none)
   batch_size: 128       # paper and reference
@@ -137,7 +137,7 @@ skills:                 # skill model: VAE embedding + conditional real NVP prio
     points: 500         # per group
     states: 3           # single states whose prior samples get their own colour
 
-bc:                     # BC policy per data set for bc_finetune (pipeline/rl/bc.py; dvc stage bc@<name>)
+bc:                     # BC policy per data set for bc_finetune (pipeline/bc/train.py; dvc stage bc@<name>)
   hidden: [64, 64]      # the policy's mean MLP (tanh); = rl.bc_finetune.hidden
   epochs: 20
   lr: 1.0e-3
@@ -172,10 +172,10 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   env_steps: 60000      # task env steps per trial; reference code: ~24M
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
-  num_envs_per_env_runner: 8  # envs stepped together per runner (4: 1.3-1.6x the steps/s of 1; 8: 1.15x more for reskill and ppo, docs/learning.md 5m)
+  num_envs_per_env_runner: 8  # envs stepped together per runner (4: 1.3-1.6x the steps/s of 1; 8: 1.15x more for reskill and ppo, docs/decisions.md#num-envs-per-env-runner)
   torch_threads: 1      # per trial process (null = all cores: two trials' threads then fight)
   normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
-  time_aware: true      # append 1 - t/T to both levels' inputs (paper, reference: no; BlockCollect's no-residual rung 0.77 -> 0.83, docs/learning.md 5j)
+  time_aware: true      # append 1 - t/T to both levels' inputs (paper, reference: no; BlockCollect's no-residual rung 0.77 -> 0.83, docs/decisions.md#time-aware)
   time_limit: bootstrap # the time limit to the learners: bootstrap (a truncation, paper/reference) | terminal (needs time_aware; Pardo et al. 2018)
   high_action_limit: 3.0  # |g| clip in the flow's N(0, I) base space
   high_mean_space: base   # high level's mean: base (paper: outputs g) | latent (outputs z, mean f(z, s) in g)
@@ -193,7 +193,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     growth: 3.0e-4      # paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)
     from_zero: true     # rescaled to start at exactly 0 (the paper); false: raw logistic (0.047)
   high:                 # high-level PPO (paper appendix: SpinningUp PPO)
-    lr: 1.0e-3          # paper 3e-4; reference code 1e-4; 1e-3 with 30 epochs learned faster (docs/learning.md)
+    lr: 1.0e-3          # paper 3e-4; reference code 1e-4; 1e-3 with 30 epochs learned faster (docs/decisions.md#high-lr-epochs)
     vf_lr: 1.0e-3       # paper 1e-3
     clip_param: 0.2     # paper 0.2; reference code 0.3
     gamma: 0.99
@@ -202,7 +202,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     vf_loss_coeff: 1.0
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
     kl_coeff: 0.2       # RLlib's adaptive KL penalty (SpinningUp: early stop at KL 0.015); off, the
-    kl_target: 0.01     # high level's policy collapsed in a 1M-step run (docs/learning.md)
+    kl_target: 0.01     # high level's policy collapsed in a 1M-step run (docs/decisions.md#kl-penalty)
     kl_early_stop: null # SpinningUp: stop the policy steps of an iteration past this KL (1.5 x 0.01)
     minibatch_size: 64  # ~200 decisions per iteration at H = 10
     num_epochs: 30      # passes over this level's own batch per iteration (SpinningUp: up to 80 steps)
@@ -219,12 +219,12 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     vf_loss_coeff: 1.0
     vf_clip_param: null # no clamp (SpinningUp, reference); RLlib's 10 clamps the *squared* error
     kl_coeff: 0.2       # off (with the high level's), SlipperyPush `reskill` fell from 0.34 to 0.21
-    kl_target: 0.01     # (3 seeds, not separated; docs/learning.md)
+    kl_target: 0.01     # (3 seeds, not separated; docs/decisions.md#kl-penalty)
     kl_early_stop: null
     minibatch_size: 250
     num_epochs: 10
     hidden: [64, 64]
-    log_std_init: -2.5  # std 0.08; -1.0 (std 0.37) wrecked the skills once w opened (README)
+    log_std_init: -2.5  # std 0.08; -1.0 (std 0.37) wrecked the skills once w opened (docs/decisions.md#residual-log-std)
     mean_init_scale: 0.01
     noise_correlation: null  # null: fresh noise every step (paper); rho: drawn per skill and
                              # n = rho n + sqrt(1 - rho^2) n' within it (1: held over the skill)
@@ -245,7 +245,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     rollout_fragment_length: 25  # env steps per sub-env between update rounds (RLlib: 1, overhead-bound)
   reskill_sac:          # method `reskill_sac`: SAC high level (pipeline/rl/methods/reskill_sac.py)
     residual_learner: ppo  # ppo: the residual trains with rl.residual's PPO settings on each
-                           # iteration's fresh episodes, as in reskill (docs/offpolicy.md); sac: both
+                           # iteration's fresh episodes, as in reskill (docs/decisions.md#reskill-sac-residual-learner); sac: both
                            # levels SAC (measured to wreck the skills)
     actor_lr: 3.0e-4
     critic_lr: 3.0e-4
@@ -254,7 +254,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     tau: 5.0e-3
     batch_size: 256     # transitions per SAC level per update
     hidden: [256, 256]
-    q_network: concat   # SAC paper, SPiRL; multi_stream = RLlib's default (every run before session 16)
+    q_network: concat   # SAC paper, SPiRL; multi_stream = RLlib's default
     buffer_size: 1000000  # RLlib env steps (H + 1 per decision with a residual), oldest episodes evicted first: 22000 keeps the last ~20k task steps
     learning_starts: 1500  # task steps
     updates_per_decision: 1.0  # each SAC update trains the SAC level(s)
@@ -294,7 +294,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     updates_per_decision: 1.0  # SPiRL: 1
     target_divergence: 5.0 # SPiRL kitchen: 5
     high_initial_alpha: 1.0  # SPiRL: 1, learned towards the target
-  hac:                  # method `hac`: HAC, two goal-conditioned SAC levels, no prior (pipeline/rl/hac.py)
+  hac:                  # method `hac`: HAC, two goal-conditioned SAC levels, no prior (pipeline/rl/algorithms/hac.py)
     horizon: 10         # H: low-level steps per subgoal at most
     subgoal_range: [0.3, 0.3, 0.25]  # half-range (m) of the subgoal box around the gripper's start, gripper and object parts
     subgoal_threshold: 0.05  # m: gripper and object each this close to their subgoal parts
@@ -349,7 +349,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     log_std_init: -0.5  # std 0.61 (reference code's Gaussian policies)
     mean_init_scale: 1.0
 
-exploration:            # Table 1 and Figure 6 from the agents' own untrained policies (pipeline/rl/exploration.py; dvc stage exploration)
+exploration:            # Table 1 and Figure 6 from the agents' own untrained policies (pipeline/exploration/tables.py; dvc stage exploration)
   strategies:           # strategy: the method whose untrained policy explores that way
     skill_prior: reskill          # high level through the flow (residual gate shut at the start)
     skill_space: reskill_no_prior # high level over z

@@ -1,7 +1,7 @@
 """Evaluation episodes/s one at a time against ``rl.evaluation.batch_envs`` side by side.
 
 A trial's evaluations (100 seeded episodes, deterministic, and sampled at the final one) were a
-fifth of the default ``make run``. ``pipeline.rl.evaluate.run_batched`` steps a batch of
+fifth of the default ``make run``. ``pipeline.rl.evaluation.evaluate.run_batched`` steps a batch of
 episodes in lockstep, each in its own env, so that each level acts for all of them in one
 forward pass. This script runs the same seeded evaluation both ways, for the hierarchy
 (``reskill``) and a flat method (``ppo``), on the same task, with the methods' untrained
@@ -29,10 +29,10 @@ import torch
 
 import pipeline.envs
 from pipeline.config import load_params
-from pipeline.rl.evaluate import evaluate
+from pipeline.rl.evaluation.evaluate import evaluate
 from pipeline.exploration.tables import untrained_modules
 from pipeline.rl.methods import get_method
-from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.skills.model import SkillModel, model_config
 
 RESULTS = Path(__file__).resolve().parent / "results" / "eval_throughput.json"

@@ -44,7 +44,7 @@ import numpy as np
 from pipeline.paths import REPO_ROOT
 from pipeline.config import load_params
 from pipeline.controllers.evaluate import wilson_interval
-from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.rl.envs.skill_policy import FrozenSkills
 
 STRATEGIES = ("prior", "prior_mode", "search", "replay")
 PROBE_TASKS = {"block_collect": ("ReSkill/BlockCollect-v0", "block")}

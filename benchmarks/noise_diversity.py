@@ -16,7 +16,7 @@ trajectories:
   the entropy of the normalised PCA spectrum: in how many directions the windows spread);
 - noise RMS per step (executed - controller action, xyz).
 
-Rule used to pick the default (README "Data collection"): the largest path spread among the
+Rule used to pick the default (docs/decisions.md#perlin-noise): the largest path spread among the
 settings whose success rate stays >= 90% of the noise-free rate for every controller.
 
     .venv/bin/python benchmarks/noise_diversity.py [--episodes 200] [--out benchmarks/results/noise_diversity.json]

@@ -1,8 +1,8 @@
 """Replay sampling of the SAC methods, RLlib's buffers against ours in the same run (the ratio
 is what counts): flat SAC's ``EpisodeReplayBuffer`` against
-``pipeline.rl.replay.FastEpisodeReplayBuffer``, and ``reskill_sac``'s
-``MultiAgentEpisodeReplayBuffer`` against ``pipeline.rl.sac_modules.SortedModuleReplayBuffer``
-(``pipeline.rl.replay.FastMultiAgentEpisodeReplayBuffer``).
+``pipeline.rl.replay.episodes.FastEpisodeReplayBuffer``, and ``reskill_sac``'s
+``MultiAgentEpisodeReplayBuffer`` against ``pipeline.rl.replay.episodes.SortedModuleReplayBuffer``
+(``pipeline.rl.replay.episodes.FastMultiAgentEpisodeReplayBuffer``).
 
 The flat buffers hold the same synthetic 100-step episodes (28-D observations, 4-D actions, as a
 block task); the two-level ones the same synthetic hierarchy episodes of as many task steps
@@ -33,9 +33,9 @@ from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
 from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
 
-from pipeline.rl.hierarchy import HIGH, RESIDUAL
-from pipeline.rl.replay import FastEpisodeReplayBuffer
-from pipeline.rl.sac_modules import SortedModuleReplayBuffer
+from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL
+from pipeline.rl.replay.episodes import FastEpisodeReplayBuffer
+from pipeline.rl.replay.episodes import SortedModuleReplayBuffer
 
 
 def synthetic_episodes(count: int, length: int, seed: int) -> list[SingleAgentEpisode]:

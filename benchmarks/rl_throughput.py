@@ -3,7 +3,7 @@
 Three runs, each sampling and learning in one process (``num_env_runners = 0`` and
 ``num_envs_per_env_runner`` from params, as a sweep trial), with the same PPO settings (task
 env steps per iteration, ``rl.ppo``'s minibatch size, epochs and learning rate, 64x64 tanh
-networks with a separate value net), all on the same env (``pipeline.rl.task_env.FlatTaskEnv``):
+networks with a separate value net), all on the same env (``pipeline.rl.envs.task_env.FlatTaskEnv``):
 
 - ``RLlib PPO``: RLlib's own PPO as a user would run it on the task: its default module
   (``DefaultModelConfig``: the same hidden sizes, ``vf_share_layers=False``, a free log-std)
@@ -36,7 +36,7 @@ networks with a separate value net), all on the same env (``pipeline.rl.task_env
   levels on relabelled transitions) with ``rl.hac.q_network`` at ``concat`` and at
   ``multi_stream``; the ratio is what ``concat`` buys there.
 - ``sac, RLlib updates``: the sac method with its learner's three per-update shortcuts
-  (``pipeline.rl.sac_modules.FiniteSACLearner``: the train batch from the buffer's columns, one
+  (``pipeline.rl.learners.sac.FiniteSACLearner``: the train batch from the buffer's columns, one
   finiteness check of all gradients, the Polyak update in place) replaced by RLlib's own code;
   the ratio against it is what they buy (the same weights: ``tests/test_rl_replay.py``).
 
@@ -68,12 +68,12 @@ from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
 import pipeline.envs
 from pipeline.config import load_params
-from pipeline.rl.algorithm import ReSkillPPO
-from pipeline.rl.callbacks import TASK_STEPS, make_callbacks
+from pipeline.rl.algorithms.ppo import ReSkillPPO
+from pipeline.rl.envs.callbacks import TASK_STEPS, make_callbacks
 from pipeline.rl.methods import get_method
-from pipeline.rl.sac_modules import FiniteSACLearner, ReSkillSACLearner
-from pipeline.rl.skill_policy import FrozenSkills
-from pipeline.rl.task_env import FlatTaskEnv
+from pipeline.rl.learners.sac import FiniteSACLearner, ReSkillSACLearner
+from pipeline.rl.envs.skill_policy import FrozenSkills
+from pipeline.rl.envs.task_env import FlatTaskEnv
 from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
 

@@ -1,4 +1,4 @@
-"""One RL trial outside the sweep, printing its learning curve: the runs of docs/learning.md.
+"""One RL trial outside the sweep, printing its learning curve: the runs of docs/decisions.md.
 
 Builds the trial exactly as the sweep does (its method's ``build_config``, from the
 effective params, the task's trained skill model, or ``--model``) and trains it in this process, without Tune,
@@ -69,11 +69,11 @@ def main() -> None:
 
     import torch
 
-    from pipeline.rl.evaluate import evaluate
+    from pipeline.rl.evaluation.evaluate import evaluate
     from pipeline.rl.methods import get_method
-    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.rl.envs.skill_policy import FrozenSkills
     from pipeline.rl.stage import check_inputs
-    from pipeline.rl.sweep import _flat_metrics
+    from pipeline.rl.sweep.run import _flat_metrics
     from pipeline.runtime import init_ray
 
     torch.set_num_threads(1)

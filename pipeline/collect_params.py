@@ -8,7 +8,14 @@ from typing import Annotated
 
 from pydantic import Field, field_validator
 
-from pipeline.sections import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Problem, Section
+from pipeline.sections import (
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Problem,
+    Section,
+)
 
 
 class DatasetParams(Section):
@@ -63,7 +70,9 @@ class CollectParams(Section):
     """Collection actors; null = one per CPU of the Ray cluster. Does not change the data."""
 
     def cross_checks(self, root: Section) -> list[Problem]:
-        from pipeline.controllers import CONTROLLERS  # the controllers import the envs (MuJoCo)
+        from pipeline.controllers import (
+            CONTROLLERS,  # the controllers import the envs (MuJoCo)
+        )
 
         return [(f"collect.datasets.{name}.controllers.{controller}",
                  dataset.controllers[controller],

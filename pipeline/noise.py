@@ -14,7 +14,7 @@ are exactly zero. Everything comes from ``rng``: the same generator state gives 
 The reference code's setting (3 octaves sampled at step/1000, times 0.5, starting at a lattice
 point) is ``REFERENCE_NOISE``: over a 50-100 step episode it is a drift of a few hundredths of an
 action unit. The default in ``params.yaml`` was chosen by measuring skill diversity
-(``benchmarks/noise_diversity.py``, README section "Data collection").
+(``benchmarks/noise_diversity.py``, docs/decisions.md#perlin-noise).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pipeline.sections import NonNegativeFloat, PositiveFloat, PositiveInt, Sect
 class NoiseParams(Section):
     """Seeded 1-D Perlin noise added to the controllers' actions (pipeline/noise.py).
 
-    Default chosen by measuring skill diversity (README, "Data collection"). The reference code's
+    Default chosen by measuring skill diversity (docs/decisions.md#perlin-noise). The reference code's
     setting is ``octaves=3, period=1000, amplitude=0.5, random_phase=false``: sampled at
     step/1000 it is a drift of a few hundredths of an action unit per episode.
     """

@@ -33,7 +33,9 @@ MLFLOW_DB = REPO_ROOT / "mlflow.db"
 MLFLOW_ARTIFACTS = REPO_ROOT / "mlartifacts"
 DEFAULT_TRACKING_URI = f"sqlite:///{MLFLOW_DB}"
 MLFLOW_EXPERIMENT_KIND = ("mlflow.experimentKind", "custom_model_development")
-"""The tag MLflow 3's UI reads to show an experiment as model training, not GenAI traces."""
+"""Marks an experiment as model training for MLflow's API and search. MLflow 3.18's UI does not
+read it for its landing page (a fresh browser opens ``#/experiments/<id>`` on the GenAI
+overview): ``make ui`` prints each experiment's runs-table URL (``pipeline.mlflow_ui``)."""
 
 
 SERVICE_TIMEOUT_S = 5.0
@@ -176,7 +178,6 @@ def init_mlflow(experiment: str) -> str:
         experiment_id = existing.experiment_id
     else:
         experiment_id = mlflow.create_experiment(experiment, artifact_location=artifact_location(uri))
-    # the UI opens a model-training experiment on its runs table (else: GenAI trace onboarding)
     mlflow.MlflowClient().set_experiment_tag(experiment_id, *MLFLOW_EXPERIMENT_KIND)
     mlflow.set_experiment(experiment_id=experiment_id)
     return experiment_id

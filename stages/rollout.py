@@ -45,8 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes is not None and args.episodes < 1:
         parser.error(f"--episodes {args.episodes}: must be at least 1")
 
-    from pipeline.rl.export import PolicyFileError
-    from pipeline.rl.rollout import default_video_path, rollout
+    from pipeline.rl.evaluation.export import PolicyFileError
+    from pipeline.rl.evaluation.rollout import default_video_path, rollout
 
     video = None if args.no_video else (
         args.video or default_video_path(args.task, args.method, args.seed, args.stochastic))

@@ -40,7 +40,7 @@ def test_actions_are_bounded(name):
         obs, *_ = env.step(action)
 
 
-# Measured with 200+ episodes in the README; here smaller seeded samples.
+# Measured with 200+ episodes in docs/envs.md; here smaller seeded samples.
 @pytest.mark.parametrize(
     "env_id, name, episodes, at_least",
     [
@@ -79,7 +79,7 @@ def test_pick_and_place_never_lifts_above_3cm():
 
 
 def test_a_higher_carry_stacks_the_pyramid_and_a_wrong_constant_is_refused(capsys):
-    """The 3 cm cap is what keeps pick_and_place off PyramidStack (docs/learning.md 5o)."""
+    """The 3 cm cap is what keeps pick_and_place off PyramidStack (docs/decisions.md#carry-height)."""
     from stages.controllers import main
 
     args = ["--env", "ReSkill/PyramidStack-v0", "--controller", "pick_and_place", "--episodes", "5"]

@@ -254,7 +254,7 @@ def test_the_feasibility_search_leaves_the_episode_as_it_found_it(env_id):
     import torch
 
     from benchmarks.feasibility_probe import search_skill
-    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.rl.envs.skill_policy import FrozenSkills
     from pipeline.skills.model import SkillModel, model_config
 
     torch.manual_seed(0)

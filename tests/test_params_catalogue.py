@@ -3,7 +3,7 @@ out-of-range value, is refused with its dotted key in the message.
 
 The cases are generated from the file itself, so a new parameter is covered the day it is added;
 a new number without a bound fails `test_every_number_is_bounded` until it is given one or is
-listed in UNBOUNDED with the reason. The README's reliability section quotes the counts that
+listed in UNBOUNDED with the reason. docs/reliability.md quotes the counts that
 `python tests/test_params_catalogue.py` prints.
 """
 

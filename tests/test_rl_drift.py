@@ -1,4 +1,4 @@
-"""The skill-drift measure (``pipeline.rl.drift``): zero while the gate is shut, the residual's
+"""The skill-drift measure (``pipeline.rl.evaluation.drift``): zero while the gate is shut, the residual's
 push when it is open, on the real task with real (seeded) modules."""
 
 from __future__ import annotations
@@ -7,14 +7,14 @@ import numpy as np
 import torch
 
 from pipeline.config import load_params
-from pipeline.rl.hierarchy import RESIDUAL
+from pipeline.rl.envs.hierarchy import RESIDUAL
 from tests.test_rl_methods import TASK, skills_blob, skills_file  # noqa: F401  (fixtures)
 
 
 def drift(skills_blob, gate: float, push: float | None) -> dict:
     """``skill_drift`` of reskill's untrained modules on the task; with ``push`` the residual's
     mean is that constant in the first action dimension (gripper x) and 0 elsewhere."""
-    from pipeline.rl.drift import skill_drift
+    from pipeline.rl.evaluation.drift import skill_drift
     from pipeline.exploration.tables import GRIPPER, untrained_modules
     from pipeline.rl.methods import get_method
     from pipeline.skills.exploration import object_slices
@@ -53,8 +53,8 @@ def test_measuring_and_evaluating_leave_the_training_rng_where_it_was(skills_blo
     # Building an eval env initialises the skill decoder's modules from torch's global
     # generator; without the fork a trial's training after an evaluation (and its drift
     # measurement) sampled different actions than the same trial without one.
-    from pipeline.rl.drift import skill_drift
-    from pipeline.rl.evaluate import evaluate
+    from pipeline.rl.evaluation.drift import skill_drift
+    from pipeline.rl.evaluation.evaluate import evaluate
     from pipeline.exploration.tables import GRIPPER, untrained_modules
     from pipeline.rl.methods import get_method
     from pipeline.skills.exploration import object_slices

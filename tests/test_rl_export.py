@@ -25,7 +25,7 @@ def sweep(tmp_path_factory, skills_file):
     """A finished two-method sweep with 4 evaluation episodes, its videos and MLflow runs."""
     import os
 
-    from pipeline.rl.sweep import run_sweep
+    from pipeline.rl.sweep.run import run_sweep
 
     out = tmp_path_factory.mktemp("export-sweep")
     uri = f"sqlite:///{out / 'mlflow.db'}"
@@ -67,7 +67,7 @@ def test_every_trial_exports_weights_that_load_without_pickle(sweep):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_a_replayed_policy_repeats_its_final_evaluation(sweep, skills_file, method):
-    from pipeline.rl.rollout import rollout
+    from pipeline.rl.evaluation.rollout import rollout
 
     folder = sweep["out"] / "policies" / method / "seed-0"
     final = final_record(sweep["records"], method)
@@ -137,7 +137,7 @@ def test_each_finished_run_holds_its_video_curve_and_policy(sweep):
 
 
 def test_by_default_only_each_methods_lowest_seed_renders_its_final_episode():
-    from pipeline.rl.sweep import renders_video
+    from pipeline.rl.sweep.run import renders_video
 
     raw = load_params().model_dump(mode="json")
     raw["rl"].update(seeds=[3, 1, 2], method_seeds={"ppo": [4]})

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from pipeline.config import load_params
-from pipeline.rl.hac import HIGH, LOW, DETERMINISTIC_LOG_STD
+from pipeline.rl.algorithms.hac import HIGH, LOW, DETERMINISTIC_LOG_STD
 from pipeline.rl.methods import get_method
 from tests.test_rl_methods import (  # noqa: F401
     TASK,
@@ -31,7 +31,7 @@ def hac_params(**changes):
 
 @pytest.fixture
 def env(skills_blob):  # noqa: F811
-    from pipeline.rl.hac import HACEnv
+    from pipeline.rl.algorithms.hac import HACEnv
 
     config = get_method("hac").env_config(hac_params(), TASK, 0, skills_blob)
     return HACEnv({**config, "subgoal_test_rate": 1.0})  # every attempt a test
@@ -81,7 +81,7 @@ def test_an_attempt_ends_at_its_subgoal_or_after_h_steps(env):
 def test_the_low_levels_test_flag_changes_only_its_exploration(env):
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-    from pipeline.rl.hac import HACLowModule
+    from pipeline.rl.algorithms.hac import HACLowModule
 
     module = RLModuleSpec(module_class=HACLowModule, observation_space=env.observation_spaces[LOW],
                           action_space=env.action_spaces[LOW],
@@ -103,7 +103,7 @@ def test_the_low_levels_test_flag_changes_only_its_exploration(env):
 
 
 def test_a_sampled_episode_becomes_hindsight_transitions_per_level(skills_blob):  # noqa: F811
-    from pipeline.rl.hac_replay import HindsightReplayBuffer
+    from pipeline.rl.replay.hindsight import HindsightReplayBuffer
     from pipeline.runtime import init_ray
 
     init_ray(1)

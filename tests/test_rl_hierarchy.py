@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from pipeline.config import load_params
-from pipeline.rl.gate import residual_weight
-from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
+from pipeline.rl.envs.gate import residual_weight
+from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL, ReSkillEnv
 from pipeline.rl.methods import METHODS, get_method
-from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.skills.model import SkillModel, model_config
 
 TASK = "ReSkill/SlipperyPush-v0"
@@ -176,7 +176,7 @@ def test_method_registry_rejects_unknown_names():
 
 
 def test_batch_holds_the_same_task_steps_for_every_method():
-    from pipeline.rl.algorithm import rllib_batch_size
+    from pipeline.rl.envs.hierarchy import rllib_batch_size
 
     assert rllib_batch_size(2000, 10, uses_residual=True) == 2200  # + one decision per skill
     assert rllib_batch_size(2000, 10, uses_residual=False) == 200  # one step = one whole skill
@@ -199,8 +199,8 @@ def tiny_ppo_params(task_steps: int, **residual):
 @pytest.mark.parametrize("method", ["reskill", "reskill_no_residual"])
 def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, method):
     """Real RLlib PPO on the real task: both levels learn, the gate reaches the env."""
-    from pipeline.rl.algorithm import build_ppo_config
-    from pipeline.rl.callbacks import TASK_STEPS
+    from pipeline.rl.methods.reskill import build_ppo_config
+    from pipeline.rl.envs.callbacks import TASK_STEPS
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
@@ -243,7 +243,7 @@ def test_a_held_noise_residual_acts_with_the_envs_noise_and_trains(skills_blob):
     and a PPO iteration trains both levels on them."""
     from ray.rllib.core.columns import Columns
 
-    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.rl.methods.reskill import build_ppo_config
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
@@ -330,7 +330,7 @@ def test_numpy_inference_matches_the_torch_skill_model():
 def test_each_module_makes_num_epochs_passes_in_its_own_minibatches(high_minibatch):
     from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
 
-    from pipeline.rl.learner import PerModuleMiniBatchIterator
+    from pipeline.rl.learners.ppo import PerModuleMiniBatchIterator
 
     sizes = {RESIDUAL: 300, HIGH: 31}
     batch = MultiAgentBatch(
@@ -360,7 +360,7 @@ def test_minibatches_do_not_depend_on_the_order_of_the_modules_in_the_batch():
     # process).
     from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
 
-    from pipeline.rl.learner import PerModuleMiniBatchIterator
+    from pipeline.rl.learners.ppo import PerModuleMiniBatchIterator
 
     sizes = {HIGH: 40, RESIDUAL: 400}
 
@@ -382,8 +382,8 @@ def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
     seed gives the same episodes and the same step counters as MultiAgentEnvRunner."""
     from ray.rllib.env.multi_agent_env_runner import MultiAgentEnvRunner
 
-    from pipeline.rl.algorithm import build_ppo_config
-    from pipeline.rl.env_runner import ReSkillEnvRunner, sub_env_seeds
+    from pipeline.rl.methods.reskill import build_ppo_config
+    from pipeline.rl.envs.runners import ReSkillEnvRunner, sub_env_seeds
 
     class RLlibBookkeeping(MultiAgentEnvRunner):  # our seeds, RLlib's own bookkeeping
         def _try_env_reset(self, *, seed=None, options=None):
@@ -422,7 +422,7 @@ def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
 
 def _episode_starts(config, seed: int, num_timesteps: int) -> list[bytes]:
     """The first high-level observation of every episode a runner starts in one sample."""
-    from pipeline.rl.env_runner import ReSkillEnvRunner
+    from pipeline.rl.envs.runners import ReSkillEnvRunner
 
     runner = ReSkillEnvRunner(config=config.copy(copy_frozen=False).debugging(seed=seed))
     try:
@@ -436,7 +436,7 @@ def _episode_starts(config, seed: int, num_timesteps: int) -> list[bytes]:
 def test_sub_envs_episodes_and_trial_seeds_start_from_distinct_states(skills_blob):
     """Vectorised envs: RLlib's seed + index scheme made neighbouring trial seeds share sub-env
     streams, and every sub-env's second episode replayed the configured seed's start."""
-    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.rl.methods.reskill import build_ppo_config
 
     params = load_params()
     assert params.rl.num_envs_per_env_runner > 1
@@ -453,7 +453,7 @@ def test_policy_module_skips_the_mode_switch_only_when_the_mode_cannot_matter():
     import gymnasium as gym
     from ray.rllib.core.columns import Columns
 
-    from pipeline.rl.modules import GaussianPolicyModule
+    from pipeline.rl.modules.ppo import GaussianPolicyModule
 
     def build():
         torch.manual_seed(0)
@@ -487,7 +487,7 @@ def test_a_latent_mean_high_level_acts_with_its_mean_networks_skill(skills_blob)
     # z_mu itself; the frozen flow is not trained and not part of the module's weights.
     from ray.rllib.core.columns import Columns
 
-    from pipeline.rl.algorithm import module_spec
+    from pipeline.rl.algorithms.ppo import module_spec
 
     model = SkillModel.from_file_dict(skills_blob)
     torch.manual_seed(1)
@@ -519,7 +519,7 @@ def test_a_latent_mean_high_level_acts_with_its_mean_networks_skill(skills_blob)
 def small_algo(skills_blob):
     """A real PPO hierarchy with tiny batches; residual gamma 0 (targets = rewards) while the
     high level keeps 0.99, and RLlib's value clamp left at the params' default."""
-    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.rl.methods.reskill import build_ppo_config
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
@@ -599,7 +599,7 @@ def test_kl_early_stop_ends_a_levels_policy_updates_and_keeps_its_critic_learnin
         skills_blob, kl_early_stop):
     """SpinningUp's rule: past the KL limit no more policy steps this iteration; the value
     network still makes every epoch's steps."""
-    from pipeline.rl.algorithm import build_ppo_config
+    from pipeline.rl.methods.reskill import build_ppo_config
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
@@ -637,7 +637,7 @@ _INITIAL_WEIGHTS = """
 import json, torch
 from pipeline.config import load_params
 from pipeline.rl.methods import get_method
-from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
 torch.manual_seed(0)
@@ -672,7 +672,7 @@ _TRAINED_WEIGHTS = """
 import json, sys, torch
 from pipeline.config import Params, load_params
 from pipeline.rl.methods import get_method
-from pipeline.rl.skill_policy import FrozenSkills
+from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
 torch.manual_seed(0)

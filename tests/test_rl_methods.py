@@ -24,7 +24,7 @@ from pipeline.config import Params, ParamsError, load_params
 from pipeline.rl.methods import METHODS, get_method, register, unregister
 from pipeline.rl.methods.flat import FlatTaskMethod
 from pipeline.rl.params import PPOLevelParams
-from pipeline.rl.task_env import FlatTaskEnv, flat_env_config, task_step_counters
+from pipeline.rl.envs.task_env import FlatTaskEnv, flat_env_config, task_step_counters
 from pipeline.sections import PositiveInt, Section
 
 TASK = "slippery_push"
@@ -42,7 +42,7 @@ def skills_file(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def skills_blob(skills_file):
-    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.rl.envs.skill_policy import FrozenSkills
 
     return FrozenSkills.from_file(skills_file).to_config()
 
@@ -68,7 +68,7 @@ def tiny(params: Params, methods: list[str], seeds: list[int], **rl_changes) -> 
 
 
 def run_tiny_sweep(params: Params, skills_file: Path, out: Path) -> list[dict]:
-    from pipeline.rl.sweep import run_sweep
+    from pipeline.rl.sweep.run import run_sweep
 
     return run_sweep(params, TASK, skills_file, out / "run", out / "results.json", out / "videos",
                      verbose=0)
@@ -111,8 +111,8 @@ def test_flat_env_counts_task_steps_and_normalises_as_the_hierarchy(skills_blob)
 
 
 def test_flat_ppo_trains_on_the_bare_task_and_counts_its_steps(skills_blob):
-    from pipeline.rl.callbacks import TASK_STEPS
-    from pipeline.rl.evaluate import SINGLE_AGENT, evaluate
+    from pipeline.rl.envs.callbacks import TASK_STEPS
+    from pipeline.rl.evaluation.evaluate import SINGLE_AGENT, evaluate
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -145,7 +145,7 @@ def test_a_batch_of_episodes_acts_as_each_episode_alone(skills_blob, tmp_path):
     (to float rounding), and a sampled row draws from its own episode's stream."""
     import torch
 
-    from pipeline.rl.evaluate import SINGLE_AGENT, episode_stream, evaluate
+    from pipeline.rl.evaluation.evaluate import SINGLE_AGENT, episode_stream, evaluate
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -180,8 +180,8 @@ def test_a_batch_of_episodes_acts_as_each_episode_alone(skills_blob, tmp_path):
 
 
 def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills_blob):
-    from pipeline.rl.callbacks import TASK_STEPS
-    from pipeline.rl.evaluate import SINGLE_AGENT
+    from pipeline.rl.envs.callbacks import TASK_STEPS
+    from pipeline.rl.evaluation.evaluate import SINGLE_AGENT
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -210,7 +210,7 @@ def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills
 
 def assert_q_is_one_relu_mlp_on_state_and_action(module, hidden: list[int]) -> None:
     """Both of a SAC module's Q-functions: one ReLU MLP (``hidden``, then 1) on [s, a]."""
-    from pipeline.rl.sac_modules import ConcatQEncoder
+    from pipeline.rl.modules.sac import ConcatQEncoder
 
     obs_dim, act_dim = module.observation_space.shape[0], module.action_space.shape[0]
     for encoder, head in ((module.qf_encoder, module.qf), (module.qf_twin_encoder, module.qf_twin)):
@@ -229,7 +229,7 @@ def assert_q_is_one_relu_mlp_on_state_and_action(module, hidden: list[int]) -> N
 
 
 def test_flat_sacs_q_functions_are_one_mlp_on_state_and_action_as_in_the_sac_paper(skills_blob):
-    from pipeline.rl.evaluate import SINGLE_AGENT
+    from pipeline.rl.evaluation.evaluate import SINGLE_AGENT
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -256,7 +256,7 @@ def test_flat_sacs_q_functions_are_one_mlp_on_state_and_action_as_in_the_sac_pap
 
 def test_parrot_acts_through_the_action_prior_and_trains_through_the_sweep(
         skills_blob, skills_file, tmp_path, mlflow_store):
-    from pipeline.rl.task_env import BehaviourPriorActions
+    from pipeline.rl.envs.task_env import BehaviourPriorActions
     from pipeline.skills.model import SkillModel
 
     base = load_params()
@@ -295,8 +295,8 @@ def test_parrot_acts_through_the_action_prior_and_trains_through_the_sweep(
 def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
     import pipeline.rl.methods.bc_finetune as bc_finetune
     from pipeline.bc.train import load_policy, run_bc_stage
-    from pipeline.rl.evaluate import SINGLE_AGENT
-    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.rl.evaluation.evaluate import SINGLE_AGENT
+    from pipeline.rl.envs.skill_policy import FrozenSkills
     from pipeline.runtime import init_ray
     from pipeline.skills import synthetic
     from pipeline.skills.model import SkillModel, model_config
@@ -372,7 +372,7 @@ class TinyFlatPPO(FlatTaskMethod):
     sections = {"toy_tiny_ppo": TinyPPOParams()}
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
-        from pipeline.rl.algorithm import build_flat_ppo_config
+        from pipeline.rl.methods.ppo import build_flat_ppo_config
 
         own = params.rl.toy_tiny_ppo
         level = PPOLevelParams(hidden=own.hidden, minibatch_size=own.minibatch_size, num_epochs=1)
@@ -460,7 +460,7 @@ def test_an_unregistered_method_is_refused_by_name():
 
 
 def test_plan_has_each_methods_own_seeds_and_rejects_seeds_of_absent_methods(tmp_path):
-    from pipeline.rl.sweep import plan_trials
+    from pipeline.rl.sweep.run import plan_trials
 
     params = tiny(load_params(), ["reskill", "ppo"], [0, 1, 2], method_seeds={"ppo": [4]})
     trials = plan_trials(params, TASK, tmp_path, skills_sha256="0" * 64)
@@ -472,7 +472,7 @@ def test_plan_has_each_methods_own_seeds_and_rejects_seeds_of_absent_methods(tmp
 
 
 def test_a_task_trains_only_the_methods_it_lists(tmp_path):
-    from pipeline.rl.sweep import plan_trials
+    from pipeline.rl.sweep.run import plan_trials
 
     params = tiny(load_params(), ["reskill", "ppo", "sac"], [0])
     raw = params.model_dump(mode="json")
@@ -494,8 +494,8 @@ def test_a_task_trains_only_the_methods_it_lists(tmp_path):
 
 def test_a_tasks_budget_factor_and_evaluation_variants_reach_its_trials(skills_file, tmp_path,
                                                                         mlflow_store):
-    from pipeline.rl.results import final_summary
-    from pipeline.rl.sweep import plan_trials
+    from pipeline.rl.evaluation.results import final_summary
+    from pipeline.rl.sweep.run import plan_trials
 
     base = tiny(load_params(), ["reskill_no_residual"], [0])
     raw = base.model_dump(mode="json")
@@ -526,7 +526,7 @@ def test_a_tasks_budget_factor_and_evaluation_variants_reach_its_trials(skills_f
 
 
 def test_the_costliest_trials_start_first_and_the_rest_keep_their_planned_order(tmp_path):
-    from pipeline.rl.sweep import plan_trials, schedule
+    from pipeline.rl.sweep.run import plan_trials, schedule
 
     params = tiny(load_params(), ["reskill", "ppo", "sac"], [0, 1], method_seeds={"sac": [0]})
     trials = plan_trials(params, TASK, tmp_path, skills_sha256="0" * 64)
@@ -585,7 +585,7 @@ SWEEP_SCRIPT = """
 import sys
 from pathlib import Path
 from pipeline.config import Params
-from pipeline.rl.sweep import run_sweep
+from pipeline.rl.sweep.run import run_sweep
 out, skills = Path(sys.argv[1]), Path(sys.argv[2])
 params = Params.model_validate_json((out / "params.json").read_text())
 run_sweep(params, "slippery_push", skills, out / "run", out / "results.json", out / "videos", verbose=0)
@@ -598,7 +598,7 @@ def test_a_killed_sweep_resumes_each_trial_from_its_checkpoint(skills_file, tmp_
     import subprocess
     import time
 
-    from pipeline.rl.sweep import run_sweep
+    from pipeline.rl.sweep.run import run_sweep
 
     params = tiny(load_params(), ["reskill_no_residual"], [0], env_steps=2400, checkpoint_every=2)
     (tmp_path / "params.json").write_text(params.model_dump_json())
@@ -705,7 +705,7 @@ class PoisonedTaskEnv(gym.Wrapper):
     the injected fault (a simulator blowing up); the policy then acts nan."""
 
     def __init__(self, env_config):
-        from pipeline.rl.task_env import FlatTaskEnv
+        from pipeline.rl.envs.task_env import FlatTaskEnv
 
         super().__init__(FlatTaskEnv(env_config))
         self.poison_after, self.steps = env_config["poison_after"], 0
@@ -750,8 +750,8 @@ def test_a_nan_action_fails_the_trial_naming_iteration_and_kept_checkpoint(
 def test_a_nan_loss_stops_the_update_before_any_weight_changes(skills_blob):
     """The injected fault: nan weights in the high level's value network (which only the
     learner uses): advantages and the loss turn nan; no optimizer step may take them in."""
-    from pipeline.rl.algorithm import build_ppo_config
-    from pipeline.rl.faults import NonFiniteValue
+    from pipeline.rl.methods.reskill import build_ppo_config
+    from pipeline.rl.learners.faults import NonFiniteValue
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -772,8 +772,8 @@ def test_a_nan_loss_stops_the_update_before_any_weight_changes(skills_blob):
 
 
 def test_a_nan_action_never_reaches_the_physics():
-    from pipeline.rl.faults import NonFiniteValue
-    from pipeline.rl.task_env import make_task
+    from pipeline.rl.learners.faults import NonFiniteValue
+    from pipeline.rl.envs.task_env import make_task
 
     env = make_task({"task": "ReSkill/SlipperyPush-v0"})
     env.reset(seed=0)
@@ -799,7 +799,7 @@ def test_the_rl_stage_names_a_missing_bc_policy_before_any_work(skills_file, tmp
 def test_flat_sub_envs_and_trial_seeds_start_from_distinct_states(skills_blob):
     """As the hierarchy's runner: RLlib's seed + index scheme would make neighbouring trial seeds
     of a flat method share sub-env episode streams."""
-    from pipeline.rl.env_runner import FlatEnvRunner
+    from pipeline.rl.envs.runners import FlatEnvRunner
 
     params = load_params()
     envs = params.rl.num_envs_per_env_runner

@@ -10,7 +10,7 @@ import torch
 from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
 
-from pipeline.rl.replay import FastEpisodeReplayBuffer, one_step_train_batch
+from pipeline.rl.replay.episodes import FastEpisodeReplayBuffer, one_step_train_batch
 from tests.test_rl_methods import skills_blob, skills_file  # noqa: F401  (fixtures)
 
 
@@ -82,7 +82,7 @@ def _trained_weights(method_name: str, params, skills_blob, monkeypatch,
     """Every module's weights (the learners' modules: targets included) after three seeded
     iterations of ``method_name`` on the real task, with the SAC learner's fast train batch or
     (``rllib_path``) RLlib's learner connector; and how many batches the fast path made."""
-    import pipeline.rl.sac_modules as sac_modules
+    import pipeline.rl.modules.sac as sac_modules
     from pipeline.rl.methods import get_method
     from pipeline.runtime import init_ray
     from tests.test_rl_methods import TASK
@@ -133,9 +133,9 @@ def _trained_sac_weights(skills_blob, monkeypatch, rllib_path: bool) -> tuple[di
     three pieces; and how many train batches the fast path made."""
     from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
 
-    import pipeline.rl.sac_modules as sac_modules
+    import pipeline.rl.modules.sac as sac_modules
     from pipeline.config import load_params
-    from pipeline.rl.evaluate import SINGLE_AGENT
+    from pipeline.rl.evaluation.evaluate import SINGLE_AGENT
     from pipeline.rl.methods import get_method
     from pipeline.runtime import init_ray
     from tests.test_rl_methods import TASK, tiny

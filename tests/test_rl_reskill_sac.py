@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from pipeline.config import load_params
-from pipeline.rl.hierarchy import HIGH, RESIDUAL
+from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL
 from pipeline.rl.methods import get_method
-from pipeline.rl.sac_modules import SquashedGaussian, prior_relative
+from pipeline.rl.modules.sac import SquashedGaussian, prior_relative
 from tests.test_rl_methods import (TASK, assert_q_is_one_relu_mlp_on_state_and_action,  # noqa: F401
                                    mlflow_store, run_tiny_sweep, skills_blob, skills_file, tiny)
 
@@ -51,7 +51,7 @@ def test_squashed_gaussian_is_deterministic_at_its_squashed_mean():
 def test_the_residual_starts_near_zero_with_its_configured_noise():
     import gymnasium as gym
 
-    from pipeline.rl.sac_modules import LOG_STD_INIT, HierarchySACModule
+    from pipeline.rl.modules.sac import LOG_STD_INIT, HierarchySACModule
 
     torch.manual_seed(0)
     config = {"fcnet_hiddens": [16], "fcnet_activation": "relu", "head_fcnet_hiddens": [],
@@ -73,7 +73,7 @@ def sac_params(**changes):
 
 
 def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob):  # noqa: F811
-    from pipeline.rl.callbacks import TASK_STEPS
+    from pipeline.rl.envs.callbacks import TASK_STEPS
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -119,7 +119,7 @@ def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob)
 
 def test_both_sac_levels_q_functions_are_one_mlp_on_state_and_action(skills_blob):  # noqa: F811
     # rl.reskill_sac.q_network: concat, as flat SAC's (SAC paper, SPiRL's critic); RLlib's
-    # multi-stream Q cost reskill_sac 2.15x the time per task step (docs/offpolicy.md).
+    # multi-stream Q cost reskill_sac 2.15x the time per task step (docs/decisions.md#sac-q-network).
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -137,7 +137,7 @@ def test_reskill_sac_runs_through_the_sweep(skills_file, tmp_path, mlflow_store)
     records = run_tiny_sweep(sac_params(), skills_file, tmp_path)
     assert [(r["method"], r["seed"]) for r in records] == [("reskill_sac", 0)]
     assert records[0]["env_steps"] >= 400 and len(records[0]["successes"]) == 1
-    # the residual's drift of the skills is measured at every evaluation (pipeline.rl.drift)
+    # the residual's drift of the skills is measured at every evaluation (pipeline.rl.evaluation.drift)
     drift = records[0]["skill_drift"]
     assert drift["states"] == sac_params().rl.evaluation.drift_states > 0
     assert drift["gripper_m"] >= 0.0 and drift["object_m"] >= 0.0
@@ -146,7 +146,7 @@ def test_reskill_sac_runs_through_the_sweep(skills_file, tmp_path, mlflow_store)
 def test_a_fixed_std_residual_learns_its_mean_only():
     import gymnasium as gym
 
-    from pipeline.rl.sac_modules import FIXED_STD, LOG_STD_INIT, HierarchySACModule
+    from pipeline.rl.modules.sac import FIXED_STD, LOG_STD_INIT, HierarchySACModule
 
     torch.manual_seed(0)
     config = {"fcnet_hiddens": [16], "fcnet_activation": "relu", "head_fcnet_hiddens": [],
@@ -203,7 +203,7 @@ def _same(expected, got) -> bool:
 
 
 def test_the_two_level_buffer_samples_rllibs_episodes_and_metrics(skills_blob):  # noqa: F811
-    """reskill_sac's buffer (SortedModuleReplayBuffer: pipeline.rl.replay's
+    """reskill_sac's buffer (SortedModuleReplayBuffer: pipeline.rl.replay.episodes's
     FastMultiAgentEpisodeReplayBuffer) returns, for SAC's request, RLlib's own one-step episodes,
     slot by slot, and RLlib's sample metrics, from a real env runner's episodes; any other
     request is RLlib's own code."""
@@ -213,9 +213,9 @@ def test_the_two_level_buffer_samples_rllibs_episodes_and_metrics(skills_blob): 
         MultiAgentEpisodeReplayBuffer,
     )
 
-    from pipeline.rl.env_runner import ReSkillEnvRunner
-    from pipeline.rl.replay import FastMultiAgentEpisodeReplayBuffer
-    from pipeline.rl.sac_modules import SortedModuleReplayBuffer
+    from pipeline.rl.envs.runners import ReSkillEnvRunner
+    from pipeline.rl.replay.episodes import FastMultiAgentEpisodeReplayBuffer
+    from pipeline.rl.replay.episodes import SortedModuleReplayBuffer
 
     runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
         sac_params(), TASK, 0, skills_blob))
@@ -313,10 +313,11 @@ def test_a_ppo_residual_trains_beside_the_sac_high_level(skills_blob):  # noqa: 
     module and settings updates the residual; the SAC learner and the replay buffer know
     nothing of the residual; the residual's PPO stats are in the results as the sweep reads
     them; the env runners act with both levels' new weights."""
-    from pipeline.rl.algorithm import _loss_settings, build_ppo_config, module_spec
-    from pipeline.rl.learner import TwoRatePPOLearner
-    from pipeline.rl.modules import GaussianPolicyModule
-    from pipeline.rl.sweep import _flat_metrics
+    from pipeline.rl.algorithms.ppo import loss_settings as _loss_settings, module_spec
+    from pipeline.rl.methods.reskill import build_ppo_config
+    from pipeline.rl.learners.ppo import TwoRatePPOLearner
+    from pipeline.rl.modules.ppo import GaussianPolicyModule
+    from pipeline.rl.sweep.run import _flat_metrics
     from pipeline.runtime import init_ray
 
     init_ray(1)
@@ -484,8 +485,8 @@ def test_the_residual_learner_is_part_of_reskill_sacs_trials_only():
 def test_the_ppo_residuals_actions_reach_the_env_as_sampled(skills_blob):  # noqa: F811
     """As reskill's (normalize_actions off): a residual da outside [-1, 1] is not clipped to it,
     while the SAC high level's u is still mapped onto +-high_action_limit."""
-    from pipeline.rl.callbacks import _hierarchy_envs
-    from pipeline.rl.env_runner import ReSkillEnvRunner
+    from pipeline.rl.envs.callbacks import _hierarchy_envs
+    from pipeline.rl.envs.runners import ReSkillEnvRunner
 
     params = ppo_params()
     runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
@@ -524,8 +525,8 @@ def test_a_high_level_only_buffer_samples_as_from_the_whole_episodes(skills_blob
         MultiAgentEpisodeReplayBuffer,
     )
 
-    from pipeline.rl.env_runner import ReSkillEnvRunner
-    from pipeline.rl.sac_modules import SortedModuleReplayBuffer
+    from pipeline.rl.envs.runners import ReSkillEnvRunner
+    from pipeline.rl.replay.episodes import SortedModuleReplayBuffer
 
     runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
         ppo_params(), TASK, 0, skills_blob))

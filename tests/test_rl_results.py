@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.rl.results import bootstrap_ci, final_summary, steps_to_reach
+from pipeline.rl.evaluation.results import bootstrap_ci, final_summary, steps_to_reach
 
 
 def record(method, seed, steps, outcomes, wall=None):
@@ -67,7 +67,7 @@ def test_a_mean_of_exactly_the_threshold_reaches_it():
 
 
 def test_iqm_trims_a_quarter_of_the_seeds_off_each_end_and_is_the_mean_below_four():
-    from pipeline.rl.results import interquartile_mean
+    from pipeline.rl.evaluation.results import interquartile_mean
 
     assert interquartile_mean([0.0, 0.5, 0.6, 1.0]) == pytest.approx(0.55)  # middle two
     assert interquartile_mean([0.1, 0.2, 0.9]) == pytest.approx(0.4)  # 3 seeds: nothing cut
@@ -84,7 +84,7 @@ def test_iqm_trims_a_quarter_of_the_seeds_off_each_end_and_is_the_mean_below_fou
 
 
 def test_auc_is_the_curves_average_height_over_the_steps_it_spans():
-    from pipeline.rl.results import normalized_auc
+    from pipeline.rl.evaluation.results import normalized_auc
 
     rising = [record("m", 0, s, [1] * k + [0] * (10 - k)) for s, k in ((0, 0), (100, 10))]
     assert normalized_auc(rising) == pytest.approx(0.5)

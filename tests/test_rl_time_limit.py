@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import load_params
-from pipeline.rl.hierarchy import HIGH, RESIDUAL
+from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL
 from pipeline.rl.methods import get_method
 from tests.test_rl_methods import TASK, skills_blob, skills_file  # noqa: F401  (fixtures)
 

@@ -27,10 +27,10 @@ def test_a_vanished_method_is_named(monkeypatch):
     # as if RLlib had renamed a method: the override list names one it does not have
     monkeypatch.delenv("RESKILL_UNCHECKED_RAY", raising=False)
     runner = "ray.rllib.env.multi_agent_env_runner"
-    monkeypatch.setitem(OVERRIDES, "pipeline/rl/env_runner.py",
-                        [*OVERRIDES["pipeline/rl/env_runner.py"],
+    monkeypatch.setitem(OVERRIDES, "pipeline/rl/envs/runners.py",
+                        [*OVERRIDES["pipeline/rl/envs/runners.py"],
                          (runner, "MultiAgentEnvRunner", "_renamed_in_a_later_ray")])
-    with pytest.raises(RLlibVersionError, match=r"pipeline/rl/env_runner.py: "
+    with pytest.raises(RLlibVersionError, match=r"pipeline/rl/envs/runners.py: "
                        r"MultiAgentEnvRunner._renamed_in_a_later_ray \(gone\)"):
         check_rllib(CHECKED_RAY_VERSION)
 

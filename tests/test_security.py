@@ -4,7 +4,7 @@ its token, and `make ui` serves MLflow on the loopback interface only.
 
 Ray 2.60's core gRPC servers (GCS, raylet, workers) listen on every interface and Ray refuses a
 loopback node IP (``services.resolve_ip_for_localhost``), so token auth is what keeps other
-machines out; README, "Reliability", says so.
+machines out; docs/reliability.md, says so.
 """
 
 from __future__ import annotations

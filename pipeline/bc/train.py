@@ -1,10 +1,10 @@
 """Behaviour cloning on a collection data set: the start of the ``bc_finetune`` baseline.
 
-The policy is the mean network of the PPO policy module (``pipeline.rl.modules.mlp``: tanh
+The policy is the mean network of the PPO policy module (``pipeline.rl.modules.ppo.mlp``: tanh
 hidden layers, ``bc.hidden``), fitted by mean squared error to the data set's executed actions
 (every row of every kept trajectory, read through ``pipeline.data``), on inputs normalised with
 the statistics of the data set's skill model: the same inputs the flat methods' env gives the
-policy (``pipeline.rl.task_env.FlatTaskEnv``). Validation is on held-out trajectories; the
+policy (``pipeline.rl.envs.task_env.FlatTaskEnv``). Validation is on held-out trajectories; the
 epoch with the lowest validation error is kept.
 
 The policy file (``models/bc/<dataset>/policy.pt``, the DVC output of ``bc@<dataset>``) is
@@ -38,7 +38,7 @@ def fit(obs: np.ndarray, act: np.ndarray, train_rows: np.ndarray, val_rows: np.n
         bc, seeds: dict[str, int], progress=None) -> tuple[dict, dict[str, Any], list[dict]]:
     """Fit the policy; returns (best state dict, summary, per-epoch history). ``obs`` are
     normalised states, ``bc`` the ``bc`` params section."""
-    from pipeline.rl.modules import mlp
+    from pipeline.rl.modules.ppo import mlp
 
     torch.manual_seed(seeds["torch"])
     policy = mlp(obs.shape[1], list(bc.hidden), act.shape[1])

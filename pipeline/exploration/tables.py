@@ -50,8 +50,8 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
                  traced_episodes: int = 0) -> dict[str, Any]:
     """``steps`` task steps of ``method``'s untrained policy on ``task``: the steps that moved
     an object, and the gripper / object paths of the first ``traced_episodes`` episodes."""
-    from pipeline.rl.evaluate import run_episode
-    from pipeline.rl.task_env import task_step_counters
+    from pipeline.rl.evaluation.evaluate import run_episode
+    from pipeline.rl.envs.task_env import task_step_counters
     from pipeline.skills.exploration import object_moved, object_slices
 
     env_id = params.rl.tasks[task].env
@@ -105,8 +105,8 @@ def share_interval(episode_counts: list[list[list[int]]], seed: int) -> tuple[fl
     """Interval of the share of moving steps, sum(moving) / sum(steps), from a bootstrap over
     episodes stratified by task (``episode_counts``: per task its episodes' [steps, moving]):
     the steps of one episode are not independent draws, its episodes are. The resamples and
-    the confidence are the RL results' (``pipeline.rl.results``)."""
-    from pipeline.rl.results import BOOTSTRAP_RESAMPLES as resamples, CONFIDENCE as confidence
+    the confidence are the RL results' (``pipeline.rl.evaluation.results``)."""
+    from pipeline.rl.evaluation.results import BOOTSTRAP_RESAMPLES as resamples, CONFIDENCE as confidence
 
     rng = np.random.default_rng(seed)
     tasks = [np.asarray(counts, dtype=float).reshape(-1, 2) for counts in episode_counts if counts]
@@ -199,7 +199,7 @@ def run_exploration_stage(params, results_path: Path, metrics_path: Path,
     Table 1 and Figure 6 from it), ``metrics_path`` the shares (``dvc metrics``)."""
     from pipeline.paths import REPO_ROOT
     from pipeline.data.shards import write_json_atomic
-    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.rl.envs.skill_policy import FrozenSkills
     from pipeline.rl.stage import RLStageError, check_skill_model
 
     blobs = {}

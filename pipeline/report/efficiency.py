@@ -5,11 +5,11 @@ scale is most tasks. So for each ``report.efficiency_pairs`` entry ``[method, ag
 that runs both, the matched level is the lower of the two final success rates (each the mean over
 seeds of the last deterministic evaluation): both curves reach it by construction. The report
 gives, for each method, the task steps and training wall time until its mean-over-seeds curve
-first reaches that level (``pipeline.rl.results.steps_to_reach``), their ratio (``against``'s
+first reaches that level (``pipeline.rl.evaluation.results.steps_to_reach``), their ratio (``against``'s
 steps over ``method``'s: above 1, ``method`` needs that many times fewer), the wall time per task
 step of each (the trials' training seconds over their task steps; evaluations excluded) and, for
 methods with a residual, how far it had moved the end of a skill, gripper and object, by the
-end of training (``skill_drift``, ``pipeline.rl.drift``): how much the skills a replayed
+end of training (``skill_drift``, ``pipeline.rl.evaluation.drift``): how much the skills a replayed
 decision describes have changed since the gate was closed. Below ``report.efficiency_min_success`` no ratio is given.
 """
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.rl.results import final_records, steps_to_reach
+from pipeline.rl.evaluation.results import final_records, steps_to_reach
 
 DRIFT_PARTS = ("gripper_m", "object_m")
 

@@ -10,3 +10,9 @@ LOW = "low"
 """HAC's low level: acts on the task to reach the high level's subgoal."""
 SINGLE_AGENT = "default_policy"
 """RLlib's module id of a single-agent (flat) method."""
+
+
+def agent_is_module(agent_id, episode, **kwargs):
+    """Policy mapping of the multi-agent methods: each agent (``high``, ``residual``, ``low``) is
+    its own module."""
+    return agent_id

@@ -12,8 +12,15 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError
 
-from pipeline.sections import (NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Problem,
-                               Section, UnitFloat)
+from pipeline.sections import (
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Problem,
+    Section,
+    UnitFloat,
+)
 
 # PPO of both levels. Paper (appendix; SpinningUp's PPO): clip 0.2, gamma 0.99, lambda 0.97,
 # policy lr 3e-4, value lr 1e-3, 64x64 tanh MLPs, state-independent log-std. Reference code:
@@ -27,7 +34,7 @@ class PPOLevelParams(Section):
     lr: PositiveFloat = 3e-4
     """Policy learning rate. Paper 3e-4; reference code 1e-4."""
     vf_lr: PositiveFloat = 1e-3
-    """Value-function learning rate (its own Adam, ``pipeline.rl.learner``). Paper 1e-3."""
+    """Value-function learning rate (its own Adam, ``pipeline.rl.learners.ppo``). Paper 1e-3."""
     clip_param: PositiveFloat = 0.2
     """Paper 0.2; reference code 0.3."""
     gamma: UnitFloat = 0.99
@@ -42,7 +49,7 @@ class PPOLevelParams(Section):
     """Initial weight of RLlib's adaptive KL penalty (0 = none: the clipped objective alone, as
     the reference code, whose KL early stop at 0.3 rarely fires). Without it the high level
     learned faster at 60k steps on BlockCollect, and its policy collapsed (entropy 5.7 -> -8,
-    KL 10-30 per iteration) in a 1M-step SlipperyPush run (docs/learning.md)."""
+    KL 10-30 per iteration) in a 1M-step SlipperyPush run (docs/decisions.md#kl-penalty)."""
     kl_target: PositiveFloat = 0.01
     """KL the adaptive penalty steers towards (unused when ``kl_coeff`` is 0)."""
     kl_early_stop: PositiveFloat | None = None
@@ -52,9 +59,9 @@ class PPOLevelParams(Section):
     target_kl 0.01; reference code: 1.5 x 0.2). null = every epoch runs (RLlib's behaviour)."""
     minibatch_size: PositiveInt = 250
     """Samples of this level per SGD step; each level makes ``num_epochs`` passes over its own
-    batch (``pipeline.rl.learner``). The high level has ~1/H of the residual's samples."""
+    batch (``pipeline.rl.learners.ppo``). The high level has ~1/H of the residual's samples."""
     num_epochs: PositiveInt = 10
-    """Shuffled passes over this level's own batch per iteration (``pipeline.rl.learner``)."""
+    """Shuffled passes over this level's own batch per iteration (``pipeline.rl.learners.ppo``)."""
     hidden: list[PositiveInt] = Field(default=[64, 64], min_length=1)
     log_std_init: float = 0.0
     mean_init_scale: PositiveFloat = 1.0
@@ -100,11 +107,11 @@ class RLEvaluationParams(Section):
     with the deterministic one; the training env's final evaluation always has both."""
     drift_states: NonNegativeInt = 20
     """Start states from which each evaluation of a method with a residual measures how far
-    the residual moves the first skill's end positions (``pipeline.rl.drift``); 0 = not
+    the residual moves the first skill's end positions (``pipeline.rl.evaluation.drift``); 0 = not
     measured."""
     batch_envs: PositiveInt = 10
     """Episodes an evaluation steps side by side, in as many envs: each level acts for all of
-    them in one forward pass (``pipeline.rl.evaluate.run_batched``); 1 = one at a time. A
+    them in one forward pass (``pipeline.rl.evaluation.evaluate.run_batched``); 1 = one at a time. A
     batch's actions match one-at-a-time ones to float rounding (~1e-7)."""
 
 
@@ -137,14 +144,14 @@ class RLParams(Section):
     """Task env steps per trial (the reference: ~24M)."""
     task_steps_per_iteration: PositiveInt = 2_000
     """Task env steps sampled per PPO iteration, whatever the method (RLlib counts a high-level
-    decision as an env step too; ``pipeline.rl.algorithm`` converts)."""
+    decision as an env step too; ``pipeline.rl.algorithms`` converts)."""
     num_env_runners: NonNegativeInt = 0
     """0 = sample in the trial's own process (fastest on 2 cores, STACK.md)."""
     num_envs_per_env_runner: PositiveInt = 8
     """Envs each env runner steps together, one batched forward pass for all of them: RLlib's
     per-step overhead is shared: 4 gave 1.3-1.6x the task steps/s of one env
     (``benchmarks/rl_throughput.py``), 8 another 1.15x for ``reskill`` and ``ppo`` trials
-    (docs/learning.md 5m)."""
+    (docs/decisions.md#num-envs-per-env-runner)."""
     torch_threads: PositiveInt | None = 1
     """torch intra-op threads in each trial's process (null: torch's default, all cores). Two
     trials run side by side on 2 cores; with torch's default each would start 2 threads that
@@ -159,21 +166,21 @@ class RLParams(Section):
     Episodes end only at the time limit, and success is judged at its last step; without the
     time a policy cannot tell a state with 5 steps left from one with 50, nor a critic value it
     (Pardo et al. 2018). Paper and reference: no (``params/paper.yaml``); measured on BlockCollect's
-    no-residual rung, 0.77 -> 0.83 (docs/learning.md 5j)."""
+    no-residual rung, 0.77 -> 0.83 (docs/decisions.md#time-aware)."""
     time_limit: Literal["bootstrap", "terminal"] = "bootstrap"
     """What the episode's time limit is to every method's learner. ``bootstrap`` (paper,
     reference code: SpinningUp bootstraps at a timeout): a truncation, valued with V(s_T) as if
     the episode went on. ``terminal``: the end of the task (no value after it), which Pardo et
     al. 2018 prescribe when the time left is an input; needs ``time_aware: true``. With SAC's
     high level the bootstrapped limit values a state at the goal as ~1/(1 - gamma) more
-    decisions of reward (docs/offpolicy.md)."""
+    decisions of reward (docs/decisions.md#time-limit)."""
     high_action_limit: PositiveFloat = 3.0
     """High-level actions are clipped to [-limit, limit] (in the flow's N(0, I) base space)."""
     high_mean_space: Literal["base", "latent"] = "base"
     """Where the high level's policy mean is computed (``reskill``, ``reskill_no_residual``).
     ``base`` (paper, reference code): a Gaussian over g whose mean network outputs g.
     ``latent``: the mean network outputs a skill z and the frozen prior maps it to the mean
-    f(z, s) in g; the noise (exploration) stays in g (``pipeline.rl.modules``)."""
+    f(z, s) in g; the noise (exploration) stays in g (``pipeline.rl.modules.ppo``)."""
     checkpoint_every: PositiveInt = 15
     """Training iterations between checkpoints (each one is evaluated)."""
     evaluation: RLEvaluationParams = RLEvaluationParams()

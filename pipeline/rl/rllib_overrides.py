@@ -1,6 +1,7 @@
 """The private RLlib methods this package overrides, and the Ray version they were checked against.
 
-``env_runner.py``, ``learner.py``, ``algorithm.py``, ``sac_modules.py`` and ``replay.py`` replace or extend
+The modules keyed below (``envs/runners.py``, ``learners/``, ``algorithms/``, ``modules/sac.py``
+and ``replay/episodes.py``) replace or extend
 methods RLlib does not promise to keep (leading underscore, or a signature it changes between
 releases). A Ray upgrade could rename one (the override would silently stop being called) or
 change what it must do (the override would train differently). So each of those modules calls
@@ -22,14 +23,14 @@ UNCHECKED_ENV = "RESKILL_UNCHECKED_RAY"
 
 OVERRIDES: dict[str, list[tuple[str, str, str]]] = {
     # our module -> (RLlib module, class, method it overrides or relies on)
-    "pipeline/rl/env_runner.py": [
+    "pipeline/rl/envs/runners.py": [
         ("ray.rllib.env.multi_agent_env_runner", "MultiAgentEnvRunner", "_try_env_reset"),
         ("ray.rllib.env.multi_agent_env_runner", "MultiAgentEnvRunner", "_sample"),
         ("ray.rllib.env.multi_agent_env_runner", "MultiAgentEnvRunner", "_increase_sampled_metrics"),
         ("ray.rllib.env.multi_agent_env_runner", "MultiAgentEnvRunner", "_log_env_steps"),
         ("ray.rllib.env.single_agent_env_runner", "SingleAgentEnvRunner", "_try_env_reset"),
     ],
-    "pipeline/rl/learner.py": [
+    "pipeline/rl/learners/ppo.py": [
         ("ray.rllib.algorithms.ppo.torch.ppo_torch_learner", "PPOTorchLearner",
          "_create_iterator_if_necessary"),
         ("ray.rllib.algorithms.ppo.torch.ppo_torch_learner", "PPOTorchLearner",
@@ -40,14 +41,17 @@ OVERRIDES: dict[str, list[tuple[str, str, str]]] = {
          "_set_slicing_by_batch_id"),
         ("ray.rllib.connectors.learner", "GeneralAdvantageEstimation", "__call__"),
     ],
-    "pipeline/rl/algorithm.py": [
+    "pipeline/rl/algorithms/ppo.py": [
+        ("ray.rllib.algorithms.algorithm", "Algorithm", "_setup_logdir"),
+    ],
+    "pipeline/rl/algorithms/sac.py": [
         ("ray.rllib.algorithms.algorithm", "Algorithm", "_setup_logdir"),
         ("ray.rllib.utils.checkpoints", "Checkpointable", "_check_component"),
         ("ray.rllib.utils.checkpoints", "Checkpointable", "_get_subcomponents"),
         ("ray.rllib.connectors.module_to_env.normalize_and_clip_actions",
          "NormalizeAndClipActions", "recompute_output_action_space"),
     ],
-    "pipeline/rl/replay.py": [
+    "pipeline/rl/replay/episodes.py": [
         ("ray.rllib.utils.replay_buffers.episode_replay_buffer", "EpisodeReplayBuffer",
          "_sample_episodes"),
         ("ray.rllib.utils.replay_buffers.episode_replay_buffer", "EpisodeReplayBuffer",
@@ -55,11 +59,11 @@ OVERRIDES: dict[str, list[tuple[str, str, str]]] = {
         ("ray.rllib.utils.replay_buffers.multi_agent_episode_buffer",
          "MultiAgentEpisodeReplayBuffer", "_sample_independent"),
     ],
-    "pipeline/rl/sac_modules.py": [
+    "pipeline/rl/learners/sac.py": [
         ("ray.rllib.core.learner.torch.torch_learner", "TorchLearner", "_update"),
         ("ray.rllib.core.learner.learner", "Learner", "_make_module"),
-        ("ray.rllib.utils.replay_buffers.multi_agent_episode_buffer",
-         "MultiAgentEpisodeReplayBuffer", "_sample_independent"),
+    ],
+    "pipeline/rl/modules/sac.py": [
         ("ray.rllib.core.distribution.torch.torch_distribution", "TorchSquashedGaussian",
          "_squashed_logp"),
         ("ray.rllib.core.distribution.torch.torch_distribution", "TorchSquashedGaussian",

@@ -3,15 +3,15 @@
 Outputs (paths relative to the repo root):
 
 - ``runs/rl/<task>/trials/<method>/seed-<n>/``: one folder per trial (its fingerprint, last
-  checkpoint, result and GIF; ``pipeline.rl.sweep``), persisted by DVC: an interrupted sweep
+  checkpoint, result and GIF; ``pipeline.rl.sweep.run``), persisted by DVC: an interrupted sweep
   resumes each trial from its checkpoint, finished trials whose parameters did not change are
   not run again (adding a method or a seed runs only the new trials), a trial whose parameters
   or skill model changed is trained again.
 - ``results/<task>.json``: every evaluation (method, seed, env_steps, wall_s, the deterministic
-  and stochastic success rates and per-episode outcomes; ``pipeline.rl.results``).
+  and stochastic success rates and per-episode outcomes; ``pipeline.rl.evaluation.results``).
 - ``results/videos/<task>/<method>.gif``: one evaluated episode per method.
 - ``models/rl/<task>/<method>/seed-<n>/``: every trial's final policy, weights only
-  (``pipeline.rl.export``; replayed by ``python -m stages.rollout``).
+  (``pipeline.rl.evaluation.export``; replayed by ``python -m stages.rollout``).
 - ``metrics/rl-<task>.json``: final success per method: mean and spread over seeds, the pooled
   deterministic and stochastic rates with 95% intervals, task steps to 0.5 success.
 """
@@ -78,14 +78,14 @@ def check_skill_model(path: Path, dataset: str) -> None:
 
 
 def summarize(records: list[dict], methods: list[str]) -> dict:
-    """Final success per method (``pipeline.rl.results.final_summary``)."""
-    from pipeline.rl.results import final_summary
+    """Final success per method (``pipeline.rl.evaluation.results.final_summary``)."""
+    from pipeline.rl.evaluation.results import final_summary
 
     return final_summary(records, methods)
 
 
 def run_rl_stage(params: Params, task: str) -> dict:
-    from pipeline.rl.sweep import run_sweep
+    from pipeline.rl.sweep.run import run_sweep
 
     model = check_inputs(params, task)
     run_dir = REPO_ROOT / "runs" / "rl" / task

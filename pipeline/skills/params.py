@@ -12,7 +12,13 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from pipeline.sections import NonNegativeFloat, PositiveFloat, PositiveInt, Problem, Section
+from pipeline.sections import (
+    NonNegativeFloat,
+    PositiveFloat,
+    PositiveInt,
+    Problem,
+    Section,
+)
 
 
 class SkillsExplorationParams(Section):
@@ -66,7 +72,7 @@ class SkillsParams(Section):
     state: ``controller``, the controller's own action before the noise, a DART-style label
     (the decoder learns the controller's correction at the states the noise leads to, not the
     noise), or ``executed``, controller plus Perlin noise (paper and reference;
-    ``params/paper.yaml``). Measured at 60k task steps (docs/learning.md 5g): BlockCollect
+    ``params/paper.yaml``). Measured at 60k task steps (docs/decisions.md#action-target): BlockCollect
     ``reskill_no_residual`` 0.90 with ``controller`` against 0.63; ComplexHook ``reskill``
     0.12 with ``controller`` against 0.30, hence one value per data set."""
     flow_layers: PositiveInt = 4
@@ -95,7 +101,7 @@ class SkillsParams(Section):
     one per window (offsets spread over the batch) keeps the others' weights bit for bit."""
     lr: PositiveFloat = 1e-3
     """Adam learning rate of the VAE. Paper and reference: 1e-4 (params/paper.yaml, with 200
-    epochs); 1e-3 reached a lower validation loss within the laptop budget (README)."""
+    epochs); 1e-3 reached a lower validation loss within the laptop budget (docs/decisions.md#skills-lr)."""
     prior_lr: PositiveFloat = 1e-3
     """Adam learning rate of the prior. Paper: 1e-4; reference code: 1e-3 with exponential decay."""
     prior_lr_decay: Annotated[float, Field(gt=0, le=1)] = 1.0

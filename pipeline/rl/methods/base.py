@@ -3,7 +3,7 @@
 A method owns its trial: the RLlib algorithm config it trains (from params, task, seed and the
 task's skill model), the env that config runs (the ReSkill hierarchy or the bare task), the
 modules it is evaluated with and how they act, and the parameters its trials depend on. The
-sweep (``pipeline.rl.sweep``), evaluation (``pipeline.rl.evaluate``), MLflow tracking and the
+sweep (``pipeline.rl.sweep.run``), evaluation (``pipeline.rl.evaluation.evaluate``), MLflow tracking and the
 report know methods only through this class and the registry below.
 
 Importing a method module must stay light (no Ray, no torch at import): ``pipeline.config``
@@ -59,8 +59,8 @@ class Method(ABC):
     @abstractmethod
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         """The RLlib ``AlgorithmConfig`` of one trial (task x seed) of this method. Its env must
-        count task steps with ``pipeline.rl.task_env.TaskStepCounter`` and its callbacks must
-        be ``pipeline.rl.callbacks.make_callbacks`` (budgets and curves use their counts)."""
+        count task steps with ``pipeline.rl.envs.task_env.TaskStepCounter`` and its callbacks must
+        be ``pipeline.rl.envs.callbacks.make_callbacks`` (budgets and curves use their counts)."""
 
     @abstractmethod
     def trial_params(self, params, task: str) -> dict[str, Any]:
@@ -75,7 +75,7 @@ class Method(ABC):
 
     def modules(self, algo) -> dict[str, Any]:
         """The trained RLModules by agent id, as the evaluation episodes look them up (a flat
-        method: its single module under ``pipeline.rl.evaluate.SINGLE_AGENT``)."""
+        method: its single module under ``pipeline.rl.evaluation.evaluate.SINGLE_AGENT``)."""
         return {module_id: algo.get_module(module_id) for module_id in sorted(algo.config.policies)}
 
     def act(self, module, obs, stochastic: bool):
@@ -106,7 +106,7 @@ class Method(ABC):
 def sample_rows(dist_cls, inputs, streams: list):
     """One sample of ``dist_cls.from_logits(row)`` per row of ``inputs``, row i drawn from the
     torch generator state ``streams[i]`` (advanced in place). The global generator carries
-    each draw; callers run inside ``torch.random.fork_rng`` (``pipeline.rl.evaluate``)."""
+    each draw; callers run inside ``torch.random.fork_rng`` (``pipeline.rl.evaluation.evaluate``)."""
     import torch
 
     rows = []

@@ -20,7 +20,6 @@ from pipeline.rl.methods.base import register
 from pipeline.rl.methods.ppo import FlatPPO
 from pipeline.rl.params import PPOLevelParams
 
-
 BC_ROOT = REPO_ROOT / "models" / "bc"
 """Where ``bc@<dataset>`` writes ``<dataset>/policy.pt``."""
 
@@ -43,8 +42,8 @@ class BCFinetune(FlatPPO):
                  f"must equal bc.hidden ({params.bc.hidden}): PPO fine-tunes the BC policy")]
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
-        from pipeline.rl.algorithm import build_flat_ppo_config
         from pipeline.bc.train import load_policy
+        from pipeline.rl.methods.ppo import build_flat_ppo_config
 
         path = bc_policy_path(params, task)
         if not path.exists():

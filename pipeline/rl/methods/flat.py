@@ -12,16 +12,16 @@ class FlatTaskMethod(Method):
     Subclasses implement ``build_config`` and ``trial_params``."""
 
     def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        from pipeline.rl.task_env import flat_env_config
+        from pipeline.rl.envs.task_env import flat_env_config
 
         return flat_env_config(params, task, seed, skills_blob)
 
     def make_env(self, env_config: dict[str, Any]):
-        from pipeline.rl.task_env import FlatTaskEnv
+        from pipeline.rl.envs.task_env import FlatTaskEnv
 
         return FlatTaskEnv(env_config)
 
     def modules(self, algo) -> dict[str, Any]:
-        from pipeline.rl.evaluate import SINGLE_AGENT
+        from pipeline.rl.evaluation.evaluate import SINGLE_AGENT
 
         return {SINGLE_AGENT: algo.get_module()}

@@ -3,7 +3,7 @@
 Two goal-conditioned levels trained off-policy: the high level proposes where the gripper and
 the task object should be (a 6-D subgoal) every attempt, the low level acts on the task for at
 most H steps to get there; hindsight actions, hindsight goals and subgoal tests relabel their
-transitions (``pipeline.rl.hac``, ``pipeline.rl.hac_replay``). Both levels are RLlib SAC
+transitions (``pipeline.rl.algorithms.hac``, ``pipeline.rl.replay.hindsight``). Both levels are RLlib SAC
 modules in one learner group. Its params: ``rl.hac``. It uses no skill model; the task's skill
 model file provides only the input normalisation, as for the flat baselines.
 """
@@ -11,20 +11,24 @@ model file provides only the input normalisation, as for the flat baselines.
 from __future__ import annotations
 
 import math
-from typing import Any
-
-from typing import Annotated, Literal
+from typing import Any, Literal
 
 from pydantic import Field
 
 from pipeline.rl.methods.base import Method, register
-from pipeline.sections import NonNegativeInt, PositiveFloat, PositiveInt, Section, UnitFloat
+from pipeline.sections import (
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Section,
+    UnitFloat,
+)
 
 
 class HACParams(Section):
-    """HAC (Levy et al. 2019), two levels (method ``hac``, ``pipeline.rl.hac``): both levels SAC
+    """HAC (Levy et al. 2019), two levels (method ``hac``, ``pipeline.rl.algorithms.hac``): both levels SAC
     (RLlib has no DDPG on its new stack; HAC's paper uses DDPG), trained on relabelled
-    transitions (``pipeline.rl.hac_replay``). HAC's own settings (../shared/REFERENCE.md) where
+    transitions (``pipeline.rl.replay.hindsight``). HAC's own settings (../shared/REFERENCE.md) where
     this budget allows; the departures are listed in docs/baselines.md."""
 
     horizon: PositiveInt = 10
@@ -56,8 +60,8 @@ class HACParams(Section):
     """ReLU MLPs of each level's policy and Q-functions (HAC: 3 x 64)."""
     q_network: Literal["concat", "multi_stream"] = "concat"
     """Each level's Q-functions: ``concat``, one MLP on [s, a] (HAC's critic, the SAC paper's);
-    ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``; the setting of every run
-    before the seventeenth session)."""
+    ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``,
+    docs/decisions.md#sac-q-network)."""
     buffer_size: PositiveInt = 300_000
     """Transitions kept per level (relabelled copies included)."""
     learning_starts: NonNegativeInt = 1_000
@@ -77,7 +81,7 @@ class HACMethod(Method):
     relative_cost = 1.3  # SlipperyPush 60k-step trial: 251 s of training at 0.1 updates per step (596 s at 0.25)
 
     def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        from pipeline.rl.task_env import flat_env_config
+        from pipeline.rl.envs.task_env import flat_env_config
 
         p = params.rl.hac
         return {**flat_env_config(params, task, seed, skills_blob), "horizon": p.horizon,
@@ -86,16 +90,16 @@ class HACMethod(Method):
 
     def make_env(self, env_config: dict[str, Any]):
         # evaluation's env: no subgoal is tested there (the low level acts as the episode asks)
-        from pipeline.rl.hac_env import HACEnv
+        from pipeline.rl.envs.hac_env import HACEnv
 
         return HACEnv({**env_config, "subgoal_test_rate": 0.0})
 
     def hindsight_config(self, params, task: str, env_config: dict[str, Any]) -> dict[str, Any]:
-        """The relabelling settings of ``pipeline.rl.hac_replay.HindsightReplayBuffer``."""
+        """The relabelling settings of ``pipeline.rl.replay.hindsight.HindsightReplayBuffer``."""
         import numpy as np
 
         import pipeline.envs
-        from pipeline.rl.hac_env import HACEnv
+        from pipeline.rl.envs.hac_env import HACEnv
 
         p, env_id = params.rl.hac, params.rl.tasks[task].env
         env = HACEnv(env_config)  # the subgoal box is centred on the task's own gripper start
@@ -118,15 +122,18 @@ class HACMethod(Method):
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
         import pipeline.envs
-        from pipeline.rl.algorithm import agent_is_module
-        from pipeline.rl.callbacks import make_callbacks
-        from pipeline.rl.env_runner import ReSkillEnvRunner
-        from pipeline.rl.agents import HIGH, LOW
-        from pipeline.rl.hac import HAC, HACConfig, HACLowModule
-        from pipeline.rl.hac_env import HACEnv
+        from pipeline.rl.agents import HIGH, LOW, agent_is_module
+        from pipeline.rl.algorithms.hac import HAC, HACConfig, HACLowModule
+        from pipeline.rl.envs.callbacks import make_callbacks
+        from pipeline.rl.envs.hac_env import HACEnv
+        from pipeline.rl.envs.runners import ReSkillEnvRunner
+        from pipeline.rl.learners.sac import ReSkillSACLearner
         from pipeline.rl.methods.sac import sac_training
-        from pipeline.rl.sac_modules import (HierarchySACModule, ReSkillSACLearner, SACQCatalog,
-                                            sac_model_config)
+        from pipeline.rl.modules.sac import (
+            HierarchySACModule,
+            SACQCatalog,
+            sac_model_config,
+        )
 
         rl, p = params.rl, params.rl.hac
         env_config = self.env_config(params, task, seed, skills_blob)

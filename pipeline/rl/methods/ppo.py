@@ -1,7 +1,7 @@
 """``ppo``: RLlib's PPO on the bare task, one action per step (the paper's flat PPO baseline).
 
 The same PPO learner and policy network as one level of the hierarchy (separate policy and
-value MLPs, two learning rates, per-module minibatches and GAE: ``pipeline.rl.learner``), the
+value MLPs, two learning rates, per-module minibatches and GAE: ``pipeline.rl.learners.ppo``), the
 same inputs (normalised by the task's skill model statistics when ``rl.normalize_observations``,
 time-aware when ``rl.time_aware``), the same task-step budget and sparse reward; no skills.
 Its params: ``rl.ppo`` (a ``PPOLevelParams`` section, SpinningUp's settings by default).
@@ -24,13 +24,50 @@ class FlatPPO(FlatTaskMethod):
     # SpinningUp's settings, log-std -0.5 as the reference code's Gaussian policies
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
-        from pipeline.rl.algorithm import build_flat_ppo_config
-
         return build_flat_ppo_config(params, params.rl.ppo,
                                      self.env_config(params, task, seed, skills_blob), seed)
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"ppo": params.rl.ppo.model_dump(mode="json")}
+
+
+def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int,
+                          init_policy: dict | None = None):
+    """PPO on the bare task (``FlatTaskEnv``) with one level's settings (``rl.ppo``): the same
+    module, learner and loss settings as a level of the hierarchy, one action per task step;
+    ``init_policy``: the mean network's starting weights (``bc_finetune``)."""
+    # RLlib and the env's modules: imported here, where a trial is built, not by pipeline.config
+    from ray.rllib.algorithms.ppo import PPOConfig
+
+    from pipeline.rl.algorithms.ppo import (
+        ReSkillPPO,
+        learner_settings,
+        loss_settings,
+        module_spec,
+    )
+    from pipeline.rl.envs.callbacks import make_callbacks
+    from pipeline.rl.envs.runners import FlatEnvRunner
+    from pipeline.rl.envs.task_env import FlatTaskEnv
+    from pipeline.rl.learners.ppo import TwoRatePPOLearner
+
+    rl = params.rl
+    batch = rl.task_steps_per_iteration
+    return (
+        PPOConfig(algo_class=ReSkillPPO)
+        .environment(FlatTaskEnv, env_config=flat_env_config, normalize_actions=False,
+                     clip_actions=True)
+        .env_runners(env_runner_cls=FlatEnvRunner, num_env_runners=rl.num_env_runners,
+                     num_envs_per_env_runner=rl.num_envs_per_env_runner,
+                     rollout_fragment_length="auto")
+        .rl_module(rl_module_spec=module_spec(level, init_policy))
+        .training(train_batch_size_per_learner=batch,
+                  minibatch_size=min(level.minibatch_size, batch), num_epochs=level.num_epochs,
+                  **loss_settings(level))
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
+        .callbacks(make_callbacks(None, success_window=100))
+        .debugging(seed=seed)
+        .reporting(metrics_num_episodes_for_smoothing=100)
+    )
 
 
 PPO = register(FlatPPO())

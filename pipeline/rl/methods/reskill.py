@@ -1,4 +1,4 @@
-"""ReSkill and its two ablations: the hierarchy of ``pipeline.rl.hierarchy`` trained with PPO.
+"""ReSkill and its two ablations: the hierarchy of ``pipeline.rl.envs.hierarchy`` trained with PPO.
 
 - ``reskill``: the high level acts in the flow's base space (g ~ pi_HL(g | s), z = f^-1(g, s));
   the residual corrects each decoded action, gated in by w.
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pipeline.rl.gate import GateParams
+from pipeline.rl.envs.gate import GateParams
 from pipeline.rl.methods.base import Method, register
 from pipeline.rl.params import PPOLevelParams
 from pipeline.sections import UnitFloat
@@ -24,7 +24,7 @@ class ResidualPPOParams(PPOLevelParams):
     """The residual's PPO: a level's settings plus how its exploration noise is drawn."""
 
     noise_correlation: UnitFloat | None = None
-    """How the residual's exploration noise is drawn over a skill (``pipeline.rl.hierarchy``).
+    """How the residual's exploration noise is drawn over a skill (``pipeline.rl.envs.hierarchy``).
     null: RLlib samples a fresh Gaussian at every step, as the paper (independent noise of std
     0.08 averages out over a skill, so a consistent correction is rarely tried). A value rho:
     the env draws the noise n ~ N(0, I) at each skill's start and evolves it within the skill as
@@ -56,19 +56,17 @@ class ReSkillMethod(Method):
         self.summary = summary
 
     def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        from pipeline.rl.algorithm import env_config
-
-        return env_config(params, task, self.uses_prior, self.uses_residual, seed, skills_blob,
-                          self.prior)
+        return hierarchy_env_config(params, task, self.uses_prior, self.uses_residual, seed,
+                                    skills_blob, self.prior)
 
     def make_env(self, env_config: dict[str, Any]):
-        from pipeline.rl.hierarchy import ReSkillEnv
+        from pipeline.rl.envs.hierarchy import (
+            ReSkillEnv,  # RLlib's MultiAgentEnv: a trial's import
+        )
 
         return ReSkillEnv(env_config)
 
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
-        from pipeline.rl.algorithm import build_ppo_config
-
         return build_ppo_config(params, task, self, seed, skills_blob)
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
@@ -81,6 +79,131 @@ class ReSkillMethod(Method):
             own |= {"residual": rl.residual.model_dump(mode="json"),
                     "gate": rl.gate.model_dump(mode="json")}
         return own
+
+
+def hierarchy_env_config(params, task: str, uses_prior: bool, uses_residual: bool, seed: int,
+               skills_blob: dict, prior: str = "flow") -> dict[str, Any]:
+    """The ``ReSkillEnv`` config of one trial."""
+    from pipeline.rl.envs.gate import residual_weight
+
+    rl = params.rl
+    return {
+        "task": rl.tasks[task].env,
+        "envs_params": params.envs.model_dump(),
+        "uses_prior": uses_prior,
+        "prior": prior,
+        "uses_residual": uses_residual,
+        "skills": skills_blob,
+        "high_action_limit": rl.high_action_limit,
+        "normalize_observations": rl.normalize_observations,
+        "time_aware": rl.time_aware,
+        "time_limit": rl.time_limit,
+        "seed": seed,
+        "residual_weight": residual_weight(0, rl.gate.centre, rl.gate.growth, rl.gate.from_zero),
+        "residual_noise_correlation": rl.residual.noise_correlation if uses_residual else None,
+    }
+
+
+def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict):
+    """The PPO configuration of one hierarchy trial (task x method x seed) of ``method``, a
+    ``ReSkillMethod``."""
+    # RLlib and the env's modules: imported here, where a trial is built, not by pipeline.config
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+
+    from pipeline.rl.agents import HIGH, RESIDUAL, agent_is_module
+    from pipeline.rl.algorithms.ppo import (
+        ReSkillPPO,
+        learner_settings,
+        loss_settings,
+        module_spec,
+    )
+    from pipeline.rl.envs.callbacks import make_callbacks
+    from pipeline.rl.envs.hierarchy import ReSkillEnv, rllib_batch_size
+    from pipeline.rl.envs.runners import ReSkillEnvRunner
+    from pipeline.rl.learners.ppo import TwoRatePPOLearner
+
+    rl = params.rl
+    uses_residual = method.uses_residual
+    horizon = int(skills_blob["config"]["horizon"])
+    batch = rllib_batch_size(rl.task_steps_per_iteration, horizon, uses_residual)
+    agents = [HIGH, RESIDUAL] if uses_residual else [HIGH]
+    levels = {HIGH: rl.high, RESIDUAL: rl.residual}
+    priors = ({HIGH: {"skills": skills_blob, "obs_normalised": rl.normalize_observations}}
+              if method.uses_prior and rl.high_mean_space == "latent" else {})
+    config = (
+        PPOConfig(algo_class=ReSkillPPO)
+        # Raw Gaussian actions reach the env, which clips them: RLlib's action normalisation
+        # would squash g into [-1, 1] and rescale it, distorting the prior's N(0, I) base space.
+        .environment(
+            ReSkillEnv,
+            env_config=method.env_config(params, task, seed, skills_blob),
+            normalize_actions=False,
+            clip_actions=False,
+        )
+        .env_runners(
+            env_runner_cls=ReSkillEnvRunner,
+            num_env_runners=rl.num_env_runners,
+            num_envs_per_env_runner=rl.num_envs_per_env_runner,
+            rollout_fragment_length="auto",
+        )
+        .multi_agent(policies=list(agents), policy_mapping_fn=agent_is_module)
+        .rl_module(
+            rl_module_spec=MultiRLModuleSpec(
+                rl_module_specs={agent: module_spec(levels[agent], prior=priors.get(agent))
+                                 for agent in agents}
+            )
+        )
+        .training(
+            train_batch_size_per_learner=batch,
+            # Each level's own size applies (pipeline.rl.learners.ppo); RLlib checks this one.
+            minibatch_size=min(max(levels[a].minibatch_size for a in agents), batch),
+            num_epochs=max(levels[a].num_epochs for a in agents),
+            **loss_settings(rl.high),
+        )
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(rl.high))
+        .callbacks(make_callbacks(rl.gate, success_window=100))
+        .debugging(seed=seed)
+        .reporting(metrics_num_episodes_for_smoothing=100)
+    )
+    # Per-level PPO and learner settings: RLlib applies these over the shared ones per module.
+    config.algorithm_config_overrides_per_module = {
+        agent: {**loss_settings(levels[agent]),
+                "learner_config_dict": learner_settings(levels[agent])}
+        for agent in agents
+    }
+    return config
+
+
+def residual_ppo_config(params, seed: int):
+    """``reskill``'s residual on its own, for a PPO learner group beside another algorithm
+    (``reskill_sac``): ``build_ppo_config``'s module, learner and loss settings of the residual
+    (``rl.residual``), as its own (``build_ppo_config`` applies them over the high level's
+    through ``algorithm_config_overrides_per_module``: the same per-module config)."""
+    from ray.rllib.algorithms.ppo import PPOConfig
+    from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+
+    from pipeline.rl.agents import RESIDUAL, agent_is_module
+    from pipeline.rl.algorithms.ppo import (
+        ReSkillPPO,
+        learner_settings,
+        loss_settings,
+        module_spec,
+    )
+    from pipeline.rl.learners.ppo import TwoRatePPOLearner
+
+    rl, level = params.rl, params.rl.residual
+    batch = rl.task_steps_per_iteration  # at least this many residual steps per iteration
+    return (
+        PPOConfig(algo_class=ReSkillPPO)
+        .multi_agent(policies=[RESIDUAL], policy_mapping_fn=agent_is_module)
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={RESIDUAL: module_spec(level)}))
+        .training(train_batch_size_per_learner=batch,
+                  minibatch_size=min(level.minibatch_size, batch), num_epochs=level.num_epochs,
+                  **loss_settings(level))
+        .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
+        .debugging(seed=seed)
+    )
 
 
 RESKILL = register(ReSkillMethod("reskill", True, True, "skill prior + residual (the paper's method)"))

@@ -1,8 +1,8 @@
 """``reskill_sac``: the ReSkill hierarchy with its high level trained off-policy by RLlib's SAC.
 
-The env is ``reskill``'s (``pipeline.rl.hierarchy.ReSkillEnv``: the high level picks g every H
+The env is ``reskill``'s (``pipeline.rl.envs.hierarchy.ReSkillEnv``: the high level picks g every H
 steps, z = f^-1(g, s), the residual corrects each decoded action, gated in by w). The high level
-is a SAC module (``pipeline.rl.sac_modules``); its transitions are (s, g, the H rewards summed,
+is a SAC module (``pipeline.rl.modules.sac``); its transitions are (s, g, the H rewards summed,
 s after H steps); its soft value is regularised by KL(pi(g | s) || N(0, I)), which through the
 bijective flow is the KL to the skill prior p(z | s), with a learned temperature steering it to
 ``target_divergence`` (SPiRL's KL-regularised SAC). ``updates_per_decision`` sets how often each
@@ -11,8 +11,8 @@ decision is replayed.
 The residual (``rl.reskill_sac.residual_learner``):
 
 - ``ppo`` (default): ``reskill``'s residual, its module and PPO settings (``rl.residual``,
-  ``pipeline.rl.algorithm.residual_ppo_config``), trained by a second, PPO learner group that
-  the SAC Algorithm drives (``pipeline.rl.algorithm.ReSkillSAC``): RLlib 2.60 has one learner
+  ``pipeline.rl.methods.reskill.residual_ppo_config``), trained by a second, PPO learner group that
+  the SAC Algorithm drives (``pipeline.rl.algorithms.sac.ReSkillSAC``): RLlib 2.60 has one learner
   class per learner group (STACK.md). The SAC learner group holds only the high level, the
   replay buffer only its transitions; every sampled episode also goes, whole, to one PPO update
   per iteration on that iteration's episodes (as ``reskill``'s PPO), whose weights then go to
@@ -20,7 +20,7 @@ The residual (``rl.reskill_sac.residual_learner``):
   group (weights and optimisers) in the checkpoint. Its actions reach the env as sampled, as in
   ``reskill``; the SAC high level's u in [-1, 1] is mapped to +-``rl.high_action_limit``.
 - ``sac``: both levels SAC modules in the one learner group (the residual's settings:
-  ``residual_*``), which wrecked the decoded skills on BlockCollect (docs/offpolicy.md).
+  ``residual_*``), which wrecked the decoded skills on BlockCollect (docs/decisions.md#reskill-sac-residual-learner).
 
 ``reskill_sac_no_residual``: the same high level, the decoded skills as they are. Their params:
 ``rl.reskill_sac`` (and ``rl.gate``, ``rl.high_action_limit`` as ``reskill``; with the PPO
@@ -40,12 +40,19 @@ from pydantic import Field
 
 from pipeline.rl.methods.base import register
 from pipeline.rl.methods.reskill import ReSkillMethod
-from pipeline.sections import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt, Section, UnitFloat
+from pipeline.sections import (
+    NonNegativeFloat,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Section,
+    UnitFloat,
+)
 
 
 class SkillSACParams(Section):
     """A SAC high level over a skill prior's base space, regularised towards the prior (methods
-    ``spirl``; ``reskill_sac*`` extend it with a residual, ``pipeline.rl.sac_modules``)."""
+    ``spirl``; ``reskill_sac*`` extend it with a residual, ``pipeline.rl.modules.sac``)."""
 
     actor_lr: PositiveFloat = 3e-4
     """SAC paper 3e-4 (actor, critics and temperature); RLlib's default actor lr: 3e-5."""
@@ -63,8 +70,8 @@ class SkillSACParams(Section):
     """ReLU MLPs of each level's policy and both Q-functions."""
     q_network: Literal["concat", "multi_stream"] = "concat"
     """Each SAC level's Q-functions: ``concat``, one MLP on [s, a] (the SAC paper's, SPiRL's
-    critic); ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``; the setting of every
-    ``reskill_sac`` and ``spirl`` run before session 16)."""
+    critic); ``multi_stream``, RLlib 2.60's default (as ``rl.sac.q_network``,
+    docs/decisions.md#sac-q-network)."""
     buffer_size: PositiveInt = 1_000_000
     """RLlib env steps of the episodes whose SAC-level transitions the replay buffer keeps,
     oldest evicted first: H + 1 per decision with a residual (each task step and the decision),
@@ -87,21 +94,21 @@ class SkillSACParams(Section):
 
 class ReSkillSACParams(SkillSACParams):
     """Off-policy ReSkill (method ``reskill_sac``): the high level trained by RLlib's SAC,
-    regularised towards the skill prior (``pipeline.rl.sac_modules``); the residual by PPO beside
+    regularised towards the skill prior (``pipeline.rl.modules.sac``); the residual by PPO beside
     it (``residual_learner: ppo``) or by the same SAC (``sac``). The ``residual_*`` settings
     below are the SAC residual's; a PPO residual takes ``rl.residual``'s."""
 
     residual_learner: Literal["ppo", "sac"] = "ppo"
     """How the residual trains. ``ppo``: ``reskill``'s residual (module and PPO settings
     ``rl.residual``) on each iteration's freshly sampled episodes, by a second learner group
-    beside the SAC one (``pipeline.rl.algorithm.ReSkillSAC``); ``sac``: both levels SAC in one
-    learner group, which wrecked the decoded skills on BlockCollect (docs/offpolicy.md)."""
+    beside the SAC one (``pipeline.rl.algorithms.sac.ReSkillSAC``); ``sac``: both levels SAC in one
+    learner group, which wrecked the decoded skills on BlockCollect (docs/decisions.md#reskill-sac-residual-learner)."""
     residual_target_entropy: float | None = None
     """The residual's SAC target entropy; null = RLlib's -action_dim."""
     residual_initial_alpha: PositiveFloat = 0.01
     """The residual's entropy weight at the start. RLlib's 1.0 made the entropy bonus (~3 per
     step) outweigh the sparse reward (<= 1 per step): the residual stayed at maximal noise and,
-    as the gate opened, BlockCollect's training success fell from 0.25 to 0 (docs/offpolicy.md)."""
+    as the gate opened, BlockCollect's training success fell from 0.25 to 0 (docs/decisions.md#reskill-sac-residual-learner)."""
     residual_actor_from_weight: UnitFloat = 0.5
     """The residual's actor and temperature start learning once the gate w reaches this (its
     critics learn from the start: a critic burn-in, as residual policy learning); 0 = always."""
@@ -109,7 +116,7 @@ class ReSkillSACParams(SkillSACParams):
     """The residual policy's initial pre-tanh log-std (std 0.08, as ``rl.residual``), mean ~0."""
     residual_fixed_std: bool = False
     """Keep the residual's std at ``residual_log_std_init`` (only its mean is learned): a learned
-    std grew ~6x under the critic's gradient and wrecked the skills (docs/offpolicy.md)."""
+    std grew ~6x under the critic's gradient and wrecked the skills (docs/decisions.md#reskill-sac-residual-learner)."""
 
 
 RESKILL_SAC_PARAMS = ReSkillSACParams()
@@ -147,14 +154,30 @@ class ReSkillSACMethod(ReSkillMethod):
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
         import pipeline.envs
-        from pipeline.rl.algorithm import (ReSkillSAC, ReSkillSACConfig, agent_is_module,
-                                           module_spec, residual_ppo_config, rllib_batch_size)
-        from pipeline.rl.callbacks import make_callbacks
-        from pipeline.rl.env_runner import ReSkillEnvRunner
-        from pipeline.rl.hierarchy import HIGH, RESIDUAL, ReSkillEnv
-        from pipeline.rl.sac_modules import (FIXED_STD, LOG_STD_INIT, PRIOR_LIMIT,
-                                            RESIDUAL_ACTOR_FROM_WEIGHT, HierarchySACModule,
-                                            ReSkillSACLearner, SACQCatalog, sac_model_config)
+        from pipeline.rl.agents import agent_is_module
+        from pipeline.rl.algorithms.ppo import module_spec
+        from pipeline.rl.algorithms.sac import ReSkillSAC, ReSkillSACConfig
+        from pipeline.rl.envs.callbacks import make_callbacks
+        from pipeline.rl.envs.hierarchy import (
+            HIGH,
+            RESIDUAL,
+            ReSkillEnv,
+            rllib_batch_size,
+        )
+        from pipeline.rl.envs.runners import ReSkillEnvRunner
+        from pipeline.rl.learners.sac import (
+            RESIDUAL_ACTOR_FROM_WEIGHT,
+            ReSkillSACLearner,
+        )
+        from pipeline.rl.methods.reskill import residual_ppo_config
+        from pipeline.rl.modules.sac import (
+            FIXED_STD,
+            LOG_STD_INIT,
+            PRIOR_LIMIT,
+            HierarchySACModule,
+            SACQCatalog,
+            sac_model_config,
+        )
 
         rl, p = params.rl, getattr(params.rl, self.section)
         horizon = int(skills_blob["config"]["horizon"])
@@ -231,10 +254,10 @@ class ReSkillSACMethod(ReSkillMethod):
     def act_batch(self, module, obs, stochastic: bool, streams: list | None = None):
         # A SAC module acts in u in [-1, 1]; the env takes the level's own bounds, as RLlib's
         # env runners map it with normalize_actions. A PPO residual acts as in reskill: its
-        # sampled da as it is (pipeline.rl.algorithm.NormalizeSquashedActions).
+        # sampled da as it is (pipeline.rl.algorithms.sac.NormalizeSquashedActions).
         from ray.rllib.utils.spaces.space_utils import unsquash_action
 
-        from pipeline.rl.sac_modules import HierarchySACModule
+        from pipeline.rl.modules.sac import HierarchySACModule
 
         action = super().act_batch(module, obs, stochastic, streams)
         if not isinstance(module, HierarchySACModule):

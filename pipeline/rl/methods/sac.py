@@ -4,7 +4,7 @@ baseline).
 The env is the flat methods' ``FlatTaskEnv`` (task steps counted, inputs normalised as for
 every method); RLlib's default SAC module (twin Q, squashed Gaussian policy, learned
 temperature), its Q-functions one MLP on [s, a] as in the SAC paper (``rl.sac.q_network``;
-RLlib's own multi-stream Q costs ~1.9x the trial time, ``pipeline.rl.sac_modules.SACQCatalog``).
+RLlib's own multi-stream Q costs ~1.9x the trial time, ``pipeline.rl.modules.sac.SACQCatalog``).
 Its params: ``rl.sac``. One SAC update per env step runs at ~10-16 env steps/s
 on a 2-core machine (STACK.md), so ``rl.sac.updates_per_step`` sets RLlib's
 ``training_intensity`` (replayed / sampled steps = batch size x updates per step): the budget
@@ -22,7 +22,13 @@ from pydantic import Field
 
 from pipeline.rl.methods.base import register
 from pipeline.rl.methods.flat import FlatTaskMethod
-from pipeline.sections import NonNegativeInt, PositiveFloat, PositiveInt, Section, UnitFloat
+from pipeline.sections import (
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    Section,
+    UnitFloat,
+)
 
 
 class SACParams(Section):
@@ -41,7 +47,7 @@ class SACParams(Section):
     q_network: Literal["concat", "multi_stream"] = "concat"
     """The Q-functions' input: ``concat``, one MLP on [s, a] (the SAC paper's); ``multi_stream``,
     RLlib 2.60's default (s and a through their own MLPs, then a dense tanh fusion network
-    [256, 256]: ~9x the multiply-adds, ~1.9x the trial time here, docs/learning.md 5l)."""
+    [256, 256]: ~9x the multiply-adds, ~1.9x the trial time here, docs/decisions.md#sac-q-network)."""
     buffer_size: PositiveInt = 1_000_000
     learning_starts: NonNegativeInt = 1_500
     """Env steps sampled before the first update (RLlib's default)."""
@@ -71,14 +77,16 @@ class FlatSAC(FlatTaskMethod):
     def build_config(self, params, task: str, seed: int, skills_blob: dict):
         from ray.rllib.algorithms.sac import SACConfig
         from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import (
-            DefaultSACTorchRLModule)
+            DefaultSACTorchRLModule,
+        )
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-        from pipeline.rl.algorithm import ReSkillSAC
-        from pipeline.rl.callbacks import make_callbacks
-        from pipeline.rl.env_runner import FlatEnvRunner
-        from pipeline.rl.sac_modules import FiniteSACLearner, SACQCatalog, sac_model_config
-        from pipeline.rl.task_env import FlatTaskEnv
+        from pipeline.rl.algorithms.sac import ReSkillSAC
+        from pipeline.rl.envs.callbacks import make_callbacks
+        from pipeline.rl.envs.runners import FlatEnvRunner
+        from pipeline.rl.envs.task_env import FlatTaskEnv
+        from pipeline.rl.learners.sac import FiniteSACLearner
+        from pipeline.rl.modules.sac import SACQCatalog, sac_model_config
 
         rl, p = params.rl, self.section(params)
         hidden = sac_model_config(p)

@@ -9,7 +9,7 @@ SPiRL's objective: KL(q(z | s, a) || p(z | s)) with the posterior detached).
 
 The agent is ``reskill_sac_no_residual`` with that Gaussian as the bijection: the policy acts on
 g, the env executes z = mu(s) + sigma(s) g, and the KL of the policy over g to N(0, I) is exactly
-its KL over z to p(z | s) (``pipeline.rl.sac_modules``). Its params: ``rl.spirl``, SPiRL's
+its KL over z to p(z | s) (``pipeline.rl.modules.sac``). Its params: ``rl.spirl``, SPiRL's
 settings where they fit this budget; where it departs from SPiRL's code (its tanh bound of 2 on z,
 a Monte Carlo KL, a policy initialised from the prior, a 5 x 256 critic, a 50k-step warm-up,
 time-outs as terminal) is listed in docs/baselines.md.

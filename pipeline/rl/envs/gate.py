@@ -8,7 +8,7 @@ it in along a logistic curve over the global count x of environment steps:
 paper: C = 10,000 steps, k = 0.0003; reference code: C = 18,000, k = 0.001 (PyramidStack
 C = 45,000, k = 0.000125), counted per MPI worker. Here x is the lifetime count of task env
 steps over all env runners, computed on the driver after every training iteration and sent to
-every env runner (``pipeline.rl.callbacks``), so w is the same everywhere and does not depend on
+every env runner (``pipeline.rl.envs.callbacks``), so w is the same everywhere and does not depend on
 the number of workers.
 
 The raw logistic is not 0 at x = 0: with the paper's C and k it starts at 0.047, so the residual's
@@ -34,7 +34,7 @@ class GateParams(Section):
     """Paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)."""
     from_zero: bool = True
     """Rescale the logistic to start at exactly 0 (the paper's description); false = the raw
-    logistic, 0.047 at step 0 with the paper's centre and growth (``pipeline.rl.gate``)."""
+    logistic, 0.047 at step 0 with the paper's centre and growth (``pipeline.rl.envs.gate``)."""
 
 
 def _logistic(env_steps: float, centre: float, growth: float) -> float:

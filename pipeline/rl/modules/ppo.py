@@ -16,7 +16,7 @@ module, which shares one trunk (``vf_share_layers``).
   policy of ``bc_finetune``, ``pipeline.bc.train``).
 - ``held_noise`` (optional, the residual with ``rl.residual.noise_correlation``): the last
   action-dim entries of the observation are exploration noise the env drew
-  (``pipeline.rl.hierarchy``); neither network sees them, and the action distribution
+  (``pipeline.rl.envs.hierarchy``); neither network sees them, and the action distribution
   (``HeldNoiseGaussian``) samples mean + std * that noise.
 
 RLlib's ``TorchRLModule`` puts the module in eval mode and back around every inference and

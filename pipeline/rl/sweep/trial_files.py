@@ -14,7 +14,7 @@ CHECKPOINT_DIR = "checkpoint"
 RESULT_FILE = "result.json"
 """Written last: the trial's evaluations; its presence marks the trial finished."""
 POLICY_DIR = "policy"
-"""The trial's exported final policy (``pipeline.rl.export``), published under ``models/rl/``."""
+"""The trial's exported final policy (``pipeline.rl.evaluation.export``), published under ``models/rl/``."""
 VIDEO_NAME = "episode.gif"
 """The first episode of the final evaluation, rendered (``rl.evaluation.video``)."""
 

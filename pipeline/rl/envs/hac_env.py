@@ -1,8 +1,8 @@
 """HAC's env (method ``hac``): the subgoal space and the two-level ``MultiAgentEnv`` on any
-downstream task. The algorithm and the low level's module are in ``pipeline.rl.hac``, the
-relabelling replay buffer in ``pipeline.rl.hac_replay``.
+downstream task. The algorithm and the low level's module are in ``pipeline.rl.algorithms.hac``, the
+relabelling replay buffer in ``pipeline.rl.replay.hindsight``.
 
-As ``pipeline.rl.hierarchy.ReSkillEnv``, exactly one agent acts next: ``high`` observes the task
+As ``pipeline.rl.envs.hierarchy.ReSkillEnv``, exactly one agent acts next: ``high`` observes the task
 state every attempt and acts with u in [-1, 1]^6 (the subgoal centre + half_range * u); ``low``
 observes (state, (subgoal - achieved) / half_range, test flag) and acts with the task's action.
 The low level is rewarded -1 per step until it reaches its subgoal (0, HAC's), the high level
@@ -19,7 +19,7 @@ import numpy as np
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from pipeline.rl.agents import HIGH, LOW
-from pipeline.rl.task_env import make_task
+from pipeline.rl.envs.task_env import make_task
 
 TEST_STREAM = 11  # the subgoal tests' random stream of an episode seed (SeedSequence word)
 
@@ -87,7 +87,7 @@ def subgoal_space(task: gym.Env, env_id: str, half_range, threshold: float) -> S
 
 
 class HACEnv(MultiAgentEnv):
-    """``env_config`` keys: those of ``pipeline.rl.task_env.make_task``; ``normalize_observations``
+    """``env_config`` keys: those of ``pipeline.rl.envs.task_env.make_task``; ``normalize_observations``
     with ``obs_mean`` / ``obs_std`` (the task's skill model statistics, as for the flat methods);
     ``time_aware``; ``horizon`` (H, the low level's steps per attempt at most);
     ``subgoal_range`` (x, y, z half-range of the subgoal box, m); ``subgoal_threshold`` (m);

@@ -15,7 +15,7 @@ acted gets its last observation (RLlib requires it).
 With ``residual_noise_correlation`` rho (``rl.residual.noise_correlation``) the env also draws
 the residual's exploration noise n ~ N(0, I) at each skill's start, evolves it within the skill
 (n = rho n + sqrt(1 - rho^2) n'), and appends it to the residual's observation; the residual's
-module acts with mean + std * n (``pipeline.rl.modules.HeldNoiseGaussian``). The draws come from
+module acts with mean + std * n (``pipeline.rl.modules.ppo.HeldNoiseGaussian``). The draws come from
 the env's own stream, seeded with the episode seed, so seeded episodes repeat.
 
 Without a residual (``reskill_no_residual``) there is only ``high``, and one of its steps runs the
@@ -23,11 +23,12 @@ whole decoded skill (H task steps).
 
 Every returned agent's info carries ``is_success`` (the task's own flag after this call). RLlib's
 own step count also includes the high level's decision steps; the task inside is wrapped in
-``pipeline.rl.task_env.TaskStepCounter``, which counts real task steps as for flat methods.
+``pipeline.rl.envs.task_env.TaskStepCounter``, which counts real task steps as for flat methods.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -35,8 +36,8 @@ import numpy as np
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from pipeline.rl.agents import HIGH, RESIDUAL  # noqa: F401  (the hierarchy's agent ids)
-from pipeline.rl.skill_policy import FrozenSkills
-from pipeline.rl.task_env import make_task
+from pipeline.rl.envs.skill_policy import FrozenSkills
+from pipeline.rl.envs.task_env import make_task
 
 PRIORS = ("flow", "gaussian")
 NOISE_STREAM = 11
@@ -94,7 +95,7 @@ class ReSkillEnv(MultiAgentEnv):
         self.observation_spaces = {a: self.observation_spaces[a] for a in self.agents}
         self.action_spaces = {a: self.action_spaces[a] for a in self.agents}
 
-    # -- the gate, set from the driver (pipeline.rl.callbacks) --------------------------------
+    # -- the gate, set from the driver (pipeline.rl.envs.callbacks) --------------------------------
 
     def set_residual_weight(self, w: float) -> None:
         self.w = float(w)
@@ -205,3 +206,13 @@ class ReSkillEnv(MultiAgentEnv):
 
     def close(self):
         self.task.close()
+
+
+def rllib_batch_size(task_steps: int, horizon: int, uses_residual: bool) -> int:
+    """RLlib env steps that hold ``task_steps`` task steps.
+
+    With a residual, every task step is a multi-agent step and each skill adds one high-level
+    decision step; without one, a multi-agent step is a whole skill of ``horizon`` task steps.
+    """
+    decisions = math.ceil(task_steps / horizon)
+    return task_steps + decisions if uses_residual else decisions

@@ -39,24 +39,34 @@ from collections import defaultdict
 
 import gymnasium as gym
 import numpy as np
-from ray.rllib.connectors.common import (AddObservationsFromEpisodesToBatch,
-                                         AddStatesFromEpisodesToBatch,
-                                         AddTimeDimToBatchAndZeroPad, BatchIndividualItems,
-                                         NumpyToTensor)
-from ray.rllib.connectors.common import AgentToModuleMapping
-from ray.rllib.connectors.learner import (AddColumnsFromEpisodesToTrainBatch,
-                                          AddNextObservationsFromEpisodesToTrainBatch)
+from ray.rllib.connectors.common import (
+    AddObservationsFromEpisodesToBatch,
+    AddStatesFromEpisodesToBatch,
+    AddTimeDimToBatchAndZeroPad,
+    AgentToModuleMapping,
+    BatchIndividualItems,
+    NumpyToTensor,
+)
+from ray.rllib.connectors.learner import (
+    AddColumnsFromEpisodesToTrainBatch,
+    AddNextObservationsFromEpisodesToTrainBatch,
+)
 from ray.rllib.core import ALL_MODULES, DEFAULT_MODULE_ID
 from ray.rllib.core.columns import Columns
 from ray.rllib.env.multi_agent_episode import MultiAgentEpisode
 from ray.rllib.env.single_agent_episode import _REWARDS_BOX_SPACE, SingleAgentEpisode
 from ray.rllib.env.utils.infinite_lookback_buffer import InfiniteLookbackBuffer
-from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
-from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
 from ray.rllib.policy.sample_batch import MultiAgentBatch, SampleBatch
-from ray.rllib.utils.metrics import (CONNECTOR_PIPELINE_TIMER, LEARNER_CONNECTOR,
-                                     LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_IN,
-                                     LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_OUT)
+from ray.rllib.utils.metrics import (
+    CONNECTOR_PIPELINE_TIMER,
+    LEARNER_CONNECTOR,
+    LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_IN,
+    LEARNER_CONNECTOR_SUM_EPISODES_LENGTH_OUT,
+)
+from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
+from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import (
+    MultiAgentEpisodeReplayBuffer,
+)
 from ray.rllib.utils.spaces.space_utils import get_base_struct_from_space
 
 from pipeline.rl.rllib_overrides import check_rllib
@@ -401,7 +411,7 @@ def only_modules(episode: MultiAgentEpisode, modules) -> MultiAgentEpisode:
     ``get_state`` / ``from_state`` with the other agents' entries left out: the same episode id,
     env steps and done flags, the kept agents' episodes as they were (the buffer deep-copies
     what it stores, as RLlib's does). ``reskill_sac``'s buffer with a PPO residual stores its
-    episodes this way (``pipeline.rl.sac_modules.SortedModuleReplayBuffer.keep_only``)."""
+    episodes this way (``pipeline.rl.replay.episodes.SortedModuleReplayBuffer.keep_only``)."""
     kept = {agent for agent in episode.agent_episodes if episode.module_for(agent) in modules}
     state = episode.get_state()
     for key in AGENT_KEYED_EPISODE_STATE:
@@ -411,3 +421,41 @@ def only_modules(episode: MultiAgentEpisode, modules) -> MultiAgentEpisode:
                       if isinstance(entries, defaultdict) else filtered)
     state["agent_episodes"] = [(agent, s) for agent, s in state["agent_episodes"] if agent in kept]
     return MultiAgentEpisode.from_state(state)
+
+
+class SortedModuleReplayBuffer(FastMultiAgentEpisodeReplayBuffer):
+    """RLlib's multi-agent episode buffer, sampling the modules in sorted order (see above), each
+    module's transitions as RLlib does, without its per-transition episode constructor
+    (``pipeline.rl.replay.episodes.FastMultiAgentEpisodeReplayBuffer``)."""
+
+    _kept_modules: frozenset | None = None
+    """The modules whose transitions are stored (``keep_only``); None: all of them."""
+    _added: list | None = None
+
+    def keep_only(self, modules) -> None:
+        """From now on store only ``modules``' agents' transitions (the SAC levels), and keep every
+        episode ``add`` is given whole until ``take_added`` (for the learner of the others: the
+        PPO residual of ``reskill_sac``, ``pipeline.rl.algorithms.sac.ReSkillSAC``)."""
+        self._kept_modules = frozenset(modules)
+        self._added = []
+
+    @property
+    def added(self) -> list:
+        """The episodes (whole) added since the last ``take_added``."""
+        return self._added
+
+    def take_added(self) -> list:
+        """The episodes (whole) added since the last call."""
+        added, self._added = self._added, []
+        return added
+
+    def add(self, episodes) -> None:
+        if self._kept_modules is None:
+            return super().add(episodes)
+        episodes = episodes if isinstance(episodes, list) else [episodes]
+        self._added.extend(episodes)
+        return super().add([only_modules(episode, self._kept_modules) for episode in episodes])
+
+    def sample(self, num_items=None, *, modules_to_sample=None, **kwargs):
+        modules = sorted(modules_to_sample or self._module_to_indices)
+        return super().sample(num_items, modules_to_sample=modules, **kwargs)

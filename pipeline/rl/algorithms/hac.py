@@ -1,10 +1,10 @@
 """HAC (Levy et al. 2019) with two levels on any downstream task: the low level's module and the
-Algorithm (method ``hac``, ``pipeline.rl.methods.hac``; the env: ``pipeline.rl.hac_env``).
+Algorithm (method ``hac``, ``pipeline.rl.methods.hac``; the env: ``pipeline.rl.envs.hac_env``).
 
 HAC is the paper's hierarchy without any prior: a high level proposes a subgoal, where the
 gripper and the task object should be (6-D, world coordinates), and a goal-conditioned low level
 acts on the task for at most H steps to reach it. Both levels learn off-policy from relabelled
-transitions (``pipeline.rl.hac_replay``):
+transitions (``pipeline.rl.replay.hindsight``):
 
 - hindsight actions: the high level's transition carries the subgoal the low level *reached*,
   not the one proposed, so the high level learns from a low level that is still poor;
@@ -24,9 +24,9 @@ from ray.rllib.algorithms.sac import SACConfig
 from ray.rllib.core.columns import Columns
 
 from pipeline.rl.agents import HIGH, LOW  # noqa: F401  (HAC's agent ids)
-from pipeline.rl.algorithm import ReSkillSAC
-from pipeline.rl.hac_env import HACEnv, SubgoalSpace  # noqa: F401  (HAC's env, for its users)
-from pipeline.rl.sac_modules import HierarchySACModule
+from pipeline.rl.algorithms.sac import ReSkillSAC
+from pipeline.rl.envs.hac_env import HACEnv, SubgoalSpace  # noqa: F401  (HAC's env, for its users)
+from pipeline.rl.modules.sac import HierarchySACModule
 
 DETERMINISTIC_LOG_STD = -20.0
 """The low level's pre-tanh log-std in a subgoal test: its noise vanishes (HAC tests without it)."""
@@ -72,13 +72,13 @@ class HACConfig(SACConfig):
 
 class HAC(ReSkillSAC):
     """RLlib's SAC (``ReSkillSAC``: its seeded replay) over ``HACEnv``, its replay buffer the
-    relabelling one (``pipeline.rl.hac_replay.HindsightReplayBuffer``, configured from
+    relabelling one (``pipeline.rl.replay.hindsight.HindsightReplayBuffer``, configured from
     ``config.hindsight``): RLlib's SAC training step runs as it is, sampling whole episodes into
     the buffer, which turns them into relabelled transitions, and training both levels on
     batches of them."""
 
     def setup(self, config) -> None:
-        from pipeline.rl.hac_replay import HindsightReplayBuffer
+        from pipeline.rl.replay.hindsight import HindsightReplayBuffer
 
         super().setup(config)
         buffer = self.local_replay_buffer

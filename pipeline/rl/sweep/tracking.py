@@ -4,14 +4,14 @@ A Tune callback rather than logging inside the trials: the driver is the only wr
 store (sqlite does not like concurrent writers), it sees every trial wherever it runs, and
 metrics are logged with ``step`` = task env steps, so runs of different batch sizes or methods
 line up in the MLflow UI. Each run is keyed by its trial's ``trial_key`` tag (method, seed
-and fingerprint, ``pipeline.rl.sweep``): a trial resumed by a later run of the stage continues
+and fingerprint, ``pipeline.rl.sweep.run``): a trial resumed by a later run of the stage continues
 its run, and a trial re-run with other parameters gets a new one. A resumed trial repeats the
 iterations after its last checkpoint; their results are not logged again (steps up to the
 run's last logged step are skipped), so a metric's history has neither gaps nor repeats.
 
 A finished trial's run gets its artifacts (``log_trial_artifacts``): the final evaluation's
 video, the evaluation curve (``curve.json``, ``curve.png``) and the exported policy
-(``policy/``, ``pipeline.rl.export``).
+(``policy/``, ``pipeline.rl.evaluation.export``).
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def mlflow_param(key: str, value):
 
 def log_trial_artifacts(client, run_id: str, folder: Path) -> None:
     """The finished trial in ``folder``: video, evaluation curve and exported policy -> the run."""
-    from pipeline.rl.trial_files import POLICY_DIR, RESULT_FILE, VIDEO_NAME
+    from pipeline.rl.sweep.trial_files import POLICY_DIR, RESULT_FILE, VIDEO_NAME
 
     if (folder / VIDEO_NAME).is_file():
         client.log_artifact(run_id, str(folder / VIDEO_NAME))

@@ -1,6 +1,6 @@
 """A trained policy as files that load without running code: tensors and a JSON description.
 
-One folder per trial, written when the trial finishes (``pipeline.rl.sweep``) and published by
+One folder per trial, written when the trial finishes (``pipeline.rl.sweep.run``) and published by
 the RL stage as ``models/rl/<task>/<method>/seed-<n>/`` (a DVC output of ``rl@<task>``):
 
 - ``<module id>.pt``: the ``state_dict`` of each trained module (for ReSkill ``high`` and
@@ -81,7 +81,7 @@ def read_description(folder: Path) -> dict[str, Any]:
 
 @dataclass
 class LoadedPolicy:
-    """An exported policy, ready for ``pipeline.rl.evaluate``."""
+    """An exported policy, ready for ``pipeline.rl.evaluation.evaluate``."""
 
     method: Any  # pipeline.rl.methods.base.Method
     params: Any  # pipeline.config.Params, the trial's own
@@ -108,7 +108,7 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     from pipeline.data.shards import sha256_file
     from pipeline.paths import REPO_ROOT
     from pipeline.rl.methods import get_method
-    from pipeline.rl.skill_policy import FrozenSkills
+    from pipeline.rl.envs.skill_policy import FrozenSkills
 
     folder = Path(folder)
     description = read_description(folder)

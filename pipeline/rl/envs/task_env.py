@@ -5,7 +5,7 @@ hierarchical methods alike: ``ReSkillEnv`` wraps its task in it, and a flat meth
 ``flat_task_env`` (the same wrapper around the task, and the same observation normalisation as
 the hierarchy's levels). RLlib's own step count differs per method (the hierarchy's high-level
 decisions are env steps too), so the budgets and curves use these counts
-(``pipeline.rl.callbacks``).
+(``pipeline.rl.envs.callbacks``).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from pipeline.envs.params import EnvsParams
-from pipeline.rl.faults import check_action
+from pipeline.rl.learners.faults import check_action
 
 
 class TaskStepCounter(gym.Wrapper):
@@ -134,7 +134,7 @@ class BehaviourPriorActions(gym.Wrapper):
     a = clip(f^-1(u, s), -1, 1) for the current (raw) state s."""
 
     def __init__(self, env: gym.Env, skills_blob: dict, limit: float):
-        from pipeline.rl.skill_policy import FrozenSkills
+        from pipeline.rl.envs.skill_policy import FrozenSkills
 
         super().__init__(env)
         self.skills = FrozenSkills.from_config(skills_blob)

@@ -2,7 +2,7 @@
 
 RLlib counts a ``MultiAgentEnv.step`` as one env step, the high level's decision steps included;
 the paper's budgets count task (physics) steps. Every method's task is wrapped in
-``pipeline.rl.task_env.TaskStepCounter``, and after every
+``pipeline.rl.envs.task_env.TaskStepCounter``, and after every
 ``sample()`` each env runner adds its envs' new task steps to
 ``env_runners/task_env_steps_lifetime`` (once per sample: a per-step callback cost ~3% of the
 hierarchy's throughput). After every training iteration the driver turns that lifetime count
@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
-from pipeline.rl.gate import residual_weight
-from pipeline.rl.hierarchy import HIGH
-from pipeline.rl.task_env import task_step_counters
+from pipeline.rl.envs.gate import residual_weight
+from pipeline.rl.envs.hierarchy import HIGH
+from pipeline.rl.envs.task_env import task_step_counters
 
 TASK_STEPS = "task_env_steps_lifetime"
 SUCCESS = "task_success_rate"

@@ -1,9 +1,9 @@
-"""HAC's replay (method ``hac``): whole episodes of ``pipeline.rl.hac.HACEnv`` in, relabelled
+"""HAC's replay (method ``hac``): whole episodes of ``pipeline.rl.algorithms.hac.HACEnv`` in, relabelled
 transitions out, per level, as the columns of RLlib's SAC train batch.
 
 RLlib's SAC training step adds each sampled episode to its replay buffer and trains on the
 buffer's samples; ``HindsightReplayBuffer`` is that buffer (installed by
-``pipeline.rl.hac.HAC``). It stores no episodes: ``add`` turns each into transitions (Levy et
+``pipeline.rl.algorithms.hac.HAC``). It stores no episodes: ``add`` turns each into transitions (Levy et
 al. 2019, section 4):
 
 - the high level, per attempt k (s_k, its subgoal, the task reward summed over the attempt,
@@ -24,7 +24,7 @@ al. 2019, section 4):
 
 ``sample`` draws each level's batch uniformly from its ring of transitions with the buffer's
 seeded generator and hands the learner the columns RLlib's SAC connector would build
-(``pipeline.rl.replay.one_step_train_batch``).
+(``pipeline.rl.replay.episodes.one_step_train_batch``).
 """
 
 from __future__ import annotations
@@ -33,12 +33,14 @@ from collections import Counter
 
 import numpy as np
 from ray.rllib.core.columns import Columns
-from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import MultiAgentEpisodeReplayBuffer
+from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import (
+    MultiAgentEpisodeReplayBuffer,
+)
 
 from pipeline.envs.base import relabelling_reward
 from pipeline.rl.agents import HIGH, LOW
-from pipeline.rl.hac_env import SubgoalSpace
-from pipeline.rl.replay import OneStepEpisodes
+from pipeline.rl.envs.hac_env import SubgoalSpace
+from pipeline.rl.replay.episodes import OneStepEpisodes
 
 COLUMNS = (Columns.OBS, Columns.NEXT_OBS, Columns.ACTIONS, Columns.REWARDS, Columns.TERMINATEDS)
 
@@ -83,7 +85,7 @@ class TransitionRing:
 
 class HindsightReplayBuffer(MultiAgentEpisodeReplayBuffer):
     """RLlib's multi-agent episode buffer in name (SAC's config accepts only its own buffers;
-    ``pipeline.rl.hac.HAC`` puts this class in place), HAC's relabelled transitions inside."""
+    ``pipeline.rl.algorithms.hac.HAC`` puts this class in place), HAC's relabelled transitions inside."""
 
     def configure(self, *, space: dict, her_goals: int, test_penalty: float, goal: list[int],
                   goal_mean: list[float], goal_std: list[float], distance_threshold: float,

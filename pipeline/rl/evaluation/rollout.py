@@ -1,6 +1,6 @@
 """Replay an exported policy (``models/rl/<task>/<method>/seed-<n>/``): seeded episodes, a video.
 
-The episodes run exactly as the sweep's evaluation does (``pipeline.rl.evaluate``: the trial's
+The episodes run exactly as the sweep's evaluation does (``pipeline.rl.evaluation.evaluate``: the trial's
 own env config, the residual gate at the end of training, episode seeds ``episode_seed`` ..
 ``episode_seed + episodes - 1``, ``rl.evaluation.batch_envs`` side by side), so with the
 evaluation's seed and episodes (the defaults) the success rate repeats the trial's final
@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.paths import REPO_ROOT
-from pipeline.rl.export import PolicyFileError, load_policy
+from pipeline.rl.evaluation.export import PolicyFileError, load_policy
 
 
 def policy_folder(task: str, method: str, seed: int) -> Path:
@@ -36,7 +36,7 @@ def rollout(task: str, method: str, seed: int, episodes: int | None = None,
     (``rl.evaluation``); ``folder`` overrides where the policy is read from, ``skills_file``
     the skill model it was trained with (default: the path it recorded).
     """
-    from pipeline.rl.evaluate import run_episodes
+    from pipeline.rl.evaluation.evaluate import run_episodes
 
     folder = Path(folder) if folder else policy_folder(task, method, seed)
     if not folder.is_dir():

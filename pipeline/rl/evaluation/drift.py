@@ -9,7 +9,7 @@ in the real task, once with the decoder alone (w = 0) and once as the agent runs
 residual's deterministic correction at the current gate w), and the end positions of the
 gripper and of the task objects are compared. Before the gate opens the two runs are the same
 skill (drift 0); the drift's growth over training is how far the skills replayed from early on
-have moved from the ones now executed (docs/offpolicy.md, "Non-stationarity").
+have moved from the ones now executed (docs/decisions.md#reskill-sac-buffer).
 """
 
 from __future__ import annotations
@@ -18,14 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.rl.evaluate import training_rng_untouched
-from pipeline.rl.hierarchy import HIGH, RESIDUAL
+from pipeline.rl.evaluation.evaluate import training_rng_untouched
+from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL
 
 
 def first_skill_end(method, env, modules: dict, seed: int) -> np.ndarray:
     """The task's raw observation after the first skill of a seeded episode, every action the
     modules' deterministic one."""
-    from pipeline.rl.task_env import task_step_counters
+    from pipeline.rl.envs.task_env import task_step_counters
 
     (counter,) = task_step_counters(env)
     obs, _ = env.reset(seed=seed)

@@ -15,7 +15,7 @@ folder resumes from it, whether Tune retried it after a failure or the stage was
 only schedules: trials ask for 1 + ``num_env_runners`` CPUs, so an embedded 2-core cluster runs
 two at a time.
 
-MLflow logging happens on the driver (``pipeline.rl.tracking``): one writer to the store, runs
+MLflow logging happens on the driver (``pipeline.rl.sweep.tracking``): one writer to the store, runs
 keyed by the trial's folder and fingerprint, metrics by env steps.
 """
 
@@ -34,18 +34,18 @@ from ray import tune
 
 from pipeline.config import Params, params_model
 from pipeline.data.shards import write_json_atomic
-from pipeline.rl.callbacks import SUCCESS, TASK_STEPS
-from pipeline.rl.evaluate import evaluate
-from pipeline.rl.export import export_policy
-from pipeline.rl.faults import NonFiniteValue, non_finite_cause
-from pipeline.rl.learner import LEVEL_STATISTICS
+from pipeline.rl.envs.callbacks import SUCCESS, TASK_STEPS
+from pipeline.rl.evaluation.evaluate import evaluate
+from pipeline.rl.evaluation.export import export_policy
+from pipeline.rl.learners.faults import NonFiniteValue, non_finite_cause
+from pipeline.rl.learners.ppo import LEVEL_STATISTICS
 from pipeline.rl.methods import METHODS, get_method, register
-from pipeline.rl.trial_files import (CHECKPOINT_DIR, POLICY_DIR, RESULT_FILE, STATE_FILE, TRIAL_FILE,
+from pipeline.rl.sweep.trial_files import (CHECKPOINT_DIR, POLICY_DIR, RESULT_FILE, STATE_FILE, TRIAL_FILE,
                                      VIDEO_NAME, trial_dir)
 
 EVAL_KEY = "eval_success_rate"
 STOCHASTIC_EVAL_KEY = "eval_stochastic_success_rate"
-DRIFT_KEY = "skill_drift_object_m"  # pipeline.rl.drift: how far the residual moves a skill's object
+DRIFT_KEY = "skill_drift_object_m"  # pipeline.rl.evaluation.drift: how far the residual moves a skill's object
 SHARED_EXCLUDED = ("methods", "seeds", "method_seeds", "tasks")
 """``rl`` keys that are not part of every trial's fingerprint (the grid itself; the task's own
 entry is added separately)."""
@@ -263,11 +263,11 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
 
 def measure_drift(params: Params, task: str, method, algo, eval_config: dict,
                   gate: float) -> dict:
-    """``pipeline.rl.drift.skill_drift`` of the trial's current modules from
+    """``pipeline.rl.evaluation.drift.skill_drift`` of the trial's current modules from
     ``rl.evaluation.drift_states`` start states (seeds after the evaluation episodes'), the
     gripper and the task objects of ``skills.exploration.objects``."""
     from pipeline.envs.layout import GRIPPER
-    from pipeline.rl.drift import skill_drift
+    from pipeline.rl.evaluation.drift import skill_drift
     from pipeline.skills.exploration import object_slices
 
     rl = params.rl
@@ -350,8 +350,8 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
     trial's exported policy there); returns them."""
     from ray.tune import FailureConfig, RunConfig, TuneConfig, Tuner
 
-    from pipeline.rl.skill_policy import FrozenSkills
-    from pipeline.rl.tracking import MLflowTrialLogger
+    from pipeline.rl.envs.skill_policy import FrozenSkills
+    from pipeline.rl.sweep.tracking import MLflowTrialLogger
     from pipeline.runtime import init_ray
 
     run_dir = Path(run_dir).resolve()
@@ -380,9 +380,9 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
             param_space={"trial": tune.grid_search(list(by_name))},
             # A new process per trial, not Tune's reuse (~6 s of start-up saved per trial, the
             # same results): a sweep's trial process grows by ~0.1 GB per iteration and does
-            # not give it back (RLlib's train loop alone does not: docs/learning.md 6), so
+            # not give it back (RLlib's train loop alone does not: docs/decisions.md#trial-processes), so
             # reused processes ran out of memory at the third ComplexHook trial of the
-            # default make run (docs/learning.md 5m).
+            # default make run (docs/decisions.md#trial-processes).
             tune_config=TuneConfig(reuse_actors=False),
             run_config=RunConfig(
                 name="tune",

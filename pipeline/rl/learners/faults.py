@@ -4,7 +4,7 @@ A nan or inf in a loss poisons every weight it reaches in one optimizer step, an
 makes MuJoCo produce nan states; either way the trial would go on reporting 0 success for hours.
 ``FiniteLossLearner`` (a mixin of every learner of this package) checks each module's loss before
 the gradient step and ``check_action`` (called by ``TaskStepCounter``, which every task step of
-every method passes through) each action before physics. The trial (``pipeline.rl.sweep``)
+every method passes through) each action before physics. The trial (``pipeline.rl.sweep.run``)
 adds the iteration and the checkpoint it keeps. Tune retries a failed trial once from that
 checkpoint (``max_failures``), as for a worker that died: a transient fault passes, one that
 repeats fails the trial again.
