@@ -3,7 +3,7 @@
     python -m stages.bc --dataset block     # data/trajectories/block -> models/bc/block/
 
 Writes the weights-only policy file ``policy.pt``, ``metrics.json`` (validation MSE, and the
-MSE of predicting the mean action) and a per-epoch ``history.json``; see pipeline/rl/bc.py.
+MSE of predicting the mean action) and a per-epoch ``history.json``; see pipeline/bc/train.py.
 """
 
 from __future__ import annotations

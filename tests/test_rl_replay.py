@@ -82,7 +82,7 @@ def _trained_weights(method_name: str, params, skills_blob, monkeypatch,
     """Every module's weights (the learners' modules: targets included) after three seeded
     iterations of ``method_name`` on the real task, with the SAC learner's fast train batch or
     (``rllib_path``) RLlib's learner connector; and how many batches the fast path made."""
-    import pipeline.rl.modules.sac as sac_modules
+    import pipeline.rl.learners.sac as sac_modules
     from pipeline.rl.methods import get_method
     from pipeline.runtime import init_ray
     from tests.test_rl_methods import TASK
@@ -133,7 +133,7 @@ def _trained_sac_weights(skills_blob, monkeypatch, rllib_path: bool) -> tuple[di
     three pieces; and how many train batches the fast path made."""
     from ray.rllib.algorithms.sac.torch.sac_torch_learner import SACTorchLearner
 
-    import pipeline.rl.modules.sac as sac_modules
+    import pipeline.rl.learners.sac as sac_modules
     from pipeline.config import load_params
     from pipeline.rl.evaluation.evaluate import SINGLE_AGENT
     from pipeline.rl.methods import get_method
