@@ -33,6 +33,7 @@ from pipeline.rl.evaluation.evaluate import evaluate
 from pipeline.exploration.tables import untrained_modules
 from pipeline.rl.methods import get_method
 from pipeline.rl.envs.skill_policy import FrozenSkills
+from pipeline.rl.trial import Trial
 from pipeline.skills.model import SkillModel, model_config
 
 RESULTS = Path(__file__).resolve().parent / "results" / "eval_throughput.json"
@@ -65,8 +66,8 @@ def main() -> None:
     rows = []
     for name in METHODS:
         method = get_method(name)
-        modules = untrained_modules(method, params, args.task, args.seed, blob)
-        config = method.env_config(params, args.task, seed, blob)
+        modules = untrained_modules(method, Trial(params, args.task, args.seed, blob))
+        config = method.env_config(Trial(params, args.task, seed, blob))
         seconds: dict[int, list[float]] = {1: [], batch: []}
         outcomes: dict[int, dict] = {}
         for _ in range(args.repeats):

@@ -74,6 +74,7 @@ from pipeline.rl.methods import get_method
 from pipeline.rl.learners.sac import FiniteSACLearner, ReSkillSACLearner
 from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.rl.envs.task_env import FlatTaskEnv
+from pipeline.rl.trial import Trial
 from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
 
@@ -191,7 +192,7 @@ def main() -> None:
     costs = skill_model_costs(skills, obs_dim)
     init_ray(params.run.num_cpus)
     def library(method: str, learner_class=None, run_params=params, **env_runners):
-        config = (get_method(method).build_config(run_params, args.task, args.seed, blob)
+        config = (get_method(method).build_config(Trial(run_params, args.task, args.seed, blob))
                   .env_runners(num_envs_per_env_runner=envs, **env_runners))
         if learner_class is not None:
             config = config.learners(learner_class=learner_class)
@@ -201,7 +202,7 @@ def main() -> None:
         own = getattr(params.rl, section).model_copy(update={"q_network": "multi_stream"})
         return params.model_copy(update={"rl": params.rl.model_copy(update={section: own})})
 
-    flat_config = get_method("ppo").env_config(params, args.task, args.seed, blob)
+    flat_config = get_method("ppo").env_config(Trial(params, args.task, args.seed, blob))
     builders = {
         RLLIB_PPO: lambda: rllib_ppo(params, flat_config, envs, args.seed),
         PPO_METHOD: lambda: library("ppo"),

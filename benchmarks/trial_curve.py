@@ -23,6 +23,7 @@ import yaml
 from pipeline.config import Params, load_params
 from pipeline.data.shards import write_json_atomic
 from pipeline.rl.methods import METHODS
+from pipeline.rl.trial import Trial
 
 STATISTICS = ("vf_explained_var_before_update", "value_target_mean", "advantage_std",
               "mean_kl_loss", "approx_kl", "policy_sgd_steps", "entropy",
@@ -83,9 +84,9 @@ def main() -> None:
         parser.error(f"--model {model}: no such file")
     blob = FrozenSkills.from_file(model).to_config()
     method = get_method(args.method)
-    algo = method.build_config(params, args.task, args.seed, blob).build_algo()
+    algo = method.build_config(Trial(params, args.task, args.seed, blob)).build_algo()
     agents = sorted(method.modules(algo))
-    eval_config = method.env_config(params, args.task, params.rl.evaluation.seed, blob)
+    eval_config = method.env_config(Trial(params, args.task, params.rl.evaluation.seed, blob))
     curve, steps, iteration, started = [], 0.0, 0, time.perf_counter()
     while steps < budget:
         result = algo.train()

@@ -8,6 +8,7 @@ import torch
 
 from pipeline.config import load_params
 from pipeline.rl.envs.hierarchy import RESIDUAL
+from pipeline.rl.trial import Trial
 from tests.test_rl_methods import TASK, skills_blob, skills_file  # noqa: F401  (fixtures)
 
 
@@ -21,7 +22,7 @@ def drift(skills_blob, gate: float, push: float | None) -> dict:
 
     params = load_params()
     method = get_method("reskill")
-    modules = untrained_modules(method, params, TASK, 0, skills_blob)
+    modules = untrained_modules(method, Trial(params, TASK, 0, skills_blob))
     if push is not None:
         last = modules[RESIDUAL].pi[-1]
         with torch.no_grad():
@@ -29,7 +30,7 @@ def drift(skills_blob, gate: float, push: float | None) -> dict:
             last.bias.zero_()
             last.bias[0] = push
     env_id = params.rl.tasks[TASK].env
-    config = method.env_config(params, TASK, 0, skills_blob)
+    config = method.env_config(Trial(params, TASK, 0, skills_blob))
     return skill_drift(method, config, modules, [5, 6, 7], gate,
                        object_slices(env_id, [GRIPPER])[0], object_slices(env_id, ["object_pos"]))
 
@@ -61,8 +62,8 @@ def test_measuring_and_evaluating_leave_the_training_rng_where_it_was(skills_blo
 
     params = load_params()
     method = get_method("reskill")
-    modules = untrained_modules(method, params, TASK, 0, skills_blob)
-    config = method.env_config(params, TASK, 0, skills_blob)
+    modules = untrained_modules(method, Trial(params, TASK, 0, skills_blob))
+    config = method.env_config(Trial(params, TASK, 0, skills_blob))
     env_id = params.rl.tasks[TASK].env
     torch.manual_seed(123)
     expected = torch.rand(3)

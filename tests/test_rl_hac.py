@@ -10,6 +10,7 @@ import torch
 from pipeline.config import load_params
 from pipeline.rl.algorithms.hac import HIGH, LOW, DETERMINISTIC_LOG_STD
 from pipeline.rl.methods import get_method
+from pipeline.rl.trial import Trial
 from tests.test_rl_methods import (  # noqa: F401
     TASK,
     assert_q_is_one_relu_mlp_on_state_and_action,
@@ -33,13 +34,14 @@ def hac_params(**changes):
 def env(skills_blob):  # noqa: F811
     from pipeline.rl.algorithms.hac import HACEnv
 
-    config = get_method("hac").env_config(hac_params(), TASK, 0, skills_blob)
+    config = get_method("hac").env_config(Trial(hac_params(), TASK, 0, skills_blob))
     return HACEnv({**config, "subgoal_test_rate": 1.0})  # every attempt a test
 
 
 def test_evaluation_tests_no_subgoal(skills_blob):  # noqa: F811
     method = get_method("hac")
-    env = method.make_env(method.env_config(hac_params(subgoal_test_rate=1.0), TASK, 0, skills_blob))
+    env = method.make_env(method.env_config(
+        Trial(hac_params(subgoal_test_rate=1.0), TASK, 0, skills_blob)))
     env.reset(seed=0)
     obs, *_ = env.step({HIGH: np.zeros(6, np.float32)})
     assert env.test_rate == 0.0 and obs[LOW][-1] == 0.0
@@ -109,7 +111,7 @@ def test_a_sampled_episode_becomes_hindsight_transitions_per_level(skills_blob):
     init_ray(1)
     params = hac_params(her_goals=2, subgoal_test_rate=0.5)
     method = get_method("hac")
-    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         buffer = algo.local_replay_buffer
         assert isinstance(buffer, HindsightReplayBuffer)
@@ -118,7 +120,8 @@ def test_a_sampled_episode_becomes_hindsight_transitions_per_level(skills_blob):
         algo.stop()
     fresh = HindsightReplayBuffer(capacity=100_000)
     fresh.rng = np.random.default_rng(0)
-    fresh.configure(**method.hindsight_config(params, TASK, method.env_config(params, TASK, 0, skills_blob)))
+    trial = Trial(params, TASK, 0, skills_blob)
+    fresh.configure(**method.hindsight_config(trial, method.env_config(trial)))
     fresh.add([episode])
 
     high, low = episode.agent_episodes[HIGH], episode.agent_episodes[LOW]
@@ -166,7 +169,7 @@ def test_hac_trains_both_levels_and_runs_through_the_sweep(skills_blob, skills_f
     init_ray(1)
     params = hac_params(updates_per_step=0.05)
     method = get_method("hac")
-    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         for level in (HIGH, LOW):  # HAC's critics: one MLP on [s, a] (params.rl.hac.q_network)
             assert_q_is_one_relu_mlp_on_state_and_action(

@@ -11,6 +11,7 @@ from pipeline.rl.envs.gate import residual_weight
 from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL, ReSkillEnv
 from pipeline.rl.methods import METHODS, get_method
 from pipeline.rl.envs.skill_policy import FrozenSkills
+from pipeline.rl.trial import Trial
 from pipeline.skills.model import SkillModel, model_config
 
 TASK = "ReSkill/SlipperyPush-v0"
@@ -206,7 +207,7 @@ def test_one_ppo_iteration_counts_task_steps_and_sets_the_gate(skills_blob, meth
     init_ray(1)
     params = tiny_ppo_params(300)
     rl = params.rl
-    algo = build_ppo_config(params, "slippery_push", get_method(method), 0, skills_blob).build_algo()
+    algo = build_ppo_config(Trial(params, "slippery_push", 0, skills_blob), get_method(method)).build_algo()
     try:
         result = algo.train()
         task_steps = result["env_runners"][TASK_STEPS]
@@ -248,7 +249,7 @@ def test_a_held_noise_residual_acts_with_the_envs_noise_and_trains(skills_blob):
 
     init_ray(1)
     params = tiny_ppo_params(300, noise_correlation=1.0)
-    algo = build_ppo_config(params, "slippery_push", get_method("reskill"), 0, skills_blob).build_algo()
+    algo = build_ppo_config(Trial(params, "slippery_push", 0, skills_blob), get_method("reskill")).build_algo()
     try:
         module = algo.env_runner.module[RESIDUAL]
         std = module.log_std.exp().detach().numpy()
@@ -391,7 +392,7 @@ def test_env_runner_samples_and_counts_as_rllibs_own(skills_blob):
             return super()._try_env_reset(seed=seed, options=options)
 
     params = load_params()
-    config = build_ppo_config(params, "slippery_push", get_method("reskill"), 0, skills_blob)
+    config = build_ppo_config(Trial(params, "slippery_push", 0, skills_blob), get_method("reskill"))
     # one RLlib step per task step plus one per skill decision: episodes end mid-sample
     episode = params.envs.slippery_push.max_episode_steps * 11 // 10
     steps = (episode + 14) * params.rl.num_envs_per_env_runner  # whole vector steps
@@ -440,7 +441,7 @@ def test_sub_envs_episodes_and_trial_seeds_start_from_distinct_states(skills_blo
 
     params = load_params()
     assert params.rl.num_envs_per_env_runner > 1
-    config = build_ppo_config(params, "slippery_push", get_method("reskill"), 0, skills_blob)
+    config = build_ppo_config(Trial(params, "slippery_push", 0, skills_blob), get_method("reskill"))
     steps = 3 * params.rl.num_envs_per_env_runner * 55  # ~3 episodes of 50 task steps per sub-env
     starts = {seed: _episode_starts(config, seed, steps) for seed in (0, 1)}
     assert len(starts[0]) >= 2 * params.rl.num_envs_per_env_runner
@@ -523,8 +524,7 @@ def small_algo(skills_blob):
     from pipeline.runtime import init_ray, shutdown_ray
 
     init_ray(1)
-    algo = build_ppo_config(tiny_ppo_params(200, gamma=0.0), "slippery_push", get_method("reskill"), 0,
-                            skills_blob).build_algo()
+    algo = build_ppo_config(Trial(tiny_ppo_params(200, gamma=0.0), "slippery_push", 0, skills_blob), get_method("reskill")).build_algo()
     yield algo
     algo.stop()
     shutdown_ray()
@@ -610,8 +610,7 @@ def test_kl_early_stop_ends_a_levels_policy_updates_and_keeps_its_critic_learnin
             "minibatch_size": 8, "num_epochs": 4, "kl_coeff": 0.0, "kl_early_stop": kl_early_stop}),
         "residual": params.rl.residual.model_copy(update={"minibatch_size": 100, "num_epochs": 1}),
     })
-    algo = build_ppo_config(params.model_copy(update={"rl": rl}), "slippery_push",
-                            get_method("reskill_no_residual"), 0, skills_blob).build_algo()
+    algo = build_ppo_config(Trial(params.model_copy(update={"rl": rl}), "slippery_push", 0, skills_blob), get_method("reskill_no_residual")).build_algo()
     try:
         module = algo.learner_group._learner.module[HIGH]
         value_before = [p.detach().clone() for p in module.vf.parameters()]
@@ -644,7 +643,7 @@ torch.manual_seed(0)
 params = load_params()
 blob = FrozenSkills(SkillModel(model_config(params.skills, 28, 4))).to_config()
 init_ray(1)
-algo = get_method("reskill").build_config(params, "slippery_push", 0, blob).build_algo()
+algo = get_method("reskill").build_config(Trial(params, "slippery_push", 0, blob)).build_algo()
 modules = algo.learner_group._learner.module
 print(json.dumps({k: float(sum(p.double().sum() for p in modules[k].parameters()))
                   for k in sorted(modules.keys())}))
@@ -688,7 +687,7 @@ blob = FrozenSkills(SkillModel(model_config(params.skills, 28, 4))).to_config()
 init_ray(1)
 weights = {}
 for method in sys.argv[1:]:
-    algo = get_method(method).build_config(params, "slippery_push", 0, blob).build_algo()
+    algo = get_method(method).build_config(Trial(params, "slippery_push", 0, blob)).build_algo()
     for _ in range(2):
         algo.train()
     learners = [algo.learner_group] + [g for g in [getattr(algo, "residual_learner_group", None)] if g]

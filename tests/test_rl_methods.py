@@ -25,6 +25,7 @@ from pipeline.rl.methods import METHODS, get_method, register, unregister
 from pipeline.rl.methods.flat import FlatTaskMethod
 from pipeline.rl.params import PPOLevelParams
 from pipeline.rl.envs.task_env import FlatTaskEnv, flat_env_config, task_step_counters
+from pipeline.rl.trial import Trial
 from pipeline.sections import PositiveInt, Section
 
 TASK = "slippery_push"
@@ -94,7 +95,7 @@ def mlflow_runs(uri: str) -> list:
 
 def test_flat_env_counts_task_steps_and_normalises_as_the_hierarchy(skills_blob):
     params = load_params()
-    config = dict(flat_env_config(params, TASK, 0, skills_blob), time_aware=False)
+    config = dict(flat_env_config(Trial(params, TASK, 0, skills_blob)), time_aware=False)
     env = FlatTaskEnv(config)
     raw = FlatTaskEnv(dict(config, normalize_observations=False))
     obs, _ = env.reset(seed=5)
@@ -118,7 +119,7 @@ def test_flat_ppo_trains_on_the_bare_task_and_counts_its_steps(skills_blob):
     init_ray(1)
     params = tiny(load_params(), ["ppo"], [0])
     method = get_method("ppo")
-    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         result = algo.train()
         runners = result["env_runners"]
@@ -127,7 +128,7 @@ def test_flat_ppo_trains_on_the_bare_task_and_counts_its_steps(skills_blob):
         assert "residual_weight" not in result  # no gate
         modules = method.modules(algo)
         assert set(modules) == {SINGLE_AGENT}
-        outcome = evaluate(method, method.env_config(params, TASK, 10**6, skills_blob), modules,
+        outcome = evaluate(method, method.env_config(Trial(params, TASK, 10**6, skills_blob)), modules,
                            episodes=2, seed=10**6, gate=0.0)
         assert len(outcome["successes"]) == len(outcome["stochastic_successes"]) == 2
         # deterministic = the distribution's mode: the same action twice
@@ -151,7 +152,7 @@ def test_a_batch_of_episodes_acts_as_each_episode_alone(skills_blob, tmp_path):
     init_ray(1)
     params = tiny(load_params(), ["ppo"], [0])
     method = get_method("ppo")
-    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         module = method.modules(algo)[SINGLE_AGENT]
         obs = np.random.default_rng(0).normal(size=(3, *module.observation_space.shape))
@@ -170,7 +171,7 @@ def test_a_batch_of_episodes_acts_as_each_episode_alone(skills_blob, tmp_path):
                                            atol=1e-6)
         assert not np.allclose(sampled, again)  # each stream moved on
         assert not np.allclose(sampled[0], sampled[1])  # and the streams differ
-        config = method.env_config(params, TASK, 10**6, skills_blob)
+        config = method.env_config(Trial(params, TASK, 10**6, skills_blob))
         batched = evaluate(method, config, method.modules(algo), episodes=4, seed=10**6,
                            gate=0.0, batch_envs=3, video_path=tmp_path / "first.gif")
         assert len(batched["successes"]) == len(batched["stochastic_successes"]) == 4
@@ -188,7 +189,7 @@ def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills
     sac = {"batch_size": 32, "hidden": [16], "learning_starts": 100, "updates_per_step": 0.25}
     params = tiny(load_params(), ["sac"], [0], sac=dict(load_params().rl.sac.model_dump(), **sac))
     method = get_method("sac")
-    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         result = algo.train()
         runners = result["env_runners"]
@@ -239,7 +240,7 @@ def test_flat_sacs_q_functions_are_one_mlp_on_state_and_action_as_in_the_sac_pap
         for q_network in ("concat", "multi_stream"):
             own = dict(base.rl.sac.model_dump(), hidden=[8, 6], q_network=q_network)
             params = tiny(base, ["sac"], [0], sac=own)
-            algo = get_method("sac").build_config(params, TASK, 0, skills_blob).build_algo()
+            algo = get_method("sac").build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
             algos[q_network] = algo
         learner = lambda algo: algo.learner_group._learner.module[SINGLE_AGENT]  # noqa: E731
         module = learner(algos["concat"])  # the training module: the runners' have no Q
@@ -269,8 +270,8 @@ def test_parrot_acts_through_the_action_prior_and_trains_through_the_sweep(
         for weight in model.action_prior.parameters():
             weight.add_(0.05 * torch.randn_like(weight))
     blob = model.to_file_dict()
-    env = parrot.make_env(parrot.env_config(params, TASK, 0, blob))
-    bare = sac.make_env(sac.env_config(params, TASK, 0, blob))
+    env = parrot.make_env(parrot.env_config(Trial(params, TASK, 0, blob)))
+    bare = sac.make_env(sac.env_config(Trial(params, TASK, 0, blob)))
     assert np.allclose(env.action_space.high, params.rl.parrot.base_action_limit)
     env.reset(seed=5)
     bare.reset(seed=5)
@@ -325,7 +326,7 @@ def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
     init_ray(1)
     method = get_method("bc_finetune")
     blob = FrozenSkills.from_file(skills_file).to_config()
-    algo = method.build_config(params, TASK, 0, blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, blob)).build_algo()
     try:
         start = method.modules(algo)[SINGLE_AGENT].pi.state_dict()
         for name, value in policy["state_dict"].items():
@@ -336,7 +337,7 @@ def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
     # time-aware inputs (rl.time_aware): the time left, which BC never saw, starts at zero weight
     raw = params.model_dump(mode="json")
     raw["rl"]["time_aware"] = True
-    timed = method.build_config(Params.model_validate(raw), TASK, 0, blob).build_algo()
+    timed = method.build_config(Trial(Params.model_validate(raw), TASK, 0, blob)).build_algo()
     try:
         start = method.modules(timed)[SINGLE_AGENT].pi.state_dict()
         fitted = policy["state_dict"]["0.weight"]
@@ -348,7 +349,7 @@ def test_bc_fits_the_data_and_bc_finetune_starts_from_it(tmp_path, monkeypatch):
 
     (tmp_path / "bc" / "block" / "policy.pt").write_bytes(b"not a policy")
     with pytest.raises(ValueError, match="policy.pt: not a readable BC policy file"):
-        method.build_config(params, TASK, 0, blob)
+        method.build_config(Trial(params, TASK, 0, blob))
 
 
 # -- a method from this file alone --------------------------------------------------------------
@@ -371,13 +372,12 @@ class TinyFlatPPO(FlatTaskMethod):
     owned_sections = ("toy_tiny_ppo",)
     sections = {"toy_tiny_ppo": TinyPPOParams()}
 
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+    def build_config(self, trial: Trial):
         from pipeline.rl.methods.ppo import build_flat_ppo_config
 
-        own = params.rl.toy_tiny_ppo
+        own = trial.rl.toy_tiny_ppo
         level = PPOLevelParams(hidden=own.hidden, minibatch_size=own.minibatch_size, num_epochs=1)
-        return build_flat_ppo_config(params, level, self.env_config(params, task, seed, skills_blob),
-                                     seed)
+        return build_flat_ppo_config(trial, level, self.env_config(trial))
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"toy_tiny_ppo": params.rl.toy_tiny_ppo.model_dump(mode="json")}
@@ -720,10 +720,9 @@ class PoisonedFlatPPO(TinyFlatPPO):
     name = "toy_poisoned_ppo"
     summary = "flat PPO on a task whose observations turn to nan (a test's toy)"
 
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
-        env_config = dict(self.env_config(params, task, seed, skills_blob), poison_after=300)
-        return super().build_config(params, task, seed, skills_blob).environment(
-            PoisonedTaskEnv, env_config=env_config)
+    def build_config(self, trial: Trial):
+        env_config = dict(self.env_config(trial), poison_after=300)
+        return super().build_config(trial).environment(PoisonedTaskEnv, env_config=env_config)
 
 
 @pytest.fixture
@@ -756,7 +755,7 @@ def test_a_nan_loss_stops_the_update_before_any_weight_changes(skills_blob):
 
     init_ray(1)
     params = tiny(load_params(), ["reskill"], [0])
-    algo = build_ppo_config(params, TASK, get_method("reskill"), 0, skills_blob).build_algo()
+    algo = build_ppo_config(Trial(params, TASK, 0, skills_blob), get_method("reskill")).build_algo()
     try:
         learner = algo.learner_group._learner
         high = learner.module["high"]
@@ -804,7 +803,7 @@ def test_flat_sub_envs_and_trial_seeds_start_from_distinct_states(skills_blob):
     params = load_params()
     envs = params.rl.num_envs_per_env_runner
     assert envs > 1
-    config = get_method("ppo").build_config(params, "block_collect", 0, skills_blob)
+    config = get_method("ppo").build_config(Trial(params, "block_collect", 0, skills_blob))
 
     def starts(seed: int) -> list[bytes]:
         runner = FlatEnvRunner(config=config.copy(copy_frozen=False).debugging(seed=seed))

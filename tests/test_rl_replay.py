@@ -11,6 +11,7 @@ from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 from ray.rllib.utils.replay_buffers.episode_replay_buffer import EpisodeReplayBuffer
 
 from pipeline.rl.replay.episodes import FastEpisodeReplayBuffer, one_step_train_batch
+from pipeline.rl.trial import Trial
 from tests.test_rl_methods import skills_blob, skills_file  # noqa: F401  (fixtures)
 
 
@@ -96,7 +97,7 @@ def _trained_weights(method_name: str, params, skills_blob, monkeypatch,
 
     monkeypatch.setattr(sac_modules, "one_step_train_batch", counted)
     init_ray(1)
-    algo = get_method(method_name).build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = get_method(method_name).build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         for _ in range(3):
             algo.train()
@@ -156,7 +157,7 @@ def _trained_sac_weights(skills_blob, monkeypatch, rllib_path: bool) -> tuple[di
     params = tiny(load_params(), ["sac"], [0], env_steps=600,
                   sac=dict(load_params().rl.sac.model_dump(), **sac))
     method = get_method("sac")
-    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         for _ in range(3):
             algo.train()

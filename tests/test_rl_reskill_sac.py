@@ -14,6 +14,7 @@ from pipeline.config import load_params
 from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL
 from pipeline.rl.methods import get_method
 from pipeline.rl.modules.sac import SquashedGaussian, prior_relative
+from pipeline.rl.trial import Trial
 from tests.test_rl_methods import (TASK, assert_q_is_one_relu_mlp_on_state_and_action,  # noqa: F401
                                    mlflow_store, run_tiny_sweep, skills_blob, skills_file, tiny)
 
@@ -81,7 +82,7 @@ def test_reskill_sac_trains_both_levels_at_its_updates_per_decision(skills_blob)
     params = sac_params(updates_per_decision=1.0, residual_actor_from_weight=1.0,
                         residual_learner="sac")
     method = get_method("reskill_sac")
-    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         learner_modules = algo.learner_group._learner.module
         before = {(level, part): [p.detach().clone() for p in getattr(learner_modules[level], part).parameters()]
@@ -124,7 +125,7 @@ def test_both_sac_levels_q_functions_are_one_mlp_on_state_and_action(skills_blob
 
     init_ray(1)
     params = sac_params(residual_learner="sac", q_network="concat")
-    algo = get_method("reskill_sac").build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = get_method("reskill_sac").build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         for level in (HIGH, RESIDUAL):
             assert_q_is_one_relu_mlp_on_state_and_action(algo.learner_group._learner.module[level],
@@ -171,7 +172,7 @@ def test_spirl_acts_through_the_gaussian_prior_and_trains_through_the_sweep(  # 
     own = dict(base.rl.spirl.model_dump(), batch_size=16, hidden=[16], learning_starts=0)
     params = tiny(base, ["spirl"], [0], spirl=own)
     method = get_method("spirl")
-    env = method.make_env(method.env_config(params, TASK, 0, skills_blob))
+    env = method.make_env(method.env_config(Trial(params, TASK, 0, skills_blob)))
     env.reset()
     state, g = env.state.copy(), np.full(4, 0.5, np.float32)
     env.step({HIGH: g})  # no residual: the whole skill runs
@@ -217,8 +218,7 @@ def test_the_two_level_buffer_samples_rllibs_episodes_and_metrics(skills_blob): 
     from pipeline.rl.replay.episodes import FastMultiAgentEpisodeReplayBuffer
     from pipeline.rl.replay.episodes import SortedModuleReplayBuffer
 
-    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
-        sac_params(), TASK, 0, skills_blob))
+    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(Trial(sac_params(), TASK, 0, skills_blob)))
     try:
         stored = runner.sample(num_episodes=4, random_actions=True)
     finally:
@@ -323,9 +323,9 @@ def test_a_ppo_residual_trains_beside_the_sac_high_level(skills_blob):  # noqa: 
     init_ray(1)
     params = ppo_params()
     method = get_method("reskill_sac")
-    config = method.build_config(params, TASK, 0, skills_blob)
+    config = method.build_config(Trial(params, TASK, 0, skills_blob))
     # the residual's PPO settings are reskill's (build_ppo_config applies them per module)
-    reskill = build_ppo_config(params, TASK, get_method("reskill"), 0, skills_blob)
+    reskill = build_ppo_config(Trial(params, TASK, 0, skills_blob), get_method("reskill"))
     ours, theirs = (c.get_config_for_module(RESIDUAL) for c in (config.residual_ppo, reskill))
     for key in (*_loss_settings(params.rl.residual), "learner_config_dict", "use_kl_loss",
                 "use_critic", "use_gae", "grad_clip", "grad_clip_by", "shuffle_batch_per_epoch"):
@@ -407,7 +407,7 @@ def test_a_restored_checkpoint_has_the_same_residual_and_high_level_and_trains_o
     init_ray(1)
     params = ppo_params()
     method = get_method("reskill_sac")
-    algo = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         algo.train()
         algo.save_to_path(tmp_path / "algorithm")
@@ -418,7 +418,7 @@ def test_a_restored_checkpoint_has_the_same_residual_and_high_level_and_trains_o
     # Adam's moments of the trained residual (none before its first update)
     assert any(isinstance(v, (torch.Tensor, np.ndarray))
                for v in saved["residual optimiser"].values())
-    fresh = method.build_config(params, TASK, 0, skills_blob).build_algo()
+    fresh = method.build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         assert not _equal(_snapshot(fresh)["residual"], saved["residual"])  # trained vs initial
         fresh.restore_from_path(tmp_path / "algorithm")
@@ -458,7 +458,7 @@ def test_a_zero_alpha_lr_holds_the_high_levels_temperature_while_it_learns(skill
 
     init_ray(1)
     params = ppo_params(alpha_lr=0.0, high_initial_alpha=0.3)
-    algo = get_method("reskill_sac").build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = get_method("reskill_sac").build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         high = algo.learner_group._learner.module[HIGH]
         before = _state(high.pi)
@@ -489,8 +489,7 @@ def test_the_ppo_residuals_actions_reach_the_env_as_sampled(skills_blob):  # noq
     from pipeline.rl.envs.runners import ReSkillEnvRunner
 
     params = ppo_params()
-    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
-        params, TASK, 0, skills_blob))
+    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(Trial(params, TASK, 0, skills_blob)))
     try:
         with torch.no_grad():  # a residual mean of 3: RLlib's normalize_actions would give 1
             runner.module[RESIDUAL].pi[-1].bias.fill_(3.0)
@@ -528,8 +527,7 @@ def test_a_high_level_only_buffer_samples_as_from_the_whole_episodes(skills_blob
     from pipeline.rl.envs.runners import ReSkillEnvRunner
     from pipeline.rl.replay.episodes import SortedModuleReplayBuffer
 
-    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(
-        ppo_params(), TASK, 0, skills_blob))
+    runner = ReSkillEnvRunner(config=get_method("reskill_sac").build_config(Trial(ppo_params(), TASK, 0, skills_blob)))
     try:
         stored = runner.sample(num_episodes=3, random_actions=True)
     finally:

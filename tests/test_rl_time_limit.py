@@ -10,6 +10,7 @@ import pytest
 from pipeline.config import load_params
 from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL
 from pipeline.rl.methods import get_method
+from pipeline.rl.trial import Trial
 from tests.test_rl_methods import TASK, skills_blob, skills_file  # noqa: F401  (fixtures)
 
 
@@ -42,7 +43,7 @@ def episode_end(env, hierarchical: bool):
 def test_the_time_limit_ends_the_episode_as_the_param_says(skills_blob, method, time_limit):
     params = with_time_limit(time_limit)
     m = get_method(method)
-    env = m.make_env(m.env_config(params, TASK, 0, skills_blob))
+    env = m.make_env(m.env_config(Trial(params, TASK, 0, skills_blob)))
     terminated, truncated, steps = episode_end(env, hierarchical=method == "reskill")
     assert steps == params.envs.slippery_push.max_episode_steps  # the limit, either way
     assert (terminated, truncated) == ((True, False) if time_limit == "terminal" else (False, True))
@@ -54,7 +55,7 @@ def test_rllibs_sampled_episodes_end_terminated_with_a_terminal_time_limit(skill
 
     init_ray(1)
     params = tiny(with_time_limit("terminal"), ["reskill"], [0])
-    algo = get_method("reskill").build_config(params, TASK, 0, skills_blob).build_algo()
+    algo = get_method("reskill").build_config(Trial(params, TASK, 0, skills_blob)).build_algo()
     try:
         episodes = algo.env_runner.sample(num_episodes=1, random_actions=True)
         done = [e for e in episodes if e.is_done]

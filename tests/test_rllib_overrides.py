@@ -39,3 +39,19 @@ def test_the_escape_hatch_warns_instead(monkeypatch):
     monkeypatch.setenv("RESKILL_UNCHECKED_RAY", "1")
     with pytest.warns(UserWarning, match="RESKILL_UNCHECKED_RAY=1: Ray 2.99.0 is installed"):
         check_rllib("2.99.0")
+
+
+def test_sac_still_refuses_a_buffer_class_so_the_buffers_are_swapped_in_after_setup():
+    """``ReSkillSAC.setup`` and ``HAC.setup`` put the project's buffers in place by class swap
+    because RLlib's SACConfig.validate (Ray 2.60, new API stack) takes only the names of RLlib's
+    own episode buffers. Once it accepts a subclass, name it in ``replay_buffer_config`` instead
+    and this test fails to say so."""
+    from ray.rllib.algorithms.sac import SACConfig
+
+    from pipeline.rl.replay.episodes import FastEpisodeReplayBuffer
+
+    SACConfig().environment("CartPole-v1").validate()  # RLlib's own name is accepted
+    config = SACConfig().environment("CartPole-v1").training(
+        replay_buffer_config={"type": FastEpisodeReplayBuffer})
+    with pytest.raises(ValueError, match="replay buffer must be of type `EpisodeReplayBuffer`"):
+        config.validate()

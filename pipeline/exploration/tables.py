@@ -28,18 +28,19 @@ import numpy as np
 import torch
 
 from pipeline.envs.layout import GRIPPER
+from pipeline.rl.trial import Trial
 
 PAPER_SHARES = {"skill_prior": 0.454, "skill_space": 0.0939, "behaviour_prior": 0.0472,
                 "gaussian": 0.0056}
 """The paper's Table 1 (share of the first 20k steps that move an object, over its tasks)."""
 
-def untrained_modules(method, params, task: str, seed: int, skills_blob: dict) -> dict:
-    """The method's modules as its trial starts them (seeded by ``seed``), in eval mode."""
-    config = method.build_config(params, task, seed, skills_blob)
-    env = method.make_env(method.env_config(params, task, seed, skills_blob))
+def untrained_modules(method, trial: Trial) -> dict:
+    """The method's modules as ``trial`` starts them (seeded by its seed), in eval mode."""
+    config = method.build_config(trial)
+    env = method.make_env(method.env_config(trial))
     try:
         with torch.random.fork_rng():
-            torch.manual_seed(seed)
+            torch.manual_seed(trial.seed)
             built = config.get_multi_rl_module_spec(env=env, inference_only=True).build()
     finally:
         env.close()
@@ -60,8 +61,9 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
     objects = explore.objects.get(dataset, ["object_pos"])
     slices = object_slices(env_id, objects)
     gripper = object_slices(env_id, [GRIPPER])[0]
-    modules = untrained_modules(method, params, task, seed, skills_blob)
-    env = method.make_env(method.env_config(params, task, seed, skills_blob))
+    trial = Trial(params, task, seed, skills_blob)
+    modules = untrained_modules(method, trial)
+    env = method.make_env(method.env_config(trial))
     (counter,) = task_step_counters(env)
     tally = {"steps": 0, "moving_steps": 0}
     traces: list[dict[str, Any]] = []

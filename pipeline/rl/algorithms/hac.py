@@ -82,5 +82,6 @@ class HAC(ReSkillSAC):
 
         super().setup(config)
         buffer = self.local_replay_buffer
+        # as ReSkillSAC.setup: RLlib 2.60's SACConfig refuses a buffer class by name
         buffer.__class__ = HindsightReplayBuffer
         buffer.configure(**self.config.hindsight)

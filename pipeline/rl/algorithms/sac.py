@@ -69,8 +69,10 @@ class ReSkillSAC(SAC):
         super().setup(config)
         buffer = self.local_replay_buffer
         buffer.rng = np.random.default_rng([int(self.config.seed or 0), REPLAY_STREAM])
-        # SAC's config accepts only RLlib's own buffer names, so the subclass (one method
-        # more, no state of its own) is put in place once the empty buffer is built.
+        # RLlib 2.60's SACConfig.validate accepts only the names of RLlib's own episode buffers
+        # on the new API stack (a class is refused: tests/test_rllib_overrides.py), so the
+        # subclass (the same state, faster or sorted sampling: tests/test_rl_replay.py pins it
+        # to RLlib's draws) is put in place once the empty buffer is built.
         if type(buffer) is MultiAgentEpisodeReplayBuffer:
             buffer.__class__ = SortedModuleReplayBuffer
         elif type(buffer) is EpisodeReplayBuffer:
@@ -206,6 +208,8 @@ class ReSkillSACConfig(SACConfig):
             return pipeline
         for piece in pipeline.connectors:
             if type(piece) is NormalizeAndClipActions:
+                # RLlib 2.60 builds this connector inside build_module_to_env_connector with no
+                # hook for its class; the subclass only narrows which agents it maps
                 piece.__class__ = NormalizeSquashedActions
                 # agent ids: each agent is its own module (agent_is_module)
                 piece.raw_agents = frozenset(self.residual_ppo.policies)

@@ -19,6 +19,7 @@ import numpy as np
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from pipeline.rl.agents import HIGH, LOW
+from pipeline.rl.envs.spec import HACEnvSpec
 from pipeline.rl.envs.task_env import make_task
 
 TEST_STREAM = 11  # the subgoal tests' random stream of an episode seed (SeedSequence word)
@@ -100,18 +101,18 @@ class HACEnv(MultiAgentEnv):
 
     def __init__(self, env_config: dict[str, Any]):
         super().__init__()
+        spec = HACEnvSpec.from_config(env_config)
         self.task = make_task(env_config)
-        self.space = subgoal_space(self.task, env_config["task"], env_config["subgoal_range"],
-                                   env_config["subgoal_threshold"])
-        self.horizon = int(env_config["horizon"])
-        self.test_rate = float(env_config["subgoal_test_rate"])
-        self.normalize = bool(env_config.get("normalize_observations", False))
+        self.space = subgoal_space(self.task, spec.task, spec.subgoal_range, spec.subgoal_threshold)
+        self.horizon = int(spec.horizon)
+        self.test_rate = float(spec.subgoal_test_rate)
+        self.normalize = bool(spec.normalize_observations)
         if self.normalize:
-            self.mean = np.asarray(env_config["obs_mean"], np.float32)
-            self.std = np.asarray(env_config["obs_std"], np.float32)
-        self.time_aware = bool(env_config.get("time_aware", False))
+            self.mean = np.asarray(spec.obs_mean, np.float32)
+            self.std = np.asarray(spec.obs_std, np.float32)
+        self.time_aware = bool(spec.time_aware)
         self.time_limit = int(self.task.spec.max_episode_steps)
-        self._seed = env_config.get("seed")
+        self._seed = spec.seed
         self._rng = np.random.default_rng([int(self._seed or 0), TEST_STREAM])
 
         state_dim = int(self.task.observation_space.shape[0]) + int(self.time_aware)

@@ -37,6 +37,7 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
 from pipeline.rl.agents import HIGH, RESIDUAL  # noqa: F401  (the hierarchy's agent ids)
 from pipeline.rl.envs.skill_policy import FrozenSkills
+from pipeline.rl.envs.spec import HierarchyEnvSpec
 from pipeline.rl.envs.task_env import make_task
 
 PRIORS = ("flow", "gaussian")
@@ -59,21 +60,22 @@ class ReSkillEnv(MultiAgentEnv):
 
     def __init__(self, env_config: dict[str, Any]):
         super().__init__()
-        self.uses_prior = bool(env_config["uses_prior"])
-        self.prior = env_config.get("prior", "flow")
+        spec = HierarchyEnvSpec.from_config(env_config)
+        self.uses_prior = bool(spec.uses_prior)
+        self.prior = spec.prior
         if self.prior not in PRIORS:
             raise ValueError(f"env_config prior = {self.prior!r}: expected one of {PRIORS}")
-        self.uses_residual = bool(env_config["uses_residual"])
+        self.uses_residual = bool(spec.uses_residual)
         self.task = make_task(env_config)
-        self.skills = FrozenSkills.from_config(env_config["skills"])
-        self.high_action_limit = float(env_config["high_action_limit"])
-        self.normalize = bool(env_config.get("normalize_observations", False))
-        self.time_aware = bool(env_config.get("time_aware", False))
+        self.skills = FrozenSkills.from_config(spec.skills)
+        self.high_action_limit = float(spec.high_action_limit)
+        self.normalize = bool(spec.normalize_observations)
+        self.time_aware = bool(spec.time_aware)
         self.time_limit = int(self.task.spec.max_episode_steps)
         self.t = 0
-        self._seed = env_config.get("seed")
-        self.w = float(env_config.get("residual_weight", 0.0))
-        self.noise_correlation = env_config.get("residual_noise_correlation")
+        self._seed = spec.seed
+        self.w = float(spec.residual_weight)
+        self.noise_correlation = spec.residual_noise_correlation
         self._noise_rng = np.random.default_rng()  # replaced at every seeded reset
         self.noise = None
 

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from pipeline.envs.params import EnvsParams
+from pipeline.rl.envs.spec import TaskEnvSpec
 from pipeline.rl.learners.faults import check_action
 
 
@@ -68,12 +69,13 @@ def make_task(env_config: dict[str, Any]) -> TaskStepCounter:
     ``time_limit``), counted."""
     import pipeline.envs  # registers the task ids in this (worker) process
 
-    envs_params = env_config.get("envs_params")
+    spec = TaskEnvSpec.from_config(env_config)
+    envs_params = spec.envs_params
     if envs_params is not None:  # travels as a plain dict; validated again here
         envs_params = EnvsParams.model_validate(envs_params)
-    render = {"render_mode": env_config["render_mode"]} if env_config.get("render_mode") else {}
-    task = pipeline.envs.make_env(env_config["task"], envs_params, **render)
-    if env_config.get("time_limit", "bootstrap") == "terminal":
+    render = {"render_mode": spec.render_mode} if spec.render_mode else {}
+    task = pipeline.envs.make_env(spec.task, envs_params, **render)
+    if spec.time_limit == "terminal":
         task = TimeLimitTerminal(task)
     return TaskStepCounter(task)
 
@@ -111,21 +113,20 @@ class TimeLimitTerminal(gym.Wrapper):
         return observation, reward, terminated or truncated, False, info
 
 
-def flat_env_config(params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-    """The ``FlatTaskEnv`` config of one trial of a flat method on ``task``: the input
-    normalisation uses the statistics of the task's skill model (its collection data)."""
-    rl = params.rl
-    normalization = skills_blob["normalization"]
-    return {
-        "task": rl.tasks[task].env,
-        "envs_params": params.envs.model_dump(),
-        "normalize_observations": rl.normalize_observations,
-        "obs_mean": [float(x) for x in normalization["mean"]],
-        "obs_std": [float(x) for x in normalization["std"]],
-        "time_aware": rl.time_aware,
-        "time_limit": rl.time_limit,
-        "seed": seed,
-    }
+def flat_env_config(trial) -> dict[str, Any]:
+    """The ``FlatTaskEnv`` config of one ``trial`` (``pipeline.rl.trial.Trial``) of a flat
+    method: the input normalisation uses the statistics of the task's skill model (its
+    collection data)."""
+    return task_env_spec(trial).to_config()
+
+
+def task_env_spec(trial) -> TaskEnvSpec:
+    """The task part of every method's env spec in ``trial``."""
+    rl = trial.rl
+    return TaskEnvSpec(task=trial.env_id, envs_params=trial.params.envs.model_dump(),
+                       normalize_observations=rl.normalize_observations,
+                       obs_mean=trial.skills.obs_mean, obs_std=trial.skills.obs_std,
+                       time_aware=rl.time_aware, time_limit=rl.time_limit, seed=trial.seed)
 
 
 class BehaviourPriorActions(gym.Wrapper):
@@ -166,17 +167,18 @@ class FlatTaskEnv(gym.Wrapper):
     """
 
     def __init__(self, env_config: dict[str, Any]):
+        spec = TaskEnvSpec.from_config(env_config)
         env: gym.Env = make_task(env_config)
-        prior = env_config.get("action_prior")
+        prior = spec.action_prior
         if prior is not None:  # inside the normalisation: the prior is conditioned on raw states
             env = BehaviourPriorActions(env, prior["skills"], prior["limit"])
-        if env_config.get("normalize_observations", False):
-            env = NormalizedObservation(env, env_config["obs_mean"], env_config["obs_std"])
-        if env_config.get("time_aware", False):
+        if spec.normalize_observations:
+            env = NormalizedObservation(env, spec.obs_mean, spec.obs_std)
+        if spec.time_aware:
             env = TimeLeft(env, env.spec.max_episode_steps if env.spec else
                            env.unwrapped.spec.max_episode_steps)
         super().__init__(env)
-        self._seed = env_config.get("seed")
+        self._seed = spec.seed
 
     def reset(self, *, seed=None, options=None):
         seed, self._seed = (self._seed if seed is None else seed), None

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pipeline.rl.trial import SkillModelBlob, Trial
+
 FORMAT_VERSION = 1
 POLICY_FILE = "policy.json"
 
@@ -89,11 +91,11 @@ class LoadedPolicy:
     seed: int
     env_steps: float
     residual_weight: float
-    skills_blob: dict
+    skills: Any  # pipeline.rl.trial.SkillModelBlob, the task's skill model
     modules: dict[str, Any]
 
     def env_config(self, episode_seed: int) -> dict[str, Any]:
-        return self.method.env_config(self.params, self.task, episode_seed, self.skills_blob)
+        return self.method.env_config(Trial(self.params, self.task, episode_seed, self.skills))
 
 
 def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
@@ -108,7 +110,6 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     from pipeline.data.shards import sha256_file
     from pipeline.paths import REPO_ROOT
     from pipeline.rl.methods import get_method
-    from pipeline.rl.envs.skill_policy import FrozenSkills
 
     folder = Path(folder)
     description = read_description(folder)
@@ -122,10 +123,10 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
         raise PolicyFileError(f"{skills_file}: not the skill model this policy was trained with "
                               f"(SHA-256 {description['skill_model_sha256'][:12]}...); retrain "
                               "the policy (`dvc repro`) or pass the right file")
-    blob = FrozenSkills.from_file(skills_file).to_config()
-    task, seed = description["task"], int(description["seed"])
-    config = method.build_config(params, task, seed, blob)
-    env = method.make_env(method.env_config(params, task, seed, blob))
+    trial = Trial(params, description["task"], int(description["seed"]),
+                  SkillModelBlob.from_file(skills_file))
+    config = method.build_config(trial)
+    env = method.make_env(method.env_config(trial))
     try:
         built = config.get_multi_rl_module_spec(
             env=env, inference_only=description["inference_only"]).build()
@@ -143,7 +144,7 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
             raise PolicyFileError(f"{path}: does not fit the {method.name} module "
                                   f"{module_id!r}: {err}") from None
         modules[module_id] = module.eval()
-    return LoadedPolicy(method=method, params=params, task=task, seed=seed,
+    return LoadedPolicy(method=method, params=params, task=trial.task, seed=trial.seed,
                         env_steps=float(description["env_steps"]),
                         residual_weight=float(description["residual_weight"]),
-                        skills_blob=blob, modules=modules)
+                        skills=trial.skills, modules=modules)

@@ -6,16 +6,15 @@ baselines ``ppo`` (``.ppo``), ``sac`` (``.sac``) and ``bc_finetune`` (``.bc_fine
 params are loaded (README, "Adding a method").
 """
 
-from pipeline.rl.methods import bc_finetune as _bc_finetune  # noqa: E402, F401
-from pipeline.rl.methods import hac as _hac  # noqa: E402, F401
-from pipeline.rl.methods import parrot as _parrot  # noqa: E402, F401
-from pipeline.rl.methods import ppo as _ppo  # noqa: E402, F401
-
+from pipeline.rl.methods.base import METHODS, Method, get_method, register, unregister
 # The built-ins register themselves on import, in this order (the order of error messages).
 from pipeline.rl.methods import reskill as _reskill  # noqa: E402, F401, I001
-from pipeline.rl.methods import reskill_sac as _reskill_sac  # noqa: E402, F401
+from pipeline.rl.methods import ppo as _ppo  # noqa: E402, F401
 from pipeline.rl.methods import sac as _sac  # noqa: E402, F401
+from pipeline.rl.methods import bc_finetune as _bc_finetune  # noqa: E402, F401
+from pipeline.rl.methods import reskill_sac as _reskill_sac  # noqa: E402, F401
 from pipeline.rl.methods import spirl as _spirl  # noqa: E402, F401
-from pipeline.rl.methods.base import METHODS, Method, get_method, register, unregister
+from pipeline.rl.methods import parrot as _parrot  # noqa: E402, F401
+from pipeline.rl.methods import hac as _hac  # noqa: E402, F401
 
 __all__ = ["METHODS", "Method", "get_method", "register", "unregister"]

@@ -16,6 +16,7 @@ from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any
 
+from pipeline.rl.trial import Trial
 from pipeline.sections import Problem, Section
 
 
@@ -48,8 +49,9 @@ class Method(ABC):
         return []
 
     @abstractmethod
-    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        """The ``env_config`` of the env this method trains and is evaluated on."""
+    def env_config(self, trial: Trial) -> dict[str, Any]:
+        """The ``env_config`` of the env this method trains and is evaluated on in ``trial``
+        (an evaluation episode: the trial ``with_seed`` of the episode)."""
 
     @abstractmethod
     def make_env(self, env_config: dict[str, Any]):
@@ -57,8 +59,8 @@ class Method(ABC):
         ``env_config``; evaluation also sets ``residual_weight`` and ``render_mode`` in it."""
 
     @abstractmethod
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
-        """The RLlib ``AlgorithmConfig`` of one trial (task x seed) of this method. Its env must
+    def build_config(self, trial: Trial):
+        """The RLlib ``AlgorithmConfig`` of one ``trial`` (task x seed) of this method. Its env must
         count task steps with ``pipeline.rl.envs.task_env.TaskStepCounter`` and its callbacks must
         be ``pipeline.rl.envs.callbacks.make_callbacks`` (budgets and curves use their counts)."""
 

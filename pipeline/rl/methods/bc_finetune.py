@@ -41,22 +41,22 @@ class BCFinetune(FlatPPO):
         return [("rl.bc_finetune.hidden", params.rl.bc_finetune.hidden,
                  f"must equal bc.hidden ({params.bc.hidden}): PPO fine-tunes the BC policy")]
 
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+    def build_config(self, trial):
         from pipeline.bc.train import load_policy
         from pipeline.rl.methods.ppo import build_flat_ppo_config
 
+        params, task = trial.params, trial.task
         path = bc_policy_path(params, task)
         if not path.exists():
             raise FileNotFoundError(f"{path} is missing; run `dvc repro bc@"
                                     f"{params.rl.tasks[task].skills}`")
         policy = load_policy(path)
-        expected = skills_blob["normalization"]
+        expected = trial.skills.normalization
         if policy["normalization"] != expected:
             raise ValueError(f"{path} was fitted on inputs normalised "
                              f"otherwise than the task's skill model's; run `dvc repro bc@"
                              f"{params.rl.tasks[task].skills}`")
-        return build_flat_ppo_config(params, params.rl.bc_finetune,
-                                     self.env_config(params, task, seed, skills_blob), seed,
+        return build_flat_ppo_config(trial, params.rl.bc_finetune, self.env_config(trial),
                                      init_policy=policy["state_dict"])
 
     def required_files(self, params, task: str) -> list[tuple[Path, str]]:

@@ -11,10 +11,10 @@ class FlatTaskMethod(Method):
     """A method that acts on the bare task, one action per task step, with a single module.
     Subclasses implement ``build_config`` and ``trial_params``."""
 
-    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
+    def env_config(self, trial) -> dict[str, Any]:
         from pipeline.rl.envs.task_env import flat_env_config
 
-        return flat_env_config(params, task, seed, skills_blob)
+        return flat_env_config(trial)
 
     def make_env(self, env_config: dict[str, Any]):
         from pipeline.rl.envs.task_env import FlatTaskEnv

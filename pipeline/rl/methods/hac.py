@@ -80,13 +80,15 @@ class HACMethod(Method):
     sections = {"hac": HACParams()}
     relative_cost = 1.3  # SlipperyPush 60k-step trial: 251 s of training at 0.1 updates per step (596 s at 0.25)
 
-    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        from pipeline.rl.envs.task_env import flat_env_config
+    def env_config(self, trial) -> dict[str, Any]:
+        from pipeline.rl.envs.spec import HACEnvSpec
+        from pipeline.rl.envs.task_env import task_env_spec
 
-        p = params.rl.hac
-        return {**flat_env_config(params, task, seed, skills_blob), "horizon": p.horizon,
-                "subgoal_range": list(p.subgoal_range), "subgoal_threshold": p.subgoal_threshold,
-                "subgoal_test_rate": p.subgoal_test_rate}
+        p, task = trial.rl.hac, task_env_spec(trial)
+        return HACEnvSpec(**{name: getattr(task, name) for name in task.to_config()},
+                          horizon=p.horizon, subgoal_range=list(p.subgoal_range),
+                          subgoal_threshold=p.subgoal_threshold,
+                          subgoal_test_rate=p.subgoal_test_rate).to_config()
 
     def make_env(self, env_config: dict[str, Any]):
         # evaluation's env: no subgoal is tested there (the low level acts as the episode asks)
@@ -94,30 +96,32 @@ class HACMethod(Method):
 
         return HACEnv({**env_config, "subgoal_test_rate": 0.0})
 
-    def hindsight_config(self, params, task: str, env_config: dict[str, Any]) -> dict[str, Any]:
+    def hindsight_config(self, trial, env_config: dict[str, Any]) -> dict[str, Any]:
         """The relabelling settings of ``pipeline.rl.replay.hindsight.HindsightReplayBuffer``."""
         import numpy as np
 
         import pipeline.envs
         from pipeline.rl.envs.hac_env import HACEnv
+        from pipeline.rl.envs.spec import HACEnvSpec
 
-        p, env_id = params.rl.hac, params.rl.tasks[task].env
+        p, env_id = trial.rl.hac, trial.env_id
         env = HACEnv(env_config)  # the subgoal box is centred on the task's own gripper start
         space = env.space.to_config()
         env.close()
         goal = pipeline.envs.layout(env_id)["goal"]
-        if env_config.get("normalize_observations"):
-            mean = np.asarray(env_config["obs_mean"])[goal]
-            std = np.asarray(env_config["obs_std"])[goal]
+        spec = HACEnvSpec.from_config(env_config)
+        if spec.normalize_observations:
+            mean = np.asarray(spec.obs_mean)[goal]
+            std = np.asarray(spec.obs_std)[goal]
         else:
             mean, std = np.zeros(goal.stop - goal.start), np.ones(goal.stop - goal.start)
         return {"space": space, "her_goals": p.her_goals, "test_penalty": p.test_penalty,
                 "goal": [goal.start, goal.stop], "goal_mean": [float(x) for x in mean],
                 "goal_std": [float(x) for x in std],
-                "distance_threshold": pipeline.envs.task_params(env_id, params.envs).distance_threshold,
+                "distance_threshold": pipeline.envs.task_params(env_id, trial.params.envs).distance_threshold,
                 "capacity": p.buffer_size}
 
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+    def build_config(self, trial):
         from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
@@ -135,9 +139,9 @@ class HACMethod(Method):
             sac_model_config,
         )
 
-        rl, p = params.rl, params.rl.hac
-        env_config = self.env_config(params, task, seed, skills_blob)
-        task_steps = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
+        rl, p = trial.rl, trial.rl.hac
+        env_config = self.env_config(trial)
+        task_steps = pipeline.envs.task_params(trial.env_id, trial.params.envs).max_episode_steps
         network = sac_model_config(p, twin_q=True)
         modules = {HIGH: RLModuleSpec(module_class=HierarchySACModule, catalog_class=SACQCatalog,
                                       model_config=network),
@@ -160,9 +164,9 @@ class HACMethod(Method):
                        min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
             .learners(learner_class=ReSkillSACLearner)
             .callbacks(make_callbacks(None, success_window=100))
-            .debugging(seed=seed)
+            .debugging(seed=trial.seed)
         )
-        config.hindsight = self.hindsight_config(params, task, env_config)
+        config.hindsight = self.hindsight_config(trial, env_config)
         return config
 
     def trial_params(self, params, task: str) -> dict[str, Any]:

@@ -42,10 +42,10 @@ class Parrot(FlatSAC):
     def section(self, params):
         return params.rl.parrot
 
-    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        return {**super().env_config(params, task, seed, skills_blob),
-                "action_prior": {"skills": skills_blob,
-                                 "limit": params.rl.parrot.base_action_limit}}
+    def env_config(self, trial) -> dict[str, Any]:
+        return {**super().env_config(trial),
+                "action_prior": {"skills": trial.skills.data,
+                                 "limit": trial.rl.parrot.base_action_limit}}
 
 
 PARROT = register(Parrot())

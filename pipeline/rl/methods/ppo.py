@@ -23,16 +23,14 @@ class FlatPPO(FlatTaskMethod):
     sections = {"ppo": PPOLevelParams(log_std_init=-0.5)}
     # SpinningUp's settings, log-std -0.5 as the reference code's Gaussian policies
 
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
-        return build_flat_ppo_config(params, params.rl.ppo,
-                                     self.env_config(params, task, seed, skills_blob), seed)
+    def build_config(self, trial):
+        return build_flat_ppo_config(trial, trial.rl.ppo, self.env_config(trial))
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"ppo": params.rl.ppo.model_dump(mode="json")}
 
 
-def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int,
-                          init_policy: dict | None = None):
+def build_flat_ppo_config(trial, level, flat_env_config: dict, init_policy: dict | None = None):
     """PPO on the bare task (``FlatTaskEnv``) with one level's settings (``rl.ppo``): the same
     module, learner and loss settings as a level of the hierarchy, one action per task step;
     ``init_policy``: the mean network's starting weights (``bc_finetune``)."""
@@ -50,7 +48,7 @@ def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int,
     from pipeline.rl.envs.task_env import FlatTaskEnv
     from pipeline.rl.learners.ppo import TwoRatePPOLearner
 
-    rl = params.rl
+    rl = trial.rl
     batch = rl.task_steps_per_iteration
     return (
         PPOConfig(algo_class=ReSkillPPO)
@@ -65,7 +63,7 @@ def build_flat_ppo_config(params, level, flat_env_config: dict, seed: int,
                   **loss_settings(level))
         .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
         .callbacks(make_callbacks(None, success_window=100))
-        .debugging(seed=seed)
+        .debugging(seed=trial.seed)
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
 

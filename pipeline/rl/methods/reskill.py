@@ -17,6 +17,7 @@ from typing import Any
 from pipeline.rl.envs.gate import GateParams
 from pipeline.rl.methods.base import Method, register
 from pipeline.rl.params import PPOLevelParams
+from pipeline.rl.trial import Trial
 from pipeline.sections import UnitFloat
 
 
@@ -55,19 +56,16 @@ class ReSkillMethod(Method):
         """A residual PPO agent corrects every decoded action."""
         self.summary = summary
 
-    def env_config(self, params, task: str, seed: int, skills_blob: dict) -> dict[str, Any]:
-        return hierarchy_env_config(params, task, self.uses_prior, self.uses_residual, seed,
-                                    skills_blob, self.prior)
+    def env_config(self, trial: Trial) -> dict[str, Any]:
+        return hierarchy_env_config(trial, self.uses_prior, self.uses_residual, self.prior)
 
     def make_env(self, env_config: dict[str, Any]):
-        from pipeline.rl.envs.hierarchy import (
-            ReSkillEnv,  # RLlib's MultiAgentEnv: a trial's import
-        )
+        from pipeline.rl.envs.hierarchy import ReSkillEnv  # RLlib: imported where a trial runs
 
         return ReSkillEnv(env_config)
 
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
-        return build_ppo_config(params, task, self, seed, skills_blob)
+    def build_config(self, trial: Trial):
+        return build_ppo_config(trial, self)
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         rl = params.rl
@@ -81,32 +79,26 @@ class ReSkillMethod(Method):
         return own
 
 
-def hierarchy_env_config(params, task: str, uses_prior: bool, uses_residual: bool, seed: int,
-               skills_blob: dict, prior: str = "flow") -> dict[str, Any]:
+def hierarchy_env_config(trial: Trial, uses_prior: bool, uses_residual: bool,
+                         prior: str = "flow") -> dict[str, Any]:
     """The ``ReSkillEnv`` config of one trial."""
     from pipeline.rl.envs.gate import residual_weight
+    from pipeline.rl.envs.spec import HierarchyEnvSpec
 
-    rl = params.rl
-    return {
-        "task": rl.tasks[task].env,
-        "envs_params": params.envs.model_dump(),
-        "uses_prior": uses_prior,
-        "prior": prior,
-        "uses_residual": uses_residual,
-        "skills": skills_blob,
-        "high_action_limit": rl.high_action_limit,
-        "normalize_observations": rl.normalize_observations,
-        "time_aware": rl.time_aware,
-        "time_limit": rl.time_limit,
-        "seed": seed,
-        "residual_weight": residual_weight(0, rl.gate.centre, rl.gate.growth, rl.gate.from_zero),
-        "residual_noise_correlation": rl.residual.noise_correlation if uses_residual else None,
-    }
+    rl = trial.rl
+    return HierarchyEnvSpec(
+        task=trial.env_id, envs_params=trial.params.envs.model_dump(),
+        normalize_observations=rl.normalize_observations, time_aware=rl.time_aware,
+        time_limit=rl.time_limit, seed=trial.seed,
+        skills=trial.skills.data, uses_prior=uses_prior, prior=prior, uses_residual=uses_residual,
+        high_action_limit=rl.high_action_limit,
+        residual_weight=residual_weight(0, rl.gate.centre, rl.gate.growth, rl.gate.from_zero),
+        residual_noise_correlation=rl.residual.noise_correlation if uses_residual else None,
+    ).to_config()
 
 
-def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict):
-    """The PPO configuration of one hierarchy trial (task x method x seed) of ``method``, a
-    ``ReSkillMethod``."""
+def build_ppo_config(trial: Trial, method: ReSkillMethod):
+    """The PPO configuration of one hierarchy ``trial`` of ``method``."""
     # RLlib and the env's modules: imported here, where a trial is built, not by pipeline.config
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
@@ -123,13 +115,12 @@ def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict):
     from pipeline.rl.envs.runners import ReSkillEnvRunner
     from pipeline.rl.learners.ppo import TwoRatePPOLearner
 
-    rl = params.rl
+    rl = trial.rl
     uses_residual = method.uses_residual
-    horizon = int(skills_blob["config"]["horizon"])
-    batch = rllib_batch_size(rl.task_steps_per_iteration, horizon, uses_residual)
+    batch = rllib_batch_size(rl.task_steps_per_iteration, trial.skills.horizon, uses_residual)
     agents = [HIGH, RESIDUAL] if uses_residual else [HIGH]
     levels = {HIGH: rl.high, RESIDUAL: rl.residual}
-    priors = ({HIGH: {"skills": skills_blob, "obs_normalised": rl.normalize_observations}}
+    priors = ({HIGH: {"skills": trial.skills.data, "obs_normalised": rl.normalize_observations}}
               if method.uses_prior and rl.high_mean_space == "latent" else {})
     config = (
         PPOConfig(algo_class=ReSkillPPO)
@@ -137,7 +128,7 @@ def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict):
         # would squash g into [-1, 1] and rescale it, distorting the prior's N(0, I) base space.
         .environment(
             ReSkillEnv,
-            env_config=method.env_config(params, task, seed, skills_blob),
+            env_config=method.env_config(trial),
             normalize_actions=False,
             clip_actions=False,
         )
@@ -163,7 +154,7 @@ def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict):
         )
         .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(rl.high))
         .callbacks(make_callbacks(rl.gate, success_window=100))
-        .debugging(seed=seed)
+        .debugging(seed=trial.seed)
         .reporting(metrics_num_episodes_for_smoothing=100)
     )
     # Per-level PPO and learner settings: RLlib applies these over the shared ones per module.
@@ -175,7 +166,7 @@ def build_ppo_config(params, task: str, method, seed: int, skills_blob: dict):
     return config
 
 
-def residual_ppo_config(params, seed: int):
+def residual_ppo_config(trial: Trial):
     """``reskill``'s residual on its own, for a PPO learner group beside another algorithm
     (``reskill_sac``): ``build_ppo_config``'s module, learner and loss settings of the residual
     (``rl.residual``), as its own (``build_ppo_config`` applies them over the high level's
@@ -192,7 +183,7 @@ def residual_ppo_config(params, seed: int):
     )
     from pipeline.rl.learners.ppo import TwoRatePPOLearner
 
-    rl, level = params.rl, params.rl.residual
+    rl, level = trial.rl, trial.rl.residual
     batch = rl.task_steps_per_iteration  # at least this many residual steps per iteration
     return (
         PPOConfig(algo_class=ReSkillPPO)
@@ -202,7 +193,7 @@ def residual_ppo_config(params, seed: int):
                   minibatch_size=min(level.minibatch_size, batch), num_epochs=level.num_epochs,
                   **loss_settings(level))
         .learners(learner_class=TwoRatePPOLearner, learner_config_dict=learner_settings(level))
-        .debugging(seed=seed)
+        .debugging(seed=trial.seed)
     )
 
 

@@ -148,7 +148,7 @@ class ReSkillSACMethod(ReSkillMethod):
                      f"sac set it to null or drop {self.name} from rl.methods")]
         return []
 
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+    def build_config(self, trial):
         from ray.rllib.algorithms.sac import SACConfig
         from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
@@ -179,9 +179,9 @@ class ReSkillSACMethod(ReSkillMethod):
             sac_model_config,
         )
 
-        rl, p = params.rl, getattr(params.rl, self.section)
-        horizon = int(skills_blob["config"]["horizon"])
-        task_steps = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
+        rl, p = trial.rl, getattr(trial.rl, self.section)
+        horizon = trial.skills.horizon
+        task_steps = pipeline.envs.task_params(trial.env_id, trial.params.envs).max_episode_steps
         residual = self.uses_residual
         ppo_residual = residual and p.residual_learner == "ppo"
         sac_residual = residual and not ppo_residual
@@ -201,7 +201,7 @@ class ReSkillSACMethod(ReSkillMethod):
         config = (
             (ReSkillSACConfig if ppo_residual else SACConfig)(algo_class=ReSkillSAC)
             # RLlib maps each level's u in [-1, 1] to its action bounds (g = limit * u).
-            .environment(ReSkillEnv, env_config=self.env_config(params, task, seed, skills_blob),
+            .environment(ReSkillEnv, env_config=self.env_config(trial),
                          normalize_actions=True, clip_actions=False)
             .env_runners(env_runner_cls=ReSkillEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
@@ -225,7 +225,7 @@ class ReSkillSACMethod(ReSkillMethod):
                       learner_config_dict={RESIDUAL_ACTOR_FROM_WEIGHT:
                                            p.residual_actor_from_weight if sac_residual else 0.0})
             .callbacks(make_callbacks(rl.gate if residual else None, success_window=100))
-            .debugging(seed=seed)
+            .debugging(seed=trial.seed)
         )
         overrides = {HIGH: {"target_entropy": -p.target_divergence,
                             "initial_alpha": p.high_initial_alpha}}
@@ -235,7 +235,7 @@ class ReSkillSACMethod(ReSkillMethod):
                                    "initial_alpha": p.residual_initial_alpha}
         config.algorithm_config_overrides_per_module = overrides
         if ppo_residual:
-            config.residual_ppo = residual_ppo_config(params, seed)
+            config.residual_ppo = residual_ppo_config(trial)
         return config
 
     def trial_params(self, params, task: str) -> dict[str, Any]:

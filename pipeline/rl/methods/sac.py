@@ -74,7 +74,7 @@ class FlatSAC(FlatTaskMethod):
         """This method's params (``rl.sac``)."""
         return params.rl.sac
 
-    def build_config(self, params, task: str, seed: int, skills_blob: dict):
+    def build_config(self, trial):
         from ray.rllib.algorithms.sac import SACConfig
         from ray.rllib.algorithms.sac.torch.default_sac_torch_rl_module import (
             DefaultSACTorchRLModule,
@@ -88,11 +88,11 @@ class FlatSAC(FlatTaskMethod):
         from pipeline.rl.learners.sac import FiniteSACLearner
         from pipeline.rl.modules.sac import SACQCatalog, sac_model_config
 
-        rl, p = params.rl, self.section(params)
+        rl, p = trial.rl, self.section(trial.params)
         hidden = sac_model_config(p)
         return (
             SACConfig(algo_class=ReSkillSAC)
-            .environment(FlatTaskEnv, env_config=self.env_config(params, task, seed, skills_blob),
+            .environment(FlatTaskEnv, env_config=self.env_config(trial),
                          normalize_actions=self.normalize_actions, clip_actions=False)
             .env_runners(env_runner_cls=FlatEnvRunner, num_env_runners=rl.num_env_runners,
                          num_envs_per_env_runner=rl.num_envs_per_env_runner,
@@ -106,7 +106,7 @@ class FlatSAC(FlatTaskMethod):
             .reporting(min_sample_timesteps_per_iteration=rl.task_steps_per_iteration,
                        min_time_s_per_iteration=0, metrics_num_episodes_for_smoothing=100)
             .callbacks(make_callbacks(None, success_window=100))
-            .debugging(seed=seed)
+            .debugging(seed=trial.seed)
         )
 
     def trial_params(self, params, task: str) -> dict[str, Any]:

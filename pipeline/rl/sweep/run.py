@@ -40,6 +40,7 @@ from pipeline.rl.evaluation.export import export_policy
 from pipeline.rl.learners.faults import NonFiniteValue, non_finite_cause
 from pipeline.rl.learners.ppo import LEVEL_STATISTICS
 from pipeline.rl.methods import METHODS, get_method, register
+from pipeline.rl.trial import Trial
 from pipeline.rl.sweep.trial_files import (CHECKPOINT_DIR, POLICY_DIR, RESULT_FILE, STATE_FILE, TRIAL_FILE,
                                      VIDEO_NAME, trial_dir)
 
@@ -173,20 +174,21 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
     """Tune function trainable: one task x method x seed run (``config["trial"]``, a key of
     ``trials``), in its own folder. ``skill_model``: the path and SHA-256 of the skill model
     file ``skills_blob`` was read from, recorded with the exported policy."""
-    trial = trials[config["trial"]]
+    planned = trials[config["trial"]]
     for method in methods.values():  # a method registered in the driver only (e.g. by a test)
         if method.name not in METHODS:
             register(method)
     params = params_model().model_validate(params)  # with the sections of methods just registered
-    rl, task, seed = params.rl, trial["task"], trial["seed"]
-    method = methods[trial["method"]]
-    folder = Path(trial["dir"])
+    rl, task, seed = params.rl, planned["task"], planned["seed"]
+    method = methods[planned["method"]]
+    trial = Trial(params, task, seed, skills_blob)
+    folder = Path(planned["dir"])
     folder.mkdir(parents=True, exist_ok=True)
     if rl.torch_threads is not None:  # before any torch work of the trial
         torch.set_num_threads(rl.torch_threads)
-    write_json_atomic(folder / TRIAL_FILE, {k: trial[k] for k in ("task", "method", "seed",
-                                                                  "fingerprint")})
-    algo = method.build_config(params, task, seed, skills_blob).build_algo()
+    write_json_atomic(folder / TRIAL_FILE, {k: planned[k] for k in ("task", "method", "seed",
+                                                                    "fingerprint")})
+    algo = method.build_config(trial).build_algo()
     modules = method.modules(algo)
     agents = sorted(modules)
     state = _restore(folder, algo)
@@ -200,7 +202,7 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
             tune.report(state[LAST_REPORT])
     state["torch_threads"] = torch.get_num_threads()  # recorded with the result
 
-    eval_config = method.env_config(params, task, rl.evaluation.seed, skills_blob)
+    eval_config = method.env_config(trial.with_seed(rl.evaluation.seed))
     steps = state["evaluations"][-1]["env_steps"] if state["evaluations"] else 0.0
     while True:
         try:
