@@ -40,11 +40,15 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+import pipeline.envs as envs
 from pipeline import runtime
 from pipeline.collect_params import DatasetParams
 from pipeline.config import Params
+from pipeline.controllers import APPLIES_TO, make_controller
+from pipeline.controllers.pick_and_place import PickAndPlaceController
 from pipeline.data import shards as shard_io
 from pipeline.data.schema import SCHEMA_VERSION, fixed_size_column, trajectory_schema
+from pipeline.envs import task_params
 from pipeline.noise import perlin_noise
 
 COLLECTOR_VERSION = 1
@@ -97,7 +101,6 @@ class Plan:
 
 def _env_params(params: Params, env_id: str) -> dict[str, Any]:
     """The task parameters of ``env_id`` only: other envs' parameters do not touch the data."""
-    from pipeline.envs import task_params
 
     return task_params(env_id, params.envs).model_dump(mode="json")
 
@@ -116,9 +119,6 @@ def prepare(params: Params, name: str) -> Plan:
         raise CollectError(f"collect.datasets has no data set {name!r}; known: {known}")
     dataset = datasets[name]
     where = f"collect.datasets.{name}"
-
-    import pipeline.envs as envs
-    from pipeline.controllers import APPLIES_TO
 
     if dataset.env not in envs.ENV_IDS:
         raise CollectError(
@@ -225,10 +225,6 @@ class EpisodeRunner:
     """Runs seeded episodes of one data set in one env; the body of a collection actor."""
 
     def __init__(self, params: Params, name: str):
-        import pipeline.envs as envs
-        from pipeline.controllers import make_controller
-        from pipeline.controllers.pick_and_place import PickAndPlaceController
-
         self.params = params
         self.name = name
         self.dataset = params.collect.datasets[name]

@@ -14,6 +14,7 @@ ui``). Only reads the store: a sqlite database that does not exist is not create
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
@@ -92,8 +93,6 @@ def report(uri: str | None = None, base_url: str = DEFAULT_BASE_URL) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import argparse
-
     parser = argparse.ArgumentParser(prog="python -m pipeline.mlflow_ui", description=__doc__.split("\n")[0])
     parser.add_argument("--tracking-uri", default=None,
                         help="the store to list (default: $MLFLOW_TRACKING_URI, else "

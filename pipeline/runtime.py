@@ -15,6 +15,10 @@ from __future__ import annotations
 import logging
 import os
 import secrets
+import socket
+import sys
+import urllib.error
+import urllib.request
 from pathlib import Path
 
 from pipeline.paths import REPO_ROOT
@@ -52,9 +56,6 @@ def check_services(ray: bool = True, mlflow: bool = True,
     """Before a stage does any work: the cluster of ``RAY_ADDRESS`` and the server of
     ``MLFLOW_TRACKING_URI``, where set, accept a connection within ``timeout`` seconds; else
     ``ServiceError`` naming the variable, its value and what to do."""
-    import socket
-    import urllib.error
-    import urllib.request
 
     address = ray_address() if ray else None
     if address and address not in ("auto", "local"):
@@ -82,7 +83,6 @@ def check_services(ray: bool = True, mlflow: bool = True,
 
 def check_services_or_exit(ray: bool = True, mlflow: bool = True) -> None:
     """For stages: ``check_services``, or a one-paragraph error and exit status 2."""
-    import sys
 
     try:
         check_services(ray=ray, mlflow=mlflow)

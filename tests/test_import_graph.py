@@ -109,3 +109,84 @@ def test_no_circles():
             lines.append(f"{len(component)} modules: " + "; ".join(
                 f"{m} -> {', '.join(sorted(graph[m] & members))}" for m in component))
         pytest.fail("import circles:\n" + "\n".join(lines))
+
+
+HEAVY = {"ray", "torch", "mlflow", "matplotlib", "sklearn", "imageio", "tqdm", "mujoco",
+         "gymnasium_robotics", "farama_notifications"}
+"""Third-party packages a function may import where it needs them: each costs seconds or
+hundreds of MB at import, and most stages or processes never reach the function."""
+
+
+def modules_config_imports() -> set[str]:
+    """``pipeline.config`` and what it imports at module level, transitively: every stage and
+    test loads these to read the parameters, so they must stay light."""
+    modules = project_modules()
+
+    def top_level(name: str) -> set[str]:
+        path = modules[name]
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        found = set()
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
+                    base = ".".join([*anchor, *([base] if base else [])])
+                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base
+                           for a in node.names]
+            else:
+                continue
+            for target in targets:
+                parts = target.split(".")
+                found.update(".".join(parts[:i]) for i in range(1, len(parts) + 1)
+                             if ".".join(parts[:i]) in modules)
+        return found
+
+    light, todo = set(), ["pipeline.config"]
+    while todo:
+        name = todo.pop()
+        if name not in light:
+            light.add(name)
+            todo.extend(top_level(name) - light)
+    return light
+
+
+def test_imports_inside_functions_only_defer_what_is_heavy():
+    """An import inside a function defers a heavy package (``HEAVY``), or a module of the project
+    where the importer must stay light (what ``pipeline.config`` loads, and the stages, which
+    answer ``--help`` and bad parameters before Ray or torch load), or says why on its line."""
+    light = modules_config_imports()
+    offenders = []
+    for name, path in project_modules().items():
+        lines = path.read_text().splitlines()
+        for function in ast.walk(ast.parse("\n".join(lines))):
+            if not isinstance(function, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(function):
+                if not isinstance(node, (ast.Import, ast.ImportFrom)):
+                    continue
+                module = node.module if isinstance(node, ast.ImportFrom) else node.names[0].name
+                if module.split(".")[0] in HEAVY or "#" in lines[node.lineno - 1]:
+                    continue
+                if module.startswith("pipeline") and (name in light or name.startswith("stages")):
+                    continue
+                offenders.append(f"{path.relative_to(REPO)}:{node.lineno} imports {module}")
+    assert not offenders, "imports inside functions that defer nothing heavy:\n" + "\n".join(offenders)
+
+
+def test_what_pipeline_config_loads_is_light():
+    assert {"pipeline.rl.methods.reskill", "pipeline.rl.params"} <= modules_config_imports()
+    assert not {"pipeline.rl.sweep.run", "pipeline.rl.algorithms.sac"} & modules_config_imports()
+
+
+def test_reading_the_parameters_loads_no_ray_torch_or_mlflow():
+    import subprocess
+    import sys
+
+    code = ("import sys, pipeline.config; pipeline.config.load_params(); "
+            "print(sorted(m for m in ('ray', 'torch', 'mlflow') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"

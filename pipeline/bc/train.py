@@ -22,6 +22,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from pipeline.data.shards import write_json_atomic
+from pipeline.rl.modules.ppo import mlp
+from pipeline.skills import windows as W
+from pipeline.skills.model import SkillModel
+from pipeline.skills.train import derive_seeds
+
 FORMAT = "reskill-bc-policy"
 FORMAT_VERSION = 1
 STAGE_KEY = zlib.crc32(b"bc")
@@ -29,7 +35,6 @@ STAGE_KEY = zlib.crc32(b"bc")
 
 def stage_seeds(root_seed: int, dataset: str) -> dict[str, int]:
     """Independent seeds of the BC stage of ``dataset``, derived from ``run.seed``."""
-    from pipeline.skills.train import derive_seeds
 
     return derive_seeds(root_seed, STAGE_KEY, dataset, ("torch", "split", "order"))
 
@@ -38,7 +43,6 @@ def fit(obs: np.ndarray, act: np.ndarray, train_rows: np.ndarray, val_rows: np.n
         bc, seeds: dict[str, int], progress=None) -> tuple[dict, dict[str, Any], list[dict]]:
     """Fit the policy; returns (best state dict, summary, per-epoch history). ``obs`` are
     normalised states, ``bc`` the ``bc`` params section."""
-    from pipeline.rl.modules.ppo import mlp
 
     torch.manual_seed(seeds["torch"])
     policy = mlp(obs.shape[1], list(bc.hidden), act.shape[1])
@@ -108,9 +112,6 @@ def run_bc_stage(params, dataset: str, data_dir: Path, skills_file: Path, out_di
                  progress: bool = True) -> dict[str, Any]:
     """Fit the BC policy of ``dataset`` and write ``policy.pt`` and ``metrics.json`` to
     ``out_dir``; returns the metrics."""
-    from pipeline.data.shards import write_json_atomic
-    from pipeline.skills import windows as W
-    from pipeline.skills.model import SkillModel
 
     bc = params.bc
     seeds = stage_seeds(params.run.seed, dataset)

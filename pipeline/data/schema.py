@@ -17,6 +17,7 @@ Schema-level key/value metadata: ``reskill.schema_version``, ``reskill.dataset``
 
 from __future__ import annotations
 
+import numpy as np
 import pyarrow as pa
 
 SCHEMA_VERSION = 1
@@ -53,7 +54,6 @@ def trajectory_schema(obs_dim: int, act_dim: int, dataset: str = "") -> pa.Schem
 
 def fixed_size_column(values, width: int) -> pa.FixedSizeListArray:
     """A (rows, width) array as a fixed-size float32 list column, without a copy per row."""
-    import numpy as np
 
     values = np.ascontiguousarray(values, dtype=np.float32)
     return pa.FixedSizeListArray.from_arrays(pa.array(values.reshape(-1)), width)

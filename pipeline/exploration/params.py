@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pydantic import Field
 
+from pipeline.rl.methods.base import METHODS
 from pipeline.sections import NonNegativeInt, PositiveInt, Problem, Section
 
 
@@ -34,8 +35,6 @@ class ExplorationParams(Section):
     """Processes the (strategy, task) jobs run in (1 = in the stage's own process)."""
 
     def cross_checks(self, root: Section) -> list[Problem]:
-        from pipeline.rl.methods.base import METHODS
-
         problems: list[Problem] = []
         for strategy, method in self.strategies.items():
             if method not in METHODS:

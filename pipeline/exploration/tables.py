@@ -21,14 +21,26 @@ objects' positions at every step (``traces``); the report draws them over the ta
 
 from __future__ import annotations
 
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from pipeline.data.shards import write_json_atomic
 from pipeline.envs.layout import GRIPPER
+from pipeline.paths import REPO_ROOT
+from pipeline.rl.envs.skill_policy import FrozenSkills
+from pipeline.rl.envs.task_env import task_step_counters
+from pipeline.rl.evaluation.evaluate import run_episode
+from pipeline.rl.evaluation.results import BOOTSTRAP_RESAMPLES as resamples
+from pipeline.rl.evaluation.results import CONFIDENCE as confidence
+from pipeline.rl.methods import get_method
+from pipeline.rl.stage import RLStageError, check_skill_model
 from pipeline.rl.trial import Trial
+from pipeline.skills.exploration import object_moved, object_slices
 
 PAPER_SHARES = {"skill_prior": 0.454, "skill_space": 0.0939, "behaviour_prior": 0.0472,
                 "gaussian": 0.0056}
@@ -51,9 +63,6 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
                  traced_episodes: int = 0) -> dict[str, Any]:
     """``steps`` task steps of ``method``'s untrained policy on ``task``: the steps that moved
     an object, and the gripper / object paths of the first ``traced_episodes`` episodes."""
-    from pipeline.rl.evaluation.evaluate import run_episode
-    from pipeline.rl.envs.task_env import task_step_counters
-    from pipeline.skills.exploration import object_moved, object_slices
 
     env_id = params.rl.tasks[task].env
     dataset = params.rl.tasks[task].skills
@@ -108,7 +117,6 @@ def share_interval(episode_counts: list[list[list[int]]], seed: int) -> tuple[fl
     episodes stratified by task (``episode_counts``: per task its episodes' [steps, moving]):
     the steps of one episode are not independent draws, its episodes are. The resamples and
     the confidence are the RL results' (``pipeline.rl.evaluation.results``)."""
-    from pipeline.rl.evaluation.results import BOOTSTRAP_RESAMPLES as resamples, CONFIDENCE as confidence
 
     rng = np.random.default_rng(seed)
     tasks = [np.asarray(counts, dtype=float).reshape(-1, 2) for counts in episode_counts if counts]
@@ -131,7 +139,6 @@ def _append(trace: dict, observation: np.ndarray, gripper: slice, slices: list[s
 def _explore_job(method_name: str, params, task: str, skills_blob: dict, steps: int, seed: int,
                  traced_episodes: int, torch_threads: int | None) -> dict[str, Any]:
     """``explore_task`` by method name, as a worker process of ``measure_exploration`` runs it."""
-    from pipeline.rl.methods import get_method
 
     if torch_threads is not None:
         torch.set_num_threads(torch_threads)
@@ -146,8 +153,6 @@ def measure_exploration(params, skills_blobs: dict[str, dict], progress: bool = 
 
     The (strategy, task) jobs run in ``exploration.workers`` processes. Each job builds its own
     seeded modules and seeds its own episodes, so the pool changes no number."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
 
     ex = params.exploration
     tasks = list(ex.tasks)
@@ -199,10 +204,6 @@ def run_exploration_stage(params, results_path: Path, metrics_path: Path,
                           progress: bool = True) -> dict:
     """dvc stage ``exploration``: ``results_path`` gets every number and trace (the report draws
     Table 1 and Figure 6 from it), ``metrics_path`` the shares (``dvc metrics``)."""
-    from pipeline.paths import REPO_ROOT
-    from pipeline.data.shards import write_json_atomic
-    from pipeline.rl.envs.skill_policy import FrozenSkills
-    from pipeline.rl.stage import RLStageError, check_skill_model
 
     blobs = {}
     for task in params.exploration.tasks:

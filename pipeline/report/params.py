@@ -7,6 +7,7 @@ from typing import Annotated
 
 from pydantic import Field
 
+from pipeline.rl.methods.base import METHODS
 from pipeline.sections import NonNegativeInt, PositiveInt, Problem, Section, UnitFloat
 
 
@@ -25,8 +26,6 @@ class ReportParams(Section):
     a few lucky episodes are no level to compare the steps to."""
 
     def cross_checks(self, root: Section) -> list[Problem]:
-        from pipeline.rl.methods.base import METHODS
-
         problems: list[Problem] = []
         for pair in self.efficiency_pairs:
             for method in pair:

@@ -21,14 +21,23 @@ and ``metrics/report.json``: the same numbers for ``dvc metrics``.
 
 from __future__ import annotations
 
+import csv
+import io
 import json
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.paths import REPO_ROOT
+import pipeline.envs
 from pipeline.config import Params
+from pipeline.controllers import BASELINE_FOR
+from pipeline.controllers.evaluate import evaluate
 from pipeline.data.shards import write_json_atomic
+from pipeline.paths import REPO_ROOT
+from pipeline.report import efficiency
+from pipeline.report import exploration as exploration_report
 from pipeline.rl.stage import summarize
 
 
@@ -70,8 +79,6 @@ def write_curves_csv(records_by_task: dict[str, list[dict]], methods: list[str],
     """Every task's and method's mean curve over seeds in one long table: what ``dvc plots``
     draws (dvc.yaml's top-level ``plots``, template ``.dvc/plots/methods.json``: a panel per
     task, a line per method, a dash per revision in ``dvc plots diff``)."""
-    import csv
-    import io
 
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
@@ -129,9 +136,6 @@ def plot_task(task: str, records: list[dict], methods: list[str], baseline: dict
 
 
 def scripted_baseline(params: Params, env_id: str) -> dict:
-    from pipeline.controllers import BASELINE_FOR
-    from pipeline.controllers.evaluate import evaluate
-
     controller = BASELINE_FOR[env_id]
     result = evaluate(env_id, controller, params.report.baseline_episodes,
                       params.report.baseline_seed, params.envs)
@@ -145,10 +149,6 @@ def scripted_baselines(params: Params) -> dict[tuple[str, str | None], dict]:
 
     The controllers' episodes were ~70% of the report stage, one process on a 2-core machine.
     Each result depends only on its own params and seeds, so the pool changes no number."""
-    from concurrent.futures import ProcessPoolExecutor
-    from multiprocessing import get_context
-
-    import pipeline.envs
 
     jobs: dict[tuple[str, str | None], tuple[Params, str]] = {}
     for task, spec in params.rl.tasks.items():
@@ -171,7 +171,6 @@ def generalisation_lines(params: Params, summary: dict,
     stochastic success in the training env and in each variant, the scripted controller's in
     each (from ``baselines``, ``scripted_baselines``; added to
     ``summary[task]["scripted_variants"]``)."""
-    import pipeline.envs
 
     lines: list[str] = []
     for task, spec in params.rl.tasks.items():
@@ -210,7 +209,6 @@ def efficiency_lines(params: Params, summary: dict, records_by_task: dict[str, l
                      ) -> list[str]:
     """``pipeline.report.efficiency`` per task and ``report.efficiency_pairs`` entry the task
     runs both methods of; stored in ``summary[task]["efficiency"]``."""
-    from pipeline.report.efficiency import compare, table_lines
 
     comparisons: dict[str, list[dict]] = {}
     for task in params.rl.tasks:
@@ -218,14 +216,14 @@ def efficiency_lines(params: Params, summary: dict, records_by_task: dict[str, l
         for method, against in params.report.efficiency_pairs:
             if method not in task_methods or against not in task_methods:
                 continue
-            entry = compare(records_by_task.get(task, []), method, against,
+            entry = efficiency.compare(records_by_task.get(task, []), method, against,
                             params.report.efficiency_min_success)
             if entry is not None:
                 comparisons.setdefault(task, []).append(entry)
                 summary.setdefault(task, {}).setdefault("efficiency", []).append(entry)
     if not comparisons:
         return []
-    return ["", *table_lines(comparisons, params.report.efficiency_min_success)]
+    return ["", *efficiency.table_lines(comparisons, params.report.efficiency_min_success)]
 
 
 def _fmt_wilson(baseline: dict) -> str:
@@ -321,13 +319,13 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
 
     exploration_file = REPO_ROOT / "results" / "exploration.json"
     if exploration_file.exists():
-        from pipeline.report.exploration import FIGURE, plot_exploration, table_lines
 
         exploration = json.loads(exploration_file.read_text())
         lines += ["## Exploration of the agents' own untrained policies (the paper's Table 1)", "",
-                  *table_lines(exploration), ""]
-        if plot_exploration(exploration, out_dir / FIGURE) is not None:
-            lines += [f"![exploration]({FIGURE})", "",
+                  *exploration_report.table_lines(exploration), ""]
+        figure = exploration_report.FIGURE
+        if exploration_report.plot_exploration(exploration, out_dir / figure) is not None:
+            lines += [f"![exploration]({figure})", "",
                       "Figure 6 of the paper: the exploratory paths of the four strategies from "
                       "the same start states.", ""]
         summary["exploration_agents"] = {

@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError
 
+import pipeline.envs
+from pipeline.rl.methods.base import METHODS
 from pipeline.sections import (
     NonNegativeFloat,
     NonNegativeInt,
@@ -200,9 +202,6 @@ class RLParams(Section):
         return list(self.method_seeds.get(method, self.seeds))
 
     def cross_checks(self, root: Section) -> list[Problem]:
-        import pipeline.envs
-        from pipeline.rl.methods.base import METHODS
-
         datasets = set(root.collect.datasets)
         allowed = f"allowed: {', '.join(METHODS)}"
         problems: list[Problem] = []

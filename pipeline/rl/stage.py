@@ -21,9 +21,14 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from pipeline.paths import REPO_ROOT
+import pipeline.envs
 from pipeline.config import Params
 from pipeline.data.shards import write_json_atomic
+from pipeline.paths import REPO_ROOT
+from pipeline.rl.evaluation.results import final_summary
+from pipeline.rl.methods import get_method
+from pipeline.rl.sweep.run import run_sweep
+from pipeline.skills.model import SkillModel
 
 
 class RLStageError(ValueError):
@@ -41,7 +46,6 @@ def policies_dir(task: str) -> Path:
 
 def check_inputs(params: Params, task: str) -> Path:
     """The skill model file of ``task``; raises ``RLStageError`` naming the parameter."""
-    import pipeline.envs
 
     if task not in params.rl.tasks:
         raise RLStageError(f"rl.tasks has no task {task!r}; known: {', '.join(params.rl.tasks)}")
@@ -54,7 +58,6 @@ def check_inputs(params: Params, task: str) -> Path:
         raise RLStageError(f"rl.tasks.{task}.skills = {params.rl.tasks[task].skills!r}: no skill "
                            f"model at {model}; run `dvc repro skills@{params.rl.tasks[task].skills}`")
     check_skill_model(model, params.rl.tasks[task].skills)
-    from pipeline.rl.methods import get_method
 
     for method in params.rl.methods_of(task):
         for path, command in get_method(method).required_files(params, task):
@@ -67,7 +70,6 @@ def check_inputs(params: Params, task: str) -> Path:
 def check_skill_model(path: Path, dataset: str) -> None:
     """Read the whole skill model file now: a truncated, corrupt or other-format file stops the
     stage here, naming the file, instead of as a traceback in every Ray worker."""
-    from pipeline.skills.model import SkillModel
 
     try:
         SkillModel.load(path)
@@ -79,14 +81,11 @@ def check_skill_model(path: Path, dataset: str) -> None:
 
 def summarize(records: list[dict], methods: list[str]) -> dict:
     """Final success per method (``pipeline.rl.evaluation.results.final_summary``)."""
-    from pipeline.rl.evaluation.results import final_summary
 
     return final_summary(records, methods)
 
 
 def run_rl_stage(params: Params, task: str) -> dict:
-    from pipeline.rl.sweep.run import run_sweep
-
     model = check_inputs(params, task)
     run_dir = REPO_ROOT / "runs" / "rl" / task
     # The layout before per-trial folders: one Tune experiment and one fingerprint per task.

@@ -22,12 +22,13 @@ from typing import Sequence
 import numpy as np
 import torch
 
+import pipeline.envs as envs
+
 STRATEGIES = ("prior", "skill_space", "gaussian")
 
 
 def object_slices(env_id: str, objects: Sequence[str]) -> list[slice]:
     """Observation slices of the named task objects in ``env_id``'s layout."""
-    import pipeline.envs as envs
 
     layout = envs.layout(env_id)
     unknown = [o for o in objects if o not in layout]
@@ -76,7 +77,6 @@ def measure_interaction(
 ) -> dict:
     """Run ``strategy`` for ``steps`` env steps split evenly over ``env_ids`` (episodes from
     seeded resets); return the overall share of object-moving steps and the share per env."""
-    import pipeline.envs as envs
 
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown strategy {strategy!r}; allowed: {', '.join(STRATEGIES)}")

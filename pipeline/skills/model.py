@@ -43,6 +43,7 @@ weights_only=True)``, no pickled classes)::
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -123,7 +124,6 @@ class RawStatePrior:
 def state_digest(state_dict: dict[str, torch.Tensor]) -> str:
     """SHA-256 over every tensor's name, dtype, shape and bytes, in name order: a flipped bit
     anywhere in the weights changes it (torch's zip reader checks no checksum of its own)."""
-    import hashlib
 
     digest = hashlib.sha256()
     for name in sorted(state_dict):

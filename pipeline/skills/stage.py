@@ -33,9 +33,10 @@ from typing import Any
 
 import torch
 
-from pipeline.paths import REPO_ROOT
 from pipeline.config import Params
 from pipeline.data.shards import MANIFEST, read_manifest, sha256_file, write_json_atomic
+from pipeline.paths import REPO_ROOT
+from pipeline.runtime import init_mlflow
 from pipeline.skills import windows as W
 from pipeline.skills.exploration import measure_all
 from pipeline.skills.figures import plot_skill_space, skill_space_points
@@ -121,8 +122,6 @@ def run_skills_stage(
     mlflow = None
     if track:
         import mlflow
-
-        from pipeline.runtime import init_mlflow
 
         experiment_id = init_mlflow(f"skills-{dataset}")
         run_id = _resumable_run(resumable, experiment_id)

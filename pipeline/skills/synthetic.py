@@ -16,6 +16,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.data.schema import fixed_size_column, trajectory_schema
+from pipeline.data.shards import write_json_atomic, write_shard
 
 OBS_DIM, ACT_DIM = 28, 4
 
@@ -42,7 +43,6 @@ def write_dataset(directory: str | Path, episodes: int = 200, seed: int = 0,
                   min_length: int = 12, max_length: int = 40, name: str = "synthetic",
                   episodes_per_shard: int = 100) -> Path:
     """Write ``episodes`` synthetic trajectories as shards + ``manifest.json`` under ``directory``."""
-    from pipeline.data.shards import write_json_atomic, write_shard
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.data.shards import read_table
+
 STD_FLOOR = 1e-3
 """Features whose training std is below this are (near-)constant in the data (e.g. the goal's
 height, always the table top at collection time): they are only centred, not scaled (std := 1).
@@ -90,7 +92,6 @@ def load_trajectories(directory: str | Path, check: bool = True,
     match its checksum in the manifest first (``DatasetError`` naming the shard): whatever
     trains on a data set never trains on a shard that changed after collection.
     ``action_target``: which action the trajectories carry (``from_table``)."""
-    from pipeline.data.shards import read_table
 
     column = ACTION_COLUMNS[action_target]
     return from_table(read_table(directory, columns=["episode", "observation", column],

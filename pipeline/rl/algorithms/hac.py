@@ -27,6 +27,7 @@ from pipeline.rl.agents import HIGH, LOW  # noqa: F401  (HAC's agent ids)
 from pipeline.rl.algorithms.sac import ReSkillSAC
 from pipeline.rl.envs.hac_env import HACEnv, SubgoalSpace  # noqa: F401  (HAC's env, for its users)
 from pipeline.rl.modules.sac import HierarchySACModule
+from pipeline.rl.replay.hindsight import HindsightReplayBuffer
 
 DETERMINISTIC_LOG_STD = -20.0
 """The low level's pre-tanh log-std in a subgoal test: its noise vanishes (HAC tests without it)."""
@@ -78,8 +79,6 @@ class HAC(ReSkillSAC):
     batches of them."""
 
     def setup(self, config) -> None:
-        from pipeline.rl.replay.hindsight import HindsightReplayBuffer
-
         super().setup(config)
         buffer = self.local_replay_buffer
         # as ReSkillSAC.setup: RLlib 2.60's SACConfig refuses a buffer class by name

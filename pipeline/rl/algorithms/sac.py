@@ -21,6 +21,10 @@ from ray.rllib.utils.metrics import (
 )
 
 from pipeline.rl.algorithms.ppo import ReSkillPPO
+from pipeline.rl.replay.episodes import (
+    FastEpisodeReplayBuffer,
+    SortedModuleReplayBuffer,
+)
 from pipeline.rl.rllib_overrides import check_rllib
 
 check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
@@ -62,9 +66,6 @@ class ReSkillSAC(SAC):
         from ray.rllib.utils.replay_buffers.multi_agent_episode_buffer import (
             MultiAgentEpisodeReplayBuffer,
         )
-
-        from pipeline.rl.replay.episodes import FastEpisodeReplayBuffer
-        from pipeline.rl.replay.episodes import SortedModuleReplayBuffer
 
         super().setup(config)
         buffer = self.local_replay_buffer

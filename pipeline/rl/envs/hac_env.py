@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 
+import pipeline.envs
 from pipeline.rl.agents import HIGH, LOW
 from pipeline.rl.envs.spec import HACEnvSpec
 from pipeline.rl.envs.task_env import make_task
@@ -78,7 +79,6 @@ class SubgoalSpace:
 def subgoal_space(task: gym.Env, env_id: str, half_range, threshold: float) -> SubgoalSpace:
     """The subgoal box of ``task``: centred on the gripper's start position (the middle of the
     table's work area), ``half_range`` (x, y, z, m) for the gripper and the object alike."""
-    import pipeline.envs
 
     layout = pipeline.envs.layout(env_id)
     start = np.asarray(task.unwrapped.initial_gripper_xpos, dtype=np.float32)

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from pipeline.envs.params import EnvsParams
+from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.rl.envs.spec import TaskEnvSpec
 from pipeline.rl.learners.faults import check_action
 
@@ -135,8 +136,6 @@ class BehaviourPriorActions(gym.Wrapper):
     a = clip(f^-1(u, s), -1, 1) for the current (raw) state s."""
 
     def __init__(self, env: gym.Env, skills_blob: dict, limit: float):
-        from pipeline.rl.envs.skill_policy import FrozenSkills
-
         super().__init__(env)
         self.skills = FrozenSkills.from_config(skills_blob)
         self.limit = float(limit)

@@ -18,14 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.rl.evaluation.evaluate import training_rng_untouched
 from pipeline.rl.envs.hierarchy import HIGH, RESIDUAL
+from pipeline.rl.envs.task_env import task_step_counters
+from pipeline.rl.evaluation.evaluate import training_rng_untouched
 
 
 def first_skill_end(method, env, modules: dict, seed: int) -> np.ndarray:
     """The task's raw observation after the first skill of a seeded episode, every action the
     modules' deterministic one."""
-    from pipeline.rl.envs.task_env import task_step_counters
 
     (counter,) = task_step_counters(env)
     obs, _ = env.reset(seed=seed)

@@ -28,6 +28,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pipeline.config import params_model
+from pipeline.data.shards import sha256_file
+from pipeline.paths import REPO_ROOT
+from pipeline.rl.methods import get_method
 from pipeline.rl.trial import SkillModelBlob, Trial
 
 FORMAT_VERSION = 1
@@ -105,11 +109,6 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     relative to the repository root); it must be the file the policy was trained with.
     """
     import torch
-
-    from pipeline.config import params_model
-    from pipeline.data.shards import sha256_file
-    from pipeline.paths import REPO_ROOT
-    from pipeline.rl.methods import get_method
 
     folder = Path(folder)
     description = read_description(folder)

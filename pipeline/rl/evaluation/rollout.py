@@ -12,12 +12,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.paths import REPO_ROOT
+from pipeline.rl.evaluation.evaluate import run_episodes
 from pipeline.rl.evaluation.export import PolicyFileError, load_policy
+from pipeline.rl.stage import policies_dir
 
 
 def policy_folder(task: str, method: str, seed: int) -> Path:
-    from pipeline.rl.stage import policies_dir
-
     return policies_dir(task) / method / f"seed-{seed}"
 
 
@@ -36,7 +36,6 @@ def rollout(task: str, method: str, seed: int, episodes: int | None = None,
     (``rl.evaluation``); ``folder`` overrides where the policy is read from, ``skills_file``
     the skill model it was trained with (default: the path it recorded).
     """
-    from pipeline.rl.evaluation.evaluate import run_episodes
 
     folder = Path(folder) if folder else policy_folder(task, method, seed)
     if not folder.is_dir():

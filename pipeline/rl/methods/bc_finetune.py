@@ -17,7 +17,7 @@ from typing import Any
 
 from pipeline.paths import REPO_ROOT
 from pipeline.rl.methods.base import register
-from pipeline.rl.methods.ppo import FlatPPO
+from pipeline.rl.methods.ppo import FlatPPO, build_flat_ppo_config
 from pipeline.rl.params import PPOLevelParams
 
 BC_ROOT = REPO_ROOT / "models" / "bc"
@@ -43,7 +43,6 @@ class BCFinetune(FlatPPO):
 
     def build_config(self, trial):
         from pipeline.bc.train import load_policy
-        from pipeline.rl.methods.ppo import build_flat_ppo_config
 
         params, task = trial.params, trial.task
         path = bc_policy_path(params, task)

@@ -13,9 +13,12 @@ from __future__ import annotations
 import math
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import Field
 
+import pipeline.envs
 from pipeline.rl.methods.base import Method, register
+from pipeline.rl.methods.sac import sac_training
 from pipeline.sections import (
     NonNegativeInt,
     PositiveFloat,
@@ -98,9 +101,7 @@ class HACMethod(Method):
 
     def hindsight_config(self, trial, env_config: dict[str, Any]) -> dict[str, Any]:
         """The relabelling settings of ``pipeline.rl.replay.hindsight.HindsightReplayBuffer``."""
-        import numpy as np
 
-        import pipeline.envs
         from pipeline.rl.envs.hac_env import HACEnv
         from pipeline.rl.envs.spec import HACEnvSpec
 
@@ -125,14 +126,12 @@ class HACMethod(Method):
         from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-        import pipeline.envs
         from pipeline.rl.agents import HIGH, LOW, agent_is_module
         from pipeline.rl.algorithms.hac import HAC, HACConfig, HACLowModule
         from pipeline.rl.envs.callbacks import make_callbacks
         from pipeline.rl.envs.hac_env import HACEnv
         from pipeline.rl.envs.runners import ReSkillEnvRunner
         from pipeline.rl.learners.sac import ReSkillSACLearner
-        from pipeline.rl.methods.sac import sac_training
         from pipeline.rl.modules.sac import (
             HierarchySACModule,
             SACQCatalog,

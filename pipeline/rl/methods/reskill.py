@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pipeline.rl.envs.gate import GateParams
+from pipeline.rl.envs.gate import GateParams, residual_weight
 from pipeline.rl.methods.base import Method, register
 from pipeline.rl.params import PPOLevelParams
 from pipeline.rl.trial import Trial
@@ -60,7 +60,9 @@ class ReSkillMethod(Method):
         return hierarchy_env_config(trial, self.uses_prior, self.uses_residual, self.prior)
 
     def make_env(self, env_config: dict[str, Any]):
-        from pipeline.rl.envs.hierarchy import ReSkillEnv  # RLlib: imported where a trial runs
+        from pipeline.rl.envs.hierarchy import (
+            ReSkillEnv,  # RLlib: imported where a trial runs
+        )
 
         return ReSkillEnv(env_config)
 
@@ -82,7 +84,6 @@ class ReSkillMethod(Method):
 def hierarchy_env_config(trial: Trial, uses_prior: bool, uses_residual: bool,
                          prior: str = "flow") -> dict[str, Any]:
     """The ``ReSkillEnv`` config of one trial."""
-    from pipeline.rl.envs.gate import residual_weight
     from pipeline.rl.envs.spec import HierarchyEnvSpec
 
     rl = trial.rl

@@ -38,8 +38,9 @@ from typing import Any, Literal
 
 from pydantic import Field
 
+import pipeline.envs
 from pipeline.rl.methods.base import register
-from pipeline.rl.methods.reskill import ReSkillMethod
+from pipeline.rl.methods.reskill import ReSkillMethod, residual_ppo_config
 from pipeline.sections import (
     NonNegativeFloat,
     NonNegativeInt,
@@ -153,7 +154,6 @@ class ReSkillSACMethod(ReSkillMethod):
         from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
         from ray.rllib.core.rl_module.rl_module import RLModuleSpec
 
-        import pipeline.envs
         from pipeline.rl.agents import agent_is_module
         from pipeline.rl.algorithms.ppo import module_spec
         from pipeline.rl.algorithms.sac import ReSkillSAC, ReSkillSACConfig
@@ -169,7 +169,6 @@ class ReSkillSACMethod(ReSkillMethod):
             RESIDUAL_ACTOR_FROM_WEIGHT,
             ReSkillSACLearner,
         )
-        from pipeline.rl.methods.reskill import residual_ppo_config
         from pipeline.rl.modules.sac import (
             FIXED_STD,
             LOG_STD_INIT,

@@ -35,6 +35,8 @@ from ray.rllib.core.rl_module.apis import ValueFunctionAPI
 from ray.rllib.core.rl_module.torch import TorchRLModule
 from torch import nn
 
+from pipeline.skills.model import SkillModel
+
 # Layers whose output depends on train / eval mode.
 MODE_DEPENDENT = (
     nn.modules.dropout._DropoutNd, nn.modules.batchnorm._BatchNorm, nn.modules.instancenorm._InstanceNorm,
@@ -153,7 +155,6 @@ class LatentMeanPolicyModule(GaussianPolicyModule):
 
     def setup(self):
         super().setup()
-        from pipeline.skills.model import SkillModel
 
         prior = self.model_config["prior"]
         model = SkillModel.from_file_dict(prior["skills"]).eval().requires_grad_(False)

@@ -32,17 +32,32 @@ from typing import Any
 import torch
 from ray import tune
 
+import pipeline.envs
 from pipeline.config import Params, params_model
 from pipeline.data.shards import write_json_atomic
+from pipeline.envs.layout import GRIPPER
+from pipeline.paths import REPO_ROOT
 from pipeline.rl.envs.callbacks import SUCCESS, TASK_STEPS
+from pipeline.rl.envs.skill_policy import FrozenSkills
+from pipeline.rl.evaluation.drift import skill_drift
 from pipeline.rl.evaluation.evaluate import evaluate
 from pipeline.rl.evaluation.export import export_policy
 from pipeline.rl.learners.faults import NonFiniteValue, non_finite_cause
 from pipeline.rl.learners.ppo import LEVEL_STATISTICS
 from pipeline.rl.methods import METHODS, get_method, register
+from pipeline.rl.sweep.tracking import MLflowTrialLogger
+from pipeline.rl.sweep.trial_files import (
+    CHECKPOINT_DIR,
+    POLICY_DIR,
+    RESULT_FILE,
+    STATE_FILE,
+    TRIAL_FILE,
+    VIDEO_NAME,
+    trial_dir,
+)
 from pipeline.rl.trial import Trial
-from pipeline.rl.sweep.trial_files import (CHECKPOINT_DIR, POLICY_DIR, RESULT_FILE, STATE_FILE, TRIAL_FILE,
-                                     VIDEO_NAME, trial_dir)
+from pipeline.runtime import init_ray
+from pipeline.skills.exploration import object_slices
 
 EVAL_KEY = "eval_success_rate"
 STOCHASTIC_EVAL_KEY = "eval_stochastic_success_rate"
@@ -268,9 +283,6 @@ def measure_drift(params: Params, task: str, method, algo, eval_config: dict,
     """``pipeline.rl.evaluation.drift.skill_drift`` of the trial's current modules from
     ``rl.evaluation.drift_states`` start states (seeds after the evaluation episodes'), the
     gripper and the task objects of ``skills.exploration.objects``."""
-    from pipeline.envs.layout import GRIPPER
-    from pipeline.rl.evaluation.drift import skill_drift
-    from pipeline.skills.exploration import object_slices
 
     rl = params.rl
     env_id, dataset = rl.tasks[task].env, rl.tasks[task].skills
@@ -286,7 +298,6 @@ def evaluate_variants(params: Params, task: str, method, algo, eval_config: dict
     """The final policy on every ``rl.tasks.<task>.evaluate_on`` variant of the task's env: the
     same episode seeds as the final evaluation, the env params changed; sampled as well only
     with ``rl.evaluation.variants_stochastic``."""
-    import pipeline.envs
 
     rl = params.rl
     spec = rl.tasks[task]
@@ -352,10 +363,6 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
     trial's exported policy there); returns them."""
     from ray.tune import FailureConfig, RunConfig, TuneConfig, Tuner
 
-    from pipeline.rl.envs.skill_policy import FrozenSkills
-    from pipeline.rl.sweep.tracking import MLflowTrialLogger
-    from pipeline.runtime import init_ray
-
     run_dir = Path(run_dir).resolve()
     skills_sha = hashlib.sha256(Path(skills_file).read_bytes()).hexdigest()
     skill_model = {"path": _relative_to_repo(Path(skills_file)), "sha256": skills_sha}
@@ -403,7 +410,6 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
 def _relative_to_repo(path: Path) -> str:
     """``path`` relative to the repository root where it lies inside it (exports then load in
     any checkout), else absolute."""
-    from pipeline.paths import REPO_ROOT
 
     path = path.resolve()
     return str(path.relative_to(REPO_ROOT)) if path.is_relative_to(REPO_ROOT) else str(path)

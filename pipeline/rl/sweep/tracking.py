@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ray import tune
 
+from pipeline.rl.sweep.trial_files import POLICY_DIR, RESULT_FILE, VIDEO_NAME
 from pipeline.runtime import init_mlflow
 
 
@@ -125,7 +126,6 @@ def mlflow_param(key: str, value):
 
 def log_trial_artifacts(client, run_id: str, folder: Path) -> None:
     """The finished trial in ``folder``: video, evaluation curve and exported policy -> the run."""
-    from pipeline.rl.sweep.trial_files import POLICY_DIR, RESULT_FILE, VIDEO_NAME
 
     if (folder / VIDEO_NAME).is_file():
         client.log_artifact(run_id, str(folder / VIDEO_NAME))
