@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -126,6 +127,8 @@ def test_flat_ppo_trains_on_the_bare_task_and_counts_its_steps(skills_blob):
         # flat: one RLlib env step per task step, counted by the same wrapper as the hierarchy's
         assert runners[TASK_STEPS] == runners["num_env_steps_sampled_lifetime"] >= 200
         assert "residual_weight" not in result  # no gate
+        # ReSkillPPO._setup_logdir: outside Tune, RLlib's log dir is in the temp dir, not ~/
+        assert Path(algo.logdir).resolve().is_relative_to(Path(tempfile.gettempdir()).resolve())
         modules = method.modules(algo)
         assert set(modules) == {SINGLE_AGENT}
         outcome = evaluate(method, method.env_config(Trial(params, TASK, 10**6, skills_blob)), modules,
@@ -196,6 +199,7 @@ def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills
         # an iteration is task_steps_per_iteration task steps, as for PPO
         assert 200 <= runners[TASK_STEPS] == runners["num_env_steps_sampled_lifetime"] < 300
         assert result["learners"]["default_policy"]["num_module_steps_trained"] > 0
+        assert Path(algo.logdir).resolve().is_relative_to(Path(tempfile.gettempdir()).resolve())
         module = method.modules(algo)[SINGLE_AGENT]
         obs = np.zeros(module.observation_space.shape, np.float32)
         with torch.no_grad():

@@ -9,6 +9,12 @@ change what it must do (the override would train differently). So each of those 
 of the overridden methods gone, the import fails and names what to re-check. After re-checking
 each override against the new RLlib source, update ``CHECKED_RAY_VERSION``; to try a version
 before that, set ``RESKILL_UNCHECKED_RAY=1`` (a warning instead of the error).
+
+Each of those modules says in its docstring why RLlib's public hooks do not serve there and
+names the test that pins the override against RLlib's own class. Where an object's class is
+swapped after RLlib builds it (the SAC replay buffers, one module-to-env connector), the reason
+is that RLlib 2.60's config accepts no class there; ``tests/test_rllib_overrides.py`` fails once
+it does.
 """
 
 from __future__ import annotations

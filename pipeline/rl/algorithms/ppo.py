@@ -2,6 +2,10 @@
 spec, its learner settings and its loss settings (``rl.high``, ``rl.residual``, ``rl.ppo``, ...,
 all ``PPOLevelParams``). The methods assemble them into their configs
 (``pipeline.rl.methods.reskill.build_ppo_config``, ``pipeline.rl.methods.ppo.build_flat_ppo_config``).
+
+``ReSkillPPO`` overrides RLlib's private ``Algorithm._setup_logdir`` (Ray 2.60): an Algorithm
+built outside Tune's trainable wrapper has no public setting for its log dir, which RLlib puts
+under ``~/ray_results``. ``tests/test_rl_methods.py`` checks that it lands in the temp dir.
 """
 
 from __future__ import annotations

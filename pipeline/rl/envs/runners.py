@@ -18,6 +18,11 @@ its sampling time (cProfile, ``benchmarks/rl_throughput.py``):
 - It logs six step counters (env, per agent, per module, each per sample and lifetime) and a
   Prometheus counter per env step. Here the counts are added up during the sample and logged
   once at its end, with the same totals.
+
+Both are overrides of private methods (``_try_env_reset``, ``_sample``, ``_log_env_steps``,
+``_increase_sampled_metrics``): RLlib 2.60 has no hook for the sub-envs' seeds or the per-step
+bookkeeping. ``tests/test_rl_hierarchy.py`` checks that a sample gives the same episodes and
+metrics as RLlib's own bookkeeping, and ``tests/test_rl_methods.py`` the distinct start states.
 """
 
 from __future__ import annotations

@@ -16,6 +16,11 @@ the target (SPiRL's KL-regularised SAC, Pertsch et al. 2020).
 
 RLlib's squashed Gaussian returns the pre-tanh mean from ``to_deterministic()`` (upstream issue
 #51544, STACK.md); ``SquashedGaussian`` returns the squashed one.
+
+``SquashedGaussian`` calls RLlib 2.60's private ``TorchSquashedGaussian._squash`` for its
+deterministic action and ``PriorRelativeSquashedGaussian`` overrides its ``_squashed_logp``: the
+distribution has no public hook for either; ``tests/test_rl_reskill_sac.py`` pins both against
+RLlib's own squashing and log-probabilities.
 """
 
 from __future__ import annotations
