@@ -55,12 +55,13 @@ ui: setup
 		--backend-store-uri sqlite:///$(CURDIR)/mlflow.db --default-artifact-root $(CURDIR)/mlartifacts
 
 bench: setup
+	$(PIP) install -q -e '.[bench]'
 	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
 lock: setup
 	@{ echo "# Full pinned dependency tree for \`make setup\` (pip freeze of a fresh .venv, torch excluded:"; \
 	   echo "# the Makefile installs $(TORCH) first, on its own). Regenerate with \`make lock\`."; \
-	   $(PIP) freeze --exclude-editable | grep -viE '^(torch|reskill-pipeline)=='; } > requirements.lock.tmp
+	   $(PIP) freeze --exclude-editable | grep -viE '^(torch|reskill-pipeline|stable[-_]baselines3)=='; } > requirements.lock.tmp
 	@mv requirements.lock.tmp requirements.lock
 
 clean-venv:

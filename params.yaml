@@ -173,6 +173,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
   task_steps_per_iteration: 2000  # reference: 15 workers x 200 skills x 10 steps = 30k
   num_env_runners: 0    # 0 = sample in the trial's own process (fastest on 2 cores)
   num_envs_per_env_runner: 8  # envs stepped together per runner (4: 1.3-1.6x the steps/s of 1; 8: 1.15x more for reskill and ppo, docs/decisions.md#num-envs-per-env-runner)
+  reuse_trial_processes: false  # true: Tune reuses trial processes (~6 s saved per trial; long trials ran out of memory, docs/decisions.md#trial-processes)
   torch_threads: 1      # per trial process (null = all cores: two trials' threads then fight)
   normalize_observations: true  # both levels see (s - mean) / std, the skill model's statistics
   time_aware: true      # append 1 - t/T to both levels' inputs (paper, reference: no; BlockCollect's no-residual rung 0.77 -> 0.83, docs/decisions.md#time-aware)

@@ -40,6 +40,15 @@ networks with a separate value net), all on the same env (``pipeline.rl.envs.tas
   finiteness check of all gradients, the Polyak update in place) replaced by RLlib's own code;
   the ratio against it is what they buy (the same weights: ``tests/test_rl_replay.py``).
 
+- ``SB3 PPO``: Stable-Baselines3's PPO as the anchor, with the same rollout and update sizes
+  (``num_envs_per_env_runner`` ``DummyVecEnv`` envs x ``task_steps_per_iteration / envs`` steps
+  per rollout, ``rl.ppo``'s minibatch size, epochs, learning rate and hidden sizes, tanh, a
+  separate value net) on the same ``FlatTaskEnv``. Optional: ``pip install -e '.[bench]'``
+  (``make bench`` does); without it the row is skipped with a note.
+- ``physics ceiling``: the task's bare ``mj_step`` over its substeps along a random-action
+  rollout (``benchmarks/env_throughput.py``), the rate no method can pass; every run is also
+  given as a share of it.
+
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
 alike. The skill model is freshly initialised: its cost does not depend on training. Before the
 runs, the skill model's two calls are timed on their own: the decoder (every task step) and the
@@ -54,8 +63,10 @@ Prints a table and writes ``benchmarks/results/rl_throughput.json``.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import statistics
+import sys
 import time
 import timeit
 from pathlib import Path
@@ -91,9 +102,10 @@ RESKILL_SAC_RLLIB_UPDATES = "reskill_sac, RLlib updates"
 RESKILL_SAC_MULTI_STREAM = "reskill_sac, RLlib's Q"
 HAC_METHOD = "hac"
 HAC_MULTI_STREAM = "hac, RLlib's Q"
+SB3_PPO = "SB3 PPO"
 RUNS = (RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD, SAC_FRAGMENT_1, SAC_RLLIB_UPDATES,
         SAC_MULTI_STREAM, RESKILL_SAC, RESKILL_SAC_RLLIB_UPDATES, RESKILL_SAC_MULTI_STREAM,
-        HAC_METHOD, HAC_MULTI_STREAM)
+        HAC_METHOD, HAC_MULTI_STREAM, SB3_PPO)
 
 
 class RLlibUpdatesReSkillSACLearner(ReSkillSACLearner):
@@ -132,6 +144,49 @@ def rllib_ppo(params, env_config: dict, envs_per_runner: int, seed: int):
     )
 
 
+class SB3Run:
+    """Stable-Baselines3's PPO with the library's PPO sizes; ``train()`` is one rollout of
+    ``task_steps_per_iteration`` task steps and its update, as one RLlib iteration."""
+
+    def __init__(self, params, env_config: dict, envs_per_runner: int, seed: int):
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.vec_env import DummyVecEnv
+
+        rl, level = params.rl, params.rl.ppo
+        self.steps_per_rollout = rl.task_steps_per_iteration
+        envs = DummyVecEnv([lambda i=i: FlatTaskEnv({**env_config, "seed": seed + i})
+                            for i in range(envs_per_runner)])
+        self.model = PPO(
+            "MlpPolicy", envs, n_steps=self.steps_per_rollout // envs_per_runner,
+            batch_size=level.minibatch_size, n_epochs=level.num_epochs, learning_rate=level.lr,
+            gamma=level.gamma, gae_lambda=level.gae_lambda, clip_range=level.clip_param,
+            policy_kwargs={"net_arch": {"pi": list(level.hidden), "vf": list(level.hidden)},
+                           "activation_fn": torch.nn.Tanh},
+            seed=seed, device="cpu", verbose=0)
+        self.steps = 0.0
+
+    def train(self) -> dict:
+        self.model.learn(self.steps_per_rollout, reset_num_timesteps=False)
+        self.steps = float(self.model.num_timesteps)
+        return {"env_runners": {TASK_STEPS: self.steps}}
+
+    def stop(self) -> None:
+        self.model.env.close()
+
+
+def physics_ceiling(env_id: str, steps: int = 2000, seed: int = 0) -> float:
+    """Task env steps/s of nothing but the task's physics (``benchmarks/env_throughput.py``)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from env_throughput import ceiling_steps_per_s
+
+    env = pipeline.envs.make_env(env_id)
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, *env.action_space.shape))
+    try:
+        return ceiling_steps_per_s(env, actions.astype(np.float32), seed)
+    finally:
+        env.close()
+
+
 def skill_model_costs(skills: FrozenSkills, obs_dim: int, calls: int = 2000) -> dict[str, float]:
     """Microseconds per call of the decoder and of the flow's inverse, on one random state."""
     rng = np.random.default_rng(0)
@@ -165,6 +220,8 @@ RATIOS = (  # (what it says, numerator run, denominator run, JSON key): where bo
      RESKILL_SAC_MULTI_STREAM, "ratio_reskill_sac_over_rllib_q"),
     ("hac with its q_network / with RLlib's multi-stream Q", HAC_METHOD, HAC_MULTI_STREAM,
      "ratio_hac_over_rllib_q"),
+    ("hierarchy / SB3 PPO", HIERARCHY, SB3_PPO, "ratio_hierarchy_over_sb3_ppo"),
+    ("ppo method / SB3 PPO", PPO_METHOD, SB3_PPO, "ratio_ppo_method_over_sb3_ppo"),
 )
 
 
@@ -218,8 +275,14 @@ def main() -> None:
                                                   run_params=multi_stream("reskill_sac")),
         HAC_METHOD: lambda: library("hac"),
         HAC_MULTI_STREAM: lambda: library("hac", run_params=multi_stream("hac")),
+        SB3_PPO: lambda: SB3Run(params, flat_config, envs, args.seed),
     }
-    algos = {name: builders[name]() for name in RUNS if name in args.runs}
+    runs = list(args.runs)
+    if SB3_PPO in runs and importlib.util.find_spec("stable_baselines3") is None:
+        print(f"{SB3_PPO}: skipped, Stable-Baselines3 is not installed (pip install -e '.[bench]')")
+        runs.remove(SB3_PPO)
+    ceiling = physics_ceiling(env_id, seed=args.seed)
+    algos = {name: builders[name]() for name in RUNS if name in runs}
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
     for iteration in range(args.iterations + 1):  # the first iteration is a warm-up
@@ -234,9 +297,11 @@ def main() -> None:
         algo.stop()
 
     medians = {name: statistics.median(r) for name, r in rates.items()}
-    print(f"{'run':>28} | task env steps/s (median, sample + learn) | per iteration")
+    print(f"{'run':>28} | task env steps/s (median, sample + learn) | of the physics | per iteration")
+    print(f"{'physics ceiling':>28} | {ceiling:41.0f} | {1:14.2f} |")
     for name, values in rates.items():
-        print(f"{name:>28} | {medians[name]:41.0f} | " + ", ".join(f"{v:.0f}" for v in values))
+        print(f"{name:>28} | {medians[name]:41.0f} | {medians[name] / ceiling:14.2f} | "
+              + ", ".join(f"{v:.0f}" for v in values))
     ratios = {}
     for label, numerator, denominator, key in RATIOS:
         if numerator in medians and denominator in medians:
@@ -248,6 +313,8 @@ def main() -> None:
     RESULTS.write_text(json.dumps({
         "task": args.task, "task_steps_per_iteration": params.rl.task_steps_per_iteration,
         "envs_per_runner": envs, "steps_per_s": medians, "all": rates,
+        "physics_ceiling_steps_per_s": ceiling,
+        "share_of_physics": {name: rate / ceiling for name, rate in medians.items()},
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "sac_q_network": params.rl.sac.q_network,
         "reskill_sac_q_network": params.rl.reskill_sac.q_network,

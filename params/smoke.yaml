@@ -26,6 +26,7 @@ rl:
   env_steps: 600
   task_steps_per_iteration: 300
   checkpoint_every: 1
+  reuse_trial_processes: true  # two-iteration trials: start-up is most of their time
   high:
     minibatch_size: 16
     num_epochs: 2

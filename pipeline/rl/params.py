@@ -154,6 +154,12 @@ class RLParams(Section):
     per-step overhead is shared: 4 gave 1.3-1.6x the task steps/s of one env
     (``benchmarks/rl_throughput.py``), 8 another 1.15x for ``reskill`` and ``ppo`` trials
     (docs/decisions.md#num-envs-per-env-runner)."""
+    reuse_trial_processes: bool = False
+    """Run a sweep's trials one after another in the same worker processes (Tune's
+    ``reuse_actors``) instead of a new process per trial: ~6 s of start-up saved per trial, the
+    same results, but a trial process keeps the memory its iterations grew, so long trials in
+    reused processes ran out of memory (docs/decisions.md#trial-processes). On for the smoke
+    scale's two-iteration trials."""
     torch_threads: PositiveInt | None = 1
     """torch intra-op threads in each trial's process (null: torch's default, all cores). Two
     trials run side by side on 2 cores; with torch's default each would start 2 threads that

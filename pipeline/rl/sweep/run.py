@@ -62,9 +62,9 @@ from pipeline.skills.exploration import object_slices
 EVAL_KEY = "eval_success_rate"
 STOCHASTIC_EVAL_KEY = "eval_stochastic_success_rate"
 DRIFT_KEY = "skill_drift_object_m"  # pipeline.rl.evaluation.drift: how far the residual moves a skill's object
-SHARED_EXCLUDED = ("methods", "seeds", "method_seeds", "tasks")
-"""``rl`` keys that are not part of every trial's fingerprint (the grid itself; the task's own
-entry is added separately)."""
+SHARED_EXCLUDED = ("methods", "seeds", "method_seeds", "tasks", "reuse_trial_processes")
+"""``rl`` keys that are not part of every trial's fingerprint (the grid itself, the task's own
+entry being added separately; how trials are scheduled onto processes)."""
 
 
 def _flat_metrics(result: dict, agents: list[str], previous_steps: float) -> dict[str, float]:
@@ -387,12 +387,9 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
         tuner = Tuner(
             trainable,
             param_space={"trial": tune.grid_search(list(by_name))},
-            # A new process per trial, not Tune's reuse (~6 s of start-up saved per trial, the
-            # same results): a sweep's trial process grows by ~0.1 GB per iteration and does
-            # not give it back (RLlib's train loop alone does not: docs/decisions.md#trial-processes), so
-            # reused processes ran out of memory at the third ComplexHook trial of the
-            # default make run (docs/decisions.md#trial-processes).
-            tune_config=TuneConfig(reuse_actors=False),
+            # A new process per trial unless rl.reuse_trial_processes: a trial process grows by
+            # ~0.1 GB per iteration and does not give it back (docs/decisions.md#trial-processes)
+            tune_config=TuneConfig(reuse_actors=params.rl.reuse_trial_processes),
             run_config=RunConfig(
                 name="tune",
                 storage_path=str(run_dir),
