@@ -50,19 +50,19 @@ from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
 
 RESULTS = Path(__file__).resolve().parent / "results" / "profile_trial.json"
+DUMP: Path | None = None
+"""With ``--dump DIR``: each method's training profile, for ``python -m pstats`` or snakeviz."""
 
 PHYSICS = ("mj_step", "mj_forward", "mj_kinematics", "mj_step1", "mj_step2")
 
 
-def matches(key, file_part: str, name: str) -> bool:
-    return file_part in key[0] and key[2] == name
-
-
-def cumulative(stats: dict, file_part: str, names: tuple[str, ...], caller_file: str = "") -> float:
-    """Cumulative seconds of the functions ``names`` in files containing ``file_part``, counted
-    only for calls from files containing ``caller_file`` (all callers when empty), excluding
-    calls from a function of the same set (recursion and wrappers counted once)."""
-    keys = [k for k in stats if file_part in k[0] and k[2] in names]
+def cumulative(stats: dict, file_part: str | tuple[str, ...], names: tuple[str, ...],
+               caller_file: str = "") -> float:
+    """Cumulative seconds of the functions ``names`` in files containing ``file_part`` (one of
+    them), counted only for calls from files containing ``caller_file`` (all callers when
+    empty), excluding calls from a function of the same set (wrappers counted once)."""
+    parts = (file_part,) if isinstance(file_part, str) else file_part
+    keys = [k for k in stats if any(part in k[0] for part in parts) and k[2] in names]
     total = 0.0
     for key in keys:
         for caller, (_, _, _, ct) in stats[key][4].items():
@@ -86,13 +86,12 @@ def parts(stats: dict, train_s: float) -> dict[str, float]:
                         ("decode", "prior_inverse", "gaussian_prior_inverse",
                          "action_prior_inverse", "normalise"))
     # the method's env: the vector env's step of the sub-envs, as the runner calls it
-    env = cumulative(stats, "gymnasium/vector/", ("step", "reset"), "rllib/env/")
-    env += cumulative(stats, "rllib/env/vector/", ("step", "reset"), "rllib/env/")
+    env = cumulative(stats, ("gymnasium/vector/", "gymnasium/wrappers/vector/", "rllib/env/vector/"),
+                     ("step", "reset"), "rllib/env/")
     sample = cumulative(stats, "rllib/env/", ("sample",), "rllib/")
     to_module = cumulative(stats, "rllib/connectors/connector_pipeline_v2.py", ("__call__",),
                            "env_runner")
-    forward = cumulative(stats, "rllib/core/rl_module/", ("forward_exploration",
-                                                          "forward_inference"), "env_runner")
+    forward = cumulative(stats, "", ("forward_exploration", "forward_inference"), "env_runner")
     learner = cumulative(stats, "rllib/core/learner/learner_group.py", ("update",))
     return {
         "physics": physics,
@@ -123,6 +122,8 @@ def profile_method(name: str, params, task: str, blob: dict, iterations: int, se
         train_s = time.perf_counter() - start
         steps = float(result["env_runners"][TASK_STEPS]) - steps_before
         stats = pstats.Stats(profiler).stats
+        if DUMP:
+            profiler.dump_stats(DUMP / f"{name}.prof")
         evaluation = params.rl.evaluation
         eval_profiler = cProfile.Profile()
         start = time.perf_counter()
@@ -164,7 +165,13 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--dump", type=Path, default=None, metavar="DIR",
+                        help="also write each method's training profile to DIR/<method>.prof")
     args = parser.parse_args()
+    global DUMP
+    DUMP = args.dump
+    if DUMP:
+        DUMP.mkdir(parents=True, exist_ok=True)
 
     params = load_params()
     torch.set_num_threads(1)  # as a sweep trial (rl.torch_threads)
