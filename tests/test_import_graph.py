@@ -27,29 +27,40 @@ def project_modules() -> dict[str, Path]:
     return modules
 
 
-def imports_of(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
-    """The project modules ``name`` imports anywhere in its file."""
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+def imported(node: ast.AST, package: str, modules: dict[str, Path],
+             packages: bool = False) -> set[str]:
+    """The project module an ``import`` statement names (``from a import b``: ``a.b`` when that
+    is a module, else ``a``), or with ``packages`` every module it runs (``a`` and ``a.b``: a
+    package's ``__init__`` runs first); nothing for other statements."""
+    if isinstance(node, ast.Import):
+        targets = [alias.name for alias in node.names]
+    elif isinstance(node, ast.ImportFrom):
+        base = node.module or ""
+        if node.level:
+            anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
+            base = ".".join([*anchor, *([base] if base else [])])
+        targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base
+                   for alias in node.names]
+    else:
+        return set()
     found = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            targets = [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
-                base = ".".join([*anchor, *([base] if base else [])])
-            targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base
-                       for alias in node.names]
-        else:
-            continue
-        for target in targets:
-            # `import a.b.c` executes a, a.b and a.b.c: the deepest project module is the edge
-            while target and target not in modules:
-                target = target.rpartition(".")[0]
-            if target and target != name:
-                found.add(target)
+    for target in targets:
+        parts = target.split(".")
+        prefixes = [".".join(parts[:i]) for i in range(len(parts), 0, -1)]
+        runs = [prefix for prefix in prefixes if prefix in modules]
+        found.update(runs if packages else runs[:1])
     return found
+
+
+def package_of(name: str, path: Path) -> str:
+    return name if path.name == "__init__.py" else name.rpartition(".")[0]
+
+
+def imports_of(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """The project modules ``name`` imports anywhere in its file, function bodies included."""
+    tree = ast.parse(path.read_text(), str(path))
+    found = set().union(*(imported(node, package_of(name, path), modules) for node in ast.walk(tree)))
+    return found - {name}
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -123,26 +134,9 @@ def modules_config_imports() -> set[str]:
     modules = project_modules()
 
     def top_level(name: str) -> set[str]:
-        path = modules[name]
-        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        found = set()
-        for node in ast.parse(path.read_text()).body:
-            if isinstance(node, ast.Import):
-                targets = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:
-                    anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
-                    base = ".".join([*anchor, *([base] if base else [])])
-                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base
-                           for a in node.names]
-            else:
-                continue
-            for target in targets:
-                parts = target.split(".")
-                found.update(".".join(parts[:i]) for i in range(1, len(parts) + 1)
-                             if ".".join(parts[:i]) in modules)
-        return found
+        body = ast.parse(modules[name].read_text()).body
+        return set().union(*(imported(node, package_of(name, modules[name]), modules,
+                                      packages=True) for node in body))
 
     light, todo = set(), ["pipeline.config"]
     while todo:
