@@ -1,4 +1,4 @@
-"""What do the skills reach on each task before any learning? (issue "ReSkill that learns")
+"""What do the skills reach on each task before any learning?
 
 Per task, seeded episodes in which a new skill is picked every H steps and executed as decoded
 (no residual, no learning), with z from the skill prior:

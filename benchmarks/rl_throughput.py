@@ -7,7 +7,7 @@ networks with a separate value net), all on the same env (``pipeline.rl.envs.tas
 
 - ``RLlib PPO``: RLlib's own PPO as a user would run it on the task: its default module
   (``DefaultModelConfig``: the same hidden sizes, ``vf_share_layers=False``, a free log-std)
-  and its default learner. This is the baseline of the issue's ">= 0.8x".
+  and its default learner: the baseline inside RLlib.
 - ``ppo method``: the library's flat baseline (method ``ppo``, ``pipeline.rl.methods.ppo``) as
   a sweep builds it, with the hierarchy's own module and learner, which are faster than
   RLlib's; the ratio against it is the cost of the hierarchy alone.
@@ -26,7 +26,7 @@ networks with a separate value net), all on the same env (``pipeline.rl.envs.tas
 - ``reskill_sac``: off-policy ReSkill (``pipeline.rl.methods.reskill_sac``): the hierarchy's
   sampling, SAC updates of the high level (``updates_per_decision``, batch 256, 256x256) and
   the PPO residual's update per iteration; the ratio against the hierarchy is its cost per
-  task step (issue "Off-policy ReSkill": "at what cost in wall time per step").
+  task step (its wall time per step against the hierarchy's).
 - ``reskill_sac, RLlib updates``: the same with its SAC learner's three shortcuts replaced by
   RLlib's code, as for ``sac`` below (the multi-agent train batch: the same weights,
   ``tests/test_rl_replay.py``).

@@ -58,8 +58,8 @@ class CollectParams(Section):
     keep_failed: bool = True
     """Keep trajectories whose episode did not succeed (they carry ``success = false``)."""
     steps_after_success: NonNegativeInt | None = 20
-    """Steps recorded after the first successful step: 0 ends the trajectory there (this
-    project's old behaviour), null runs to the time limit. Success is judged at the last step
+    """Steps recorded after the first successful step: 0 ends the trajectory there, null runs
+    to the time limit (docs/decisions.md#steps-after-success). Success is judged at the last step
     with the object at rest, so the skills must see the controllers settle and release at the
     goal; the default 2H shows them that."""
     episodes_per_shard: PositiveInt = 1000

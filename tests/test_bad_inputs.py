@@ -1,5 +1,5 @@
 """Corrupt or missing inputs stop a stage before Ray starts: exit code 2, the file named, what is
-wrong with it (the issue "Faults and bad input, drilled", item 4)."""
+wrong with it (docs/reliability.md)."""
 
 from __future__ import annotations
 

@@ -196,7 +196,7 @@ def test_every_trial_exports_a_policy_that_replays_its_final_evaluation(smoke_re
             description = json.loads((folder / "policy.json").read_text())
             for name in description["modules"].values():
                 assert torch.load(folder / name, weights_only=True)
-    # the command: a success rate and a video
+    # the README's replay command: a success rate and a video
     shown = run([sys.executable, "-m", "stages.rollout", "--task", "slippery_push", "--method",
                  "reskill", "--seed", "0", "--episodes", "5"], smoke_repo, timeout=600)
     result = json.loads(shown.stdout)

@@ -1,4 +1,4 @@
-"""Security defaults (the issue "Faults and bad input, drilled", item 9): no file a user might
+"""Security defaults (docs/reliability.md): no file a user might
 download is unpickled, the embedded Ray cluster runs no dashboard and refuses a client without
 its token, and `make ui` serves MLflow on the loopback interface only.
 

@@ -331,7 +331,7 @@ def test_stage_refuses_a_missing_data_set(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-# --- checkpoints, resumption and numerical faults (issue "Faults and bad input", items 3, 5) ---
+# --- checkpoints, resumption and numerical faults ---
 
 
 class _Stop(Exception):

@@ -35,7 +35,7 @@ class HACParams(Section):
     this budget allows; the departures are listed in docs/baselines.md."""
 
     horizon: PositiveInt = 10
-    """H: the low level's steps per subgoal at most (the issue's and the skills' H)."""
+    """H: the low level's steps per subgoal at most (as the skills' H)."""
     subgoal_range: list[PositiveFloat] = Field(default=[0.3, 0.3, 0.25], min_length=3, max_length=3)
     """Half-range (x, y, z, m) of the subgoal box around the gripper's start position, for the
     gripper's and the object's part of a subgoal alike."""
