@@ -222,10 +222,11 @@ def test_a_shard_that_does_not_match_the_manifest_stops_the_skills_stage(tmp_pat
 
 
 def test_the_exploration_stage_names_a_missing_skill_model(tmp_path, monkeypatch, capsys):
-    import pipeline.paths
+    import pipeline.exploration.tables
     from stages.exploration import main
 
-    monkeypatch.setattr(pipeline.paths, "REPO_ROOT", tmp_path)  # a checkout without models
+    # a checkout without models, as the exploration stage sees it
+    monkeypatch.setattr(pipeline.exploration.tables, "REPO_ROOT", tmp_path)
     code = main([])
     err = capsys.readouterr().err
     missing = tmp_path / "models" / "skills" / "block" / "skill_model.pt"

@@ -170,9 +170,13 @@ def test_rl_smoke_sweep_on_two_node_cluster_lands_in_mlflow(smoke_skills_repo, c
     records = json.loads((repo / "results" / f"{RL_TASK}.json").read_text())
     assert {(r["method"], r["seed"]) for r in records} == expected
 
-    # the trials ran on the cluster, on both of its 1-CPU nodes
+    # the trials ran on the cluster, on both of its 1-CPU nodes: one trial process per trial, or
+    # with rl.reuse_trial_processes (the smoke scale's) at least one per node, reused
     trials = actors(cluster, TRIAL_ACTOR_CLASS)
-    assert len(trials) == len(expected), actors(cluster, "*")
+    if params.rl.reuse_trial_processes:
+        assert len(nodes) <= len(trials) <= len(expected), actors(cluster, "*")
+    else:
+        assert len(trials) == len(expected), actors(cluster, "*")
     assert {a["node_id"] for a in trials} == {n["node_id"] for n in nodes}, trials
 
     # and the driver logged them into the copy's store, one run per trial

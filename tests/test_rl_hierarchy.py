@@ -636,6 +636,7 @@ _INITIAL_WEIGHTS = """
 import json, torch
 from pipeline.config import load_params
 from pipeline.rl.methods import get_method
+from pipeline.rl.trial import Trial
 from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
@@ -671,6 +672,7 @@ _TRAINED_WEIGHTS = """
 import json, sys, torch
 from pipeline.config import Params, load_params
 from pipeline.rl.methods import get_method
+from pipeline.rl.trial import Trial
 from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.runtime import init_ray
 from pipeline.skills.model import SkillModel, model_config
