@@ -27,11 +27,11 @@ def project_modules() -> dict[str, Path]:
     return modules
 
 
-def imported(node: ast.AST, package: str, modules: dict[str, Path],
-             packages: bool = False) -> set[str]:
-    """The project module an ``import`` statement names (``from a import b``: ``a.b`` when that
-    is a module, else ``a``), or with ``packages`` every module it runs (``a`` and ``a.b``: a
-    package's ``__init__`` runs first); nothing for other statements."""
+def imported(node: ast.AST, package: str, modules: dict[str, Path]) -> set[str]:
+    """The project modules an ``import`` statement in ``package`` runs: the one it names
+    (``from a import b``: ``a.b`` when that is a module, else ``a``) and the ``__init__`` of every
+    package above it that the importer is not inside (Python runs those first); nothing for
+    other statements."""
     if isinstance(node, ast.Import):
         targets = [alias.name for alias in node.names]
     elif isinstance(node, ast.ImportFrom):
@@ -48,7 +48,8 @@ def imported(node: ast.AST, package: str, modules: dict[str, Path],
         parts = target.split(".")
         prefixes = [".".join(parts[:i]) for i in range(len(parts), 0, -1)]
         runs = [prefix for prefix in prefixes if prefix in modules]
-        found.update(runs if packages else runs[:1])
+        found.update(runs[:1])
+        found.update(p for p in runs[1:] if not (package == p or package.startswith(p + ".")))
     return found
 
 
@@ -135,8 +136,8 @@ def modules_config_imports() -> set[str]:
 
     def top_level(name: str) -> set[str]:
         body = ast.parse(modules[name].read_text()).body
-        return set().union(*(imported(node, package_of(name, modules[name]), modules,
-                                      packages=True) for node in body))
+        return set().union(*(imported(node, package_of(name, modules[name]), modules)
+                             for node in body))
 
     light, todo = set(), ["pipeline.config"]
     while todo:

@@ -24,7 +24,7 @@ import torch
 from pipeline.config import Params, ParamsError, load_params
 from pipeline.rl.methods import METHODS, get_method, register, unregister
 from pipeline.rl.methods.flat import FlatTaskMethod
-from pipeline.rl.params import PPOLevelParams
+from pipeline.rl.algorithms.ppo_params import PPOLevelParams
 from pipeline.rl.envs.task_env import FlatTaskEnv, flat_env_config, task_step_counters
 from pipeline.rl.trial import Trial
 from pipeline.sections import PositiveInt, Section

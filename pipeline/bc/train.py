@@ -23,7 +23,6 @@ import numpy as np
 import torch
 
 from pipeline.data.shards import write_json_atomic
-from pipeline.rl.modules.ppo import mlp
 from pipeline.skills import windows as W
 from pipeline.skills.model import SkillModel
 from pipeline.skills.train import derive_seeds
@@ -43,6 +42,7 @@ def fit(obs: np.ndarray, act: np.ndarray, train_rows: np.ndarray, val_rows: np.n
         bc, seeds: dict[str, int], progress=None) -> tuple[dict, dict[str, Any], list[dict]]:
     """Fit the policy; returns (best state dict, summary, per-epoch history). ``obs`` are
     normalised states, ``bc`` the ``bc`` params section."""
+    from pipeline.rl.modules.ppo import mlp  # RLlib's module classes: only where a policy is fit
 
     torch.manual_seed(seeds["torch"])
     policy = mlp(obs.shape[1], list(bc.hidden), act.shape[1])

@@ -27,8 +27,6 @@ from pipeline.data.shards import write_json_atomic
 from pipeline.paths import REPO_ROOT
 from pipeline.rl.evaluation.results import final_summary
 from pipeline.rl.methods import get_method
-from pipeline.rl.sweep.run import run_sweep
-from pipeline.skills.model import SkillModel
 
 
 class RLStageError(ValueError):
@@ -70,6 +68,7 @@ def check_inputs(params: Params, task: str) -> Path:
 def check_skill_model(path: Path, dataset: str) -> None:
     """Read the whole skill model file now: a truncated, corrupt or other-format file stops the
     stage here, naming the file, instead of as a traceback in every Ray worker."""
+    from pipeline.skills.model import SkillModel  # torch: not for the report's summarize
 
     try:
         SkillModel.load(path)
@@ -86,6 +85,8 @@ def summarize(records: list[dict], methods: list[str]) -> dict:
 
 
 def run_rl_stage(params: Params, task: str) -> dict:
+    from pipeline.rl.sweep.run import run_sweep  # Ray Tune, once the inputs are checked
+
     model = check_inputs(params, task)
     run_dir = REPO_ROOT / "runs" / "rl" / task
     # The layout before per-trial folders: one Tune experiment and one fingerprint per task.

@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.paths import REPO_ROOT
+from pipeline.rl.algorithms.ppo_params import PPOLevelParams
 from pipeline.rl.methods.base import register
 from pipeline.rl.methods.ppo import FlatPPO, build_flat_ppo_config
-from pipeline.rl.params import PPOLevelParams
 
 BC_ROOT = REPO_ROOT / "models" / "bc"
 """Where ``bc@<dataset>`` writes ``<dataset>/policy.pt``."""

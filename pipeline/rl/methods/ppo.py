@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from pipeline.rl.algorithms.ppo_params import PPOLevelParams
 from pipeline.rl.methods.base import register
 from pipeline.rl.methods.flat import FlatTaskMethod
-from pipeline.rl.params import PPOLevelParams
 
 
 class FlatPPO(FlatTaskMethod):

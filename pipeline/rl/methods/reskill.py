@@ -14,9 +14,9 @@ from __future__ import annotations
 
 from typing import Any
 
+from pipeline.rl.algorithms.ppo_params import PPOLevelParams
 from pipeline.rl.envs.gate import GateParams, residual_weight
 from pipeline.rl.methods.base import Method, register
-from pipeline.rl.params import PPOLevelParams
 from pipeline.rl.trial import Trial
 from pipeline.sections import UnitFloat
 
