@@ -212,33 +212,17 @@ class FastMultiAgentEpisodeReplayBuffer(MultiAgentEpisodeReplayBuffer):
                 # a one-step discounted sum is the reward itself (RLlib: scipy's lfilter)
                 reward = np.float64(_item(sa_episode.rewards, ts))
                 at_end = ts + 1 >= length
-                one_step = SingleAgentEpisode.__new__(SingleAgentEpisode)
-                one_step.id_ = sa_episode.id_
-                one_step.agent_id = sa_episode.agent_id
-                one_step.module_id = sa_episode.module_id
-                one_step.multi_agent_episode_id = ma_episode.id_
-                observation_space, action_space = (sa_episode.observation_space,
-                                                   sa_episode.action_space)
-                one_step._observation_space = observation_space
                 observation, next_observation = (_item(sa_episode.observations, ts),
                                                  _item(sa_episode.observations, ts + 1))
                 action = _item(sa_episode.actions, ts)
-                one_step.observations = _buffer([observation, next_observation],
-                                                observation_space,
-                                                _struct(structs, observation_space))
-                one_step.infos = _buffer([{}, {}], None, None)
-                one_step._action_space = action_space
-                one_step.actions = _buffer([action], action_space, _struct(structs, action_space))
-                one_step.rewards = _buffer([reward], _REWARDS_BOX_SPACE, rewards_struct)
-                one_step.is_terminated = at_end and sa_episode.is_terminated
-                one_step.is_truncated = at_end and sa_episode.is_truncated
+                terminated = at_end and sa_episode.is_terminated
+                truncated = at_end and sa_episode.is_truncated
                 module_rows[(ma_episode.id_, agent_id)].append(
-                    (observation, next_observation, action, reward, one_step.is_terminated,
-                     one_step.is_truncated))
-                one_step.extra_model_outputs = {"weights": _buffer([1.0], None, None),
-                                                "n_step": _buffer([1], None, None)}
-                _set_bookkeeping(one_step, ts)
-                sampled.append(one_step)
+                    (observation, next_observation, action, reward, terminated, truncated))
+                for space in (sa_episode.observation_space, sa_episode.action_space):
+                    _struct(structs, space)  # the spaces' structures, for the columns below
+                sampled.append((ma_episode.id_, sa_episode, ts, observation, next_observation,
+                                action, reward, terminated, truncated))
                 episode_idxs.add(ma_episode_idx)
                 agent_to_episodes[sa_episode.agent_id].add(sa_episode.id_)
                 module_to_episodes[module_id].add(sa_episode.id_)
@@ -274,11 +258,39 @@ class FastMultiAgentEpisodeReplayBuffer(MultiAgentEpisodeReplayBuffer):
             module_to_sampled_n_step={m: sum(n) / len(n) for m, n in module_to_n_steps.items()},
             module_to_num_resamples=module_to_num_resamples,
         )
-        sampled = OneStepEpisodes(sampled)
+        draws = sampled
+        sampled = OneStepEpisodes.deferred(
+            len(draws), lambda: [_multi_agent_one_step(draw, structs, rewards_struct)
+                                 for draw in draws])
         if all(isinstance(space, gym.spaces.Box) for space, _ in structs.values()):
             sampled.columns = {module_id: _columns(_grouped_rows(module_rows))
                                for module_id, module_rows in rows.items()}
         return sampled
+
+
+def _multi_agent_one_step(draw: tuple, structs: dict, rewards_struct) -> SingleAgentEpisode:
+    """The one-step episode RLlib's multi-agent buffer makes of one draw (n = 1, no infos)."""
+    (ma_episode_id, sa_episode, ts, observation, next_observation, action, reward, terminated,
+     truncated) = draw
+    one_step = SingleAgentEpisode.__new__(SingleAgentEpisode)
+    one_step.id_ = sa_episode.id_
+    one_step.agent_id = sa_episode.agent_id
+    one_step.module_id = sa_episode.module_id
+    one_step.multi_agent_episode_id = ma_episode_id
+    observation_space, action_space = sa_episode.observation_space, sa_episode.action_space
+    one_step._observation_space = observation_space
+    one_step.observations = _buffer([observation, next_observation], observation_space,
+                                    _struct(structs, observation_space))
+    one_step.infos = _buffer([{}, {}], None, None)
+    one_step._action_space = action_space
+    one_step.actions = _buffer([action], action_space, _struct(structs, action_space))
+    one_step.rewards = _buffer([reward], _REWARDS_BOX_SPACE, rewards_struct)
+    one_step.is_terminated = terminated
+    one_step.is_truncated = truncated
+    one_step.extra_model_outputs = {"weights": _buffer([1.0], None, None),
+                                    "n_step": _buffer([1], None, None)}
+    _set_bookkeeping(one_step, ts)
+    return one_step
 
 
 def _set_bookkeeping(one_step: SingleAgentEpisode, ts: int) -> None:
@@ -354,9 +366,75 @@ def _columns(rows: dict) -> dict:
 class OneStepEpisodes(list):
     """A fast buffer's sample: the one-step episodes RLlib's buffer returns, and (for Box
     spaces) ``columns``, per module the same transitions as the numpy columns RLlib's learner
-    connector would make of them, for ``one_step_train_batch``."""
+    connector would make of them, for ``one_step_train_batch``.
+
+    ``deferred(count, build)``: a sample whose episodes are built by ``build()`` only when
+    something reads them; the SAC learners' fast path reads only ``columns`` and ``len``, so a
+    training step builds none (RLlib's own path, and the tests that compare the episodes with
+    RLlib's, read them and get them)."""
 
     columns: dict | None = None
+    _build = None
+    _count = 0
+
+    @classmethod
+    def deferred(cls, count: int, build) -> OneStepEpisodes:
+        sample = cls()
+        sample._build, sample._count = build, count
+        return sample
+
+    def _built(self) -> OneStepEpisodes:
+        if self._build is not None:
+            build, self._build = self._build, None
+            super().extend(build())
+        return self
+
+    def __len__(self) -> int:
+        return self._count if self._build is not None else super().__len__()
+
+    def __bool__(self) -> bool:
+        return len(self) > 0
+
+    def __iter__(self):
+        return super(OneStepEpisodes, self._built()).__iter__()
+
+    def __reversed__(self):
+        return super(OneStepEpisodes, self._built()).__reversed__()
+
+    def __getitem__(self, index):
+        return super(OneStepEpisodes, self._built()).__getitem__(index)
+
+    def __contains__(self, item) -> bool:
+        return super(OneStepEpisodes, self._built()).__contains__(item)
+
+    def __eq__(self, other) -> bool:
+        return super(OneStepEpisodes, self._built()).__eq__(other)
+
+    __hash__ = None
+
+    def __repr__(self) -> str:
+        return super(OneStepEpisodes, self._built()).__repr__()
+
+    def __reduce__(self):
+        return (_one_step_episodes, (list(self), self.columns))
+
+    def copy(self) -> list:
+        return list(self)
+
+    def index(self, *args) -> int:
+        return super(OneStepEpisodes, self._built()).index(*args)
+
+    def count(self, item) -> int:
+        return super(OneStepEpisodes, self._built()).count(item)
+
+    def __add__(self, other) -> list:
+        return list(self) + list(other)
+
+
+def _one_step_episodes(episodes: list, columns: dict | None) -> OneStepEpisodes:
+    sample = OneStepEpisodes(episodes)
+    sample.columns = columns
+    return sample
 
 
 SAC_LEARNER_CONNECTOR = (AddObservationsFromEpisodesToBatch,
