@@ -85,6 +85,9 @@ Params = params_model()
 """The parameter file with the built-in methods' sections (``load_params`` also knows methods
 registered later)."""
 RLParams = Params.model_fields["rl"].annotation
+"""Its ``rl`` section's class. Bound by name so that pickle finds the composed classes
+(``pipeline.config.Params``, ``pipeline.config.RLParams``): the exploration and report stages
+send params to worker processes."""
 
 
 class ParamsError(ValueError):

@@ -46,9 +46,6 @@ class TaskEnvSpec:
         dict is shared, not copied, so the envs of one config share one decoder)."""
         return {field.name: getattr(self, field.name) for field in dataclasses.fields(self)}
 
-    def replace(self, **changes):
-        return dataclasses.replace(self, **changes)
-
 
 @dataclass(frozen=True, kw_only=True)
 class HierarchyEnvSpec(TaskEnvSpec):

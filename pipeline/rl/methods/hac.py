@@ -87,8 +87,8 @@ class HACMethod(Method):
         from pipeline.rl.envs.spec import HACEnvSpec
         from pipeline.rl.envs.task_env import task_env_spec
 
-        p, task = trial.rl.hac, task_env_spec(trial)
-        return HACEnvSpec(**{name: getattr(task, name) for name in task.to_config()},
+        p = trial.rl.hac
+        return HACEnvSpec(**task_env_spec(trial).to_config(),
                           horizon=p.horizon, subgoal_range=list(p.subgoal_range),
                           subgoal_threshold=p.subgoal_threshold,
                           subgoal_test_rate=p.subgoal_test_rate).to_config()
