@@ -129,6 +129,7 @@ class HACMethod(Method):
         from pipeline.rl.agents import HIGH, LOW, agent_is_module
         from pipeline.rl.algorithms.hac import HAC, HACConfig, HACLowModule
         from pipeline.rl.envs.callbacks import make_callbacks
+        from pipeline.rl.envs.connectors import one_pass_connectors
         from pipeline.rl.envs.hac_env import HACEnv
         from pipeline.rl.envs.runners import ReSkillEnvRunner
         from pipeline.rl.learners.sac import ReSkillSACLearner
@@ -166,7 +167,7 @@ class HACMethod(Method):
             .debugging(seed=trial.seed)
         )
         config.hindsight = self.hindsight_config(trial, env_config)
-        return config
+        return one_pass_connectors(config)
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         return {"hac": params.rl.hac.model_dump(mode="json")}

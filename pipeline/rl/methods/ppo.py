@@ -44,13 +44,14 @@ def build_flat_ppo_config(trial, level, flat_env_config: dict, init_policy: dict
         module_spec,
     )
     from pipeline.rl.envs.callbacks import make_callbacks
+    from pipeline.rl.envs.connectors import one_pass_connectors
     from pipeline.rl.envs.runners import FlatEnvRunner
     from pipeline.rl.envs.task_env import FlatTaskEnv
     from pipeline.rl.learners.ppo import TwoRatePPOLearner
 
     rl = trial.rl
     batch = rl.task_steps_per_iteration
-    return (
+    return one_pass_connectors(
         PPOConfig(algo_class=ReSkillPPO)
         .environment(FlatTaskEnv, env_config=flat_env_config, normalize_actions=False,
                      clip_actions=True)

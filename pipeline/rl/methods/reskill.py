@@ -112,6 +112,7 @@ def build_ppo_config(trial: Trial, method: ReSkillMethod):
         module_spec,
     )
     from pipeline.rl.envs.callbacks import make_callbacks
+    from pipeline.rl.envs.connectors import one_pass_connectors
     from pipeline.rl.envs.hierarchy import ReSkillEnv, rllib_batch_size
     from pipeline.rl.envs.runners import ReSkillEnvRunner
     from pipeline.rl.learners.ppo import TwoRatePPOLearner
@@ -164,7 +165,7 @@ def build_ppo_config(trial: Trial, method: ReSkillMethod):
                 "learner_config_dict": learner_settings(levels[agent])}
         for agent in agents
     }
-    return config
+    return one_pass_connectors(config)
 
 
 def residual_ppo_config(trial: Trial):

@@ -158,6 +158,7 @@ class ReSkillSACMethod(ReSkillMethod):
         from pipeline.rl.algorithms.ppo import module_spec
         from pipeline.rl.algorithms.sac import ReSkillSAC, ReSkillSACConfig
         from pipeline.rl.envs.callbacks import make_callbacks
+        from pipeline.rl.envs.connectors import one_pass_connectors
         from pipeline.rl.envs.hierarchy import (
             HIGH,
             RESIDUAL,
@@ -235,7 +236,8 @@ class ReSkillSACMethod(ReSkillMethod):
         config.algorithm_config_overrides_per_module = overrides
         if ppo_residual:
             config.residual_ppo = residual_ppo_config(trial)
-        return config
+        return one_pass_connectors(config, raw_agents=config.residual_ppo.policies
+                                   if ppo_residual else ())
 
     def trial_params(self, params, task: str) -> dict[str, Any]:
         rl = params.rl

@@ -83,6 +83,7 @@ class FlatSAC(FlatTaskMethod):
 
         from pipeline.rl.algorithms.sac import ReSkillSAC
         from pipeline.rl.envs.callbacks import make_callbacks
+        from pipeline.rl.envs.connectors import one_pass_connectors
         from pipeline.rl.envs.runners import FlatEnvRunner
         from pipeline.rl.envs.task_env import FlatTaskEnv
         from pipeline.rl.learners.sac import FiniteSACLearner
@@ -90,7 +91,7 @@ class FlatSAC(FlatTaskMethod):
 
         rl, p = trial.rl, self.section(trial.params)
         hidden = sac_model_config(p)
-        return (
+        return one_pass_connectors(
             SACConfig(algo_class=ReSkillSAC)
             .environment(FlatTaskEnv, env_config=self.env_config(trial),
                          normalize_actions=self.normalize_actions, clip_actions=False)
