@@ -89,8 +89,8 @@ def parts(stats: dict, train_s: float) -> dict[str, float]:
     env = cumulative(stats, ("gymnasium/vector/", "gymnasium/wrappers/vector/", "rllib/env/vector/"),
                      ("step", "reset"), "rllib/env/")
     sample = cumulative(stats, "rllib/env/", ("sample",), "rllib/")
-    to_module = cumulative(stats, "rllib/connectors/connector_pipeline_v2.py", ("__call__",),
-                           "env_runner")
+    # both pipelines as the runner calls them (EnvToModulePipeline overrides __call__)
+    to_module = cumulative(stats, "rllib/connectors/", ("__call__",), "env_runner")
     forward = cumulative(stats, "", ("forward_exploration", "forward_inference"), "env_runner")
     learner = cumulative(stats, "rllib/core/learner/learner_group.py", ("update",))
     return {

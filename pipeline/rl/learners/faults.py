@@ -47,3 +47,33 @@ def non_finite_cause(err: BaseException) -> NonFiniteValue | None:
             return err
         err = getattr(err, "cause", None) or err.__cause__ or err.__context__
     return None
+
+
+class OneCheckGradients:
+    """Mixin for an RLlib ``TorchLearner``: its ``apply_gradients`` with one finiteness check.
+
+    RLlib's checks every gradient for nan/inf one tensor at a time, twice (the gradients given,
+    then each optimizer's parameters): ~16 ms an update for SAC's 1.4M parameters, and for
+    PPO's small networks a dozen tensor calls per minibatch. One sum per gradient, stacked and
+    checked once, finds them all finite; then RLlib's own steps follow (each gradient as it is,
+    each optimizer stepped), so the weights are RLlib's bit for bit. Anything else (a nan/inf,
+    a sum that overflows, grad scalers, lr schedulers) goes to RLlib's code.
+    """
+
+    def apply_gradients(self, gradients_dict) -> None:
+        if self._grad_scalers is not None or self._lr_scheduler_classes is not None or any(
+                grad is None for grad in gradients_dict.values()):
+            return super().apply_gradients(gradients_dict)
+        for pid, grad in gradients_dict.items():  # as RLlib does for finite gradients
+            self._params[pid].grad = grad
+        optimizers = [self.get_optimizer(module_id, name)
+                      for module_id, names in self._module_optimizers.items() for name in names]
+        # what RLlib checks: the gradients given, then those of every optimizer's parameters
+        grads = {id(grad): grad for grad in gradients_dict.values()}
+        grads.update((id(p.grad), p.grad) for optim in optimizers for group in optim.param_groups
+                     for p in group["params"] if p.grad is not None)
+        if grads and not bool(torch.isfinite(torch.stack(
+                [grad.sum() for grad in grads.values()])).all()):
+            return super().apply_gradients(gradients_dict)
+        for optim in optimizers:
+            optim.step()

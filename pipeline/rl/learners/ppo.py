@@ -45,7 +45,7 @@ from ray.rllib.core.columns import Columns
 from ray.rllib.evaluation.postprocessing import Postprocessing
 from ray.rllib.policy.sample_batch import MultiAgentBatch
 from ray.rllib.utils.minibatch_utils import MiniBatchIteratorBase
-from pipeline.rl.learners.faults import FiniteLossLearner
+from pipeline.rl.learners.faults import FiniteLossLearner, OneCheckGradients
 from pipeline.rl.rllib_overrides import check_rllib
 
 check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
@@ -149,7 +149,7 @@ class PerModuleMiniBatchIterator(MiniBatchIteratorBase):
             self._on_epoch_end()  # runs once the epoch's last update is done
 
 
-class TwoRatePPOLearner(FiniteLossLearner, PPOTorchLearner):
+class TwoRatePPOLearner(FiniteLossLearner, OneCheckGradients, PPOTorchLearner):
     def build(self) -> None:
         super().build()
         self._reset_kl_early_stop()

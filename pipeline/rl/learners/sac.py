@@ -31,7 +31,7 @@ from ray.rllib.utils.metrics import (
 )
 
 from pipeline.rl.envs.hierarchy import RESIDUAL
-from pipeline.rl.learners.faults import FiniteLossLearner
+from pipeline.rl.learners.faults import FiniteLossLearner, OneCheckGradients
 from pipeline.rl.modules.sac import FIXED_STD, LOG_STD_INIT, HierarchySACModule  # noqa
 from pipeline.rl.replay.episodes import one_step_train_batch
 from pipeline.rl.rllib_overrides import check_rllib
@@ -44,7 +44,7 @@ RESIDUAL_ACTOR_FROM_WEIGHT = "residual_actor_from_weight"
 BURN_IN_OPTIMIZERS = ("policy", "alpha")
 """Optimizers of the residual that wait for the gate (its critics train from the start)."""
 
-class FiniteSACLearner(FiniteLossLearner, SACTorchLearner):
+class FiniteSACLearner(FiniteLossLearner, OneCheckGradients, SACTorchLearner):
     """RLlib's SAC learner, refusing a non-finite loss (``pipeline.rl.learners.faults``), with three of
     its per-update costs cut, each doing what RLlib's code does (the same batches, gradients,
     optimizer steps and target weights, bit for bit; ``tests/test_rl_replay.py``):
@@ -54,9 +54,7 @@ class FiniteSACLearner(FiniteLossLearner, SACTorchLearner):
       learner connector would take ~15-30 ms to gather the same from 256 one-step episodes
       (``pipeline.rl.replay.episodes.one_step_train_batch``).
     - RLlib's ``apply_gradients`` checks each of the ~40 gradients for nan/inf one tensor at a
-      time, twice (~16 ms an update for SAC's 1.4M parameters here); one sum per gradient finds
-      them all finite in ~0.5 ms, and then RLlib's steps follow: each gradient as it is, each
-      optimizer stepped. Anything else (a nan/inf, or a sum that overflows) goes to RLlib's code.
+      time, twice (~16 ms an update for SAC's 1.4M parameters here); ``OneCheckGradients``.
     - Its Polyak update of the target networks builds a new state dict and copies it in; here
       the same products and sum are taken in place.
     """
@@ -64,24 +62,6 @@ class FiniteSACLearner(FiniteLossLearner, SACTorchLearner):
     def _make_batch_if_necessary(self, training_data):
         batch = one_step_train_batch(self, training_data)
         return batch if batch is not None else super()._make_batch_if_necessary(training_data)
-
-    def apply_gradients(self, gradients_dict) -> None:
-        if self._grad_scalers is not None or self._lr_scheduler_classes is not None or any(
-                grad is None for grad in gradients_dict.values()):
-            return super().apply_gradients(gradients_dict)
-        for pid, grad in gradients_dict.items():  # as RLlib does for finite gradients
-            self._params[pid].grad = grad
-        optimizers = [self.get_optimizer(module_id, name)
-                      for module_id, names in self._module_optimizers.items() for name in names]
-        # what RLlib checks: the gradients given, then those of every optimizer's parameters
-        grads = {id(grad): grad for grad in gradients_dict.values()}
-        grads.update((id(p.grad), p.grad) for optim in optimizers for group in optim.param_groups
-                     for p in group["params"] if p.grad is not None)
-        if grads and not bool(torch.isfinite(torch.stack(
-                [grad.sum() for grad in grads.values()])).all()):
-            return super().apply_gradients(gradients_dict)
-        for optim in optimizers:
-            optim.step()
 
     def after_gradient_based_update(self, *, timesteps) -> None:
         # DQNLearner's (Ray 2.60), the Polyak update in place (polyak_update)
