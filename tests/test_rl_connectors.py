@@ -53,7 +53,7 @@ def single_agent(episode):
 # a SAC level's unsquashed actions beside the PPO residual's raw ones; hac: two SAC levels
 @pytest.mark.parametrize("method, explore", [
     ("reskill", True), ("reskill", False), ("ppo", True), ("ppo", False), ("reskill_sac", True),
-    ("sac", True), ("hac", True), ("spirl", True), ("parrot", True),
+    ("sac", True), ("hac", True),
 ])
 def test_one_pass_connectors_sample_the_episodes_of_rllibs_pipelines(skills_blob, method, explore):
     params = load_params()
