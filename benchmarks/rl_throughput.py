@@ -48,6 +48,14 @@ networks with a separate value net), all on the same env (``pipeline.rl.envs.tas
 - ``physics ceiling``: the task's bare ``mj_step`` over its substeps along a random-action
   rollout (``benchmarks/env_throughput.py``), the rate no method can pass; every run is also
   given as a share of it.
+- ``PPO floor`` and ``hierarchy floor``: what no PPO trainer with these settings can pass on one
+  core: the task env's own steps (``FlatTaskEnv``, random actions: the physics and the env's
+  Python), plus for the hierarchy the skill model's calls (a decode per step, a flow inverse per
+  skill), plus the iteration's PPO updates as plain torch does them (each level's epochs x
+  minibatches of the clipped surrogate, the KL penalty and the value loss, backward, multi-tensor
+  Adam, on random data of the level's sizes): no sampling machinery, no batch building, no
+  metrics. ``ppo method`` and ``SB3 PPO`` are also given as a share of the first, the hierarchy
+  of the second.
 
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
 alike. The skill model is freshly initialised: its cost does not depend on training. Before the
@@ -81,6 +89,7 @@ import pipeline.envs
 from pipeline.config import load_params
 from pipeline.rl.algorithms.ppo import ReSkillPPO
 from pipeline.rl.envs.callbacks import TASK_STEPS, make_callbacks
+from pipeline.rl.envs.hierarchy import ReSkillEnv
 from pipeline.rl.methods import get_method
 from pipeline.rl.learners.sac import FiniteSACLearner, ReSkillSACLearner
 from pipeline.rl.envs.skill_policy import FrozenSkills
@@ -103,6 +112,7 @@ RESKILL_SAC_MULTI_STREAM = "reskill_sac, RLlib's Q"
 HAC_METHOD = "hac"
 HAC_MULTI_STREAM = "hac, RLlib's Q"
 SB3_PPO = "SB3 PPO"
+PPO_FLOOR, HIERARCHY_FLOOR = "PPO floor", "hierarchy floor"
 RUNS = (RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD, SAC_FRAGMENT_1, SAC_RLLIB_UPDATES,
         SAC_MULTI_STREAM, RESKILL_SAC, RESKILL_SAC_RLLIB_UPDATES, RESKILL_SAC_MULTI_STREAM,
         HAC_METHOD, HAC_MULTI_STREAM, SB3_PPO)
@@ -185,6 +195,90 @@ def physics_ceiling(env_id: str, steps: int = 2000, seed: int = 0) -> float:
         return ceiling_steps_per_s(env, actions.astype(np.float32), seed)
     finally:
         env.close()
+
+
+def env_steps_per_s(env_config: dict, steps: int = 2000, seed: int = 0) -> float:
+    """Task env steps/s of the flat methods' env (``FlatTaskEnv``) alone, random actions."""
+    env = FlatTaskEnv({**env_config, "seed": seed})
+    actions = np.random.default_rng(seed).uniform(-1, 1, (steps, *env.action_space.shape))
+    env.reset()
+    start = time.perf_counter()
+    for action in actions.astype(np.float32):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+    seconds = time.perf_counter() - start
+    env.close()
+    return steps / seconds
+
+
+def ppo_update_seconds(obs_dim: int, act_dim: int, level, rows: int, repeats: int = 3,
+                       seed: int = 0) -> float:
+    """Seconds of one iteration's PPO updates of one level in plain torch: ``level.num_epochs``
+    passes over ``rows`` random samples in minibatches of ``level.minibatch_size``, each the
+    clipped surrogate, the KL penalty and the value loss, one backward, multi-tensor Adam steps of
+    the policy and the value net (the median of ``repeats``)."""
+    generator = torch.Generator().manual_seed(seed)
+
+    def mlp(out: int) -> torch.nn.Sequential:
+        layers, width = [], obs_dim
+        for hidden in level.hidden:
+            layers += [torch.nn.Linear(width, hidden), torch.nn.Tanh()]
+            width = hidden
+        return torch.nn.Sequential(*layers, torch.nn.Linear(width, out))
+
+    pi, vf = mlp(act_dim), mlp(1)
+    log_std = torch.nn.Parameter(torch.zeros(act_dim))
+    optimizers = [torch.optim.Adam([*pi.parameters(), log_std], lr=level.lr, foreach=True),
+                  torch.optim.Adam(vf.parameters(), lr=level.vf_lr, foreach=True)]
+    obs, actions = (torch.randn(rows, obs_dim, generator=generator),
+                    torch.randn(rows, act_dim, generator=generator))
+    old_mean, old_logp, advantages, targets = (torch.randn(rows, act_dim, generator=generator),
+                                               *torch.randn(3, rows, generator=generator))
+    clip, minibatch = level.clip_param, level.minibatch_size
+
+    def update(idx: torch.Tensor) -> None:
+        mean, std = pi(obs[idx]), log_std.exp()
+        logp = (-0.5 * ((actions[idx] - mean) / std) ** 2 - log_std).sum(-1)
+        ratio = torch.exp(logp - old_logp[idx])
+        surrogate = torch.min(advantages[idx] * ratio,
+                              advantages[idx] * ratio.clamp(1 - clip, 1 + clip))
+        kl = (log_std + (1 + (old_mean[idx] - mean) ** 2) / (2 * std ** 2) - 0.5).sum(-1)
+        value_loss = (vf(obs[idx]).squeeze(-1) - targets[idx]).pow(2)
+        loss = (-surrogate.mean() + level.kl_coeff * kl.mean()
+                + level.vf_loss_coeff * value_loss.mean())
+        for optimizer in optimizers:
+            optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        for optimizer in optimizers:
+            optimizer.step()
+
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(level.num_epochs):
+            order = torch.randperm(rows, generator=generator)
+            for first in range(0, rows, minibatch):
+                update(order[first:first + minibatch])
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def floors(params, flat_config: dict, hierarchy_env, costs: dict, seed: int) -> dict[str, float]:
+    """Task env steps/s of the ``PPO floor`` and the ``hierarchy floor`` (module docstring)."""
+    rl = params.rl
+    steps = rl.task_steps_per_iteration
+    env_s = 1.0 / env_steps_per_s(flat_config, seed=seed)  # per task step
+    flat_space = FlatTaskEnv({**flat_config, "seed": seed}).observation_space.shape[0]
+    ppo_s = ppo_update_seconds(flat_space, 4, rl.ppo, steps, seed=seed) / steps
+    horizon = hierarchy_env.skills.horizon
+    levels = {"high": (rl.high, -(-steps // horizon)), "residual": (rl.residual, steps)}
+    update_s = sum(
+        ppo_update_seconds(hierarchy_env.observation_spaces[agent].shape[0],
+                           hierarchy_env.action_spaces[agent].shape[0], level, rows, seed=seed)
+        for agent, (level, rows) in levels.items()) / steps
+    skills_s = (costs["decode_us"] + costs["prior_inverse_us"] / horizon) * 1e-6
+    return {PPO_FLOOR: 1.0 / (env_s + ppo_s), HIERARCHY_FLOOR: 1.0 / (env_s + skills_s + update_s)}
 
 
 def skill_model_costs(skills: FrozenSkills, obs_dim: int, calls: int = 2000) -> dict[str, float]:
@@ -295,10 +389,15 @@ def main() -> None:
             last_steps[name] = steps
     for algo in algos.values():
         algo.stop()
+    hierarchy_env = ReSkillEnv(get_method("reskill").env_config(Trial(params, args.task,
+                                                                       args.seed, blob)))
+    floor = floors(params, flat_config, hierarchy_env, costs, args.seed)
 
     medians = {name: statistics.median(r) for name, r in rates.items()}
     print(f"{'run':>28} | task env steps/s (median, sample + learn) | of the physics | per iteration")
     print(f"{'physics ceiling':>28} | {ceiling:41.0f} | {1:14.2f} |")
+    for name, rate in floor.items():
+        print(f"{name:>28} | {rate:41.0f} | {rate / ceiling:14.2f} |")
     for name, values in rates.items():
         print(f"{name:>28} | {medians[name]:41.0f} | {medians[name] / ceiling:14.2f} | "
               + ", ".join(f"{v:.0f}" for v in values))
@@ -307,6 +406,11 @@ def main() -> None:
         if numerator in medians and denominator in medians:
             ratios[key] = medians[numerator] / medians[denominator]
             print(f"{label}: {ratios[key]:.2f}x")
+    floor_of = {PPO_METHOD: PPO_FLOOR, SB3_PPO: PPO_FLOOR, RLLIB_PPO: PPO_FLOOR,
+                HIERARCHY: HIERARCHY_FLOOR}
+    of_floor = {name: medians[name] / floor[floor_of[name]] for name in medians if name in floor_of}
+    for name, share in of_floor.items():
+        print(f"{name} / {floor_of[name]}: {share:.2f}")
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
@@ -315,6 +419,7 @@ def main() -> None:
         "envs_per_runner": envs, "steps_per_s": medians, "all": rates,
         "physics_ceiling_steps_per_s": ceiling,
         "share_of_physics": {name: rate / ceiling for name, rate in medians.items()},
+        "floors_steps_per_s": floor, "share_of_floor": of_floor,
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "sac_q_network": params.rl.sac.q_network,
         "reskill_sac_q_network": params.rl.reskill_sac.q_network,
