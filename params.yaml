@@ -193,6 +193,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
     centre: 10000       # paper 10k steps; reference code 18k (PyramidStack 45k)
     growth: 3.0e-4      # paper 3e-4; reference code 1e-3 (PyramidStack 1.25e-4)
     from_zero: true     # rescaled to start at exactly 0 (the paper); false: raw logistic (0.047)
+    workers: 1          # the gate reads task steps / workers (reference code: 15 MPI workers, each counting its own)
   high:                 # high-level PPO (paper appendix: SpinningUp PPO)
     lr: 1.0e-3          # paper 3e-4; reference code 1e-4; 1e-3 with 30 epochs learned faster (docs/decisions.md#high-lr-epochs)
     vf_lr: 1.0e-3       # paper 1e-3

@@ -170,6 +170,18 @@ def test_gate_from_zero_starts_shut_and_still_opens():
         (0.5 - 0.0474) / (1 - 0.0474), abs=1e-3)
 
 
+def test_a_per_worker_gate_opens_at_its_centre_times_the_workers():
+    from pipeline.rl.envs.gate import GateParams
+
+    reference = GateParams(centre=18_000, growth=1e-3, from_zero=False, workers=15)
+    assert reference.weight(18_000 * 15) == pytest.approx(0.5)
+    assert reference.weight(18_000) < 1e-5  # global steps: the reference's gate is still shut
+    assert GateParams(centre=18_000, growth=1e-3, from_zero=False).weight(18_000) == \
+        pytest.approx(0.5)
+    with pytest.raises(ValueError, match="workers"):
+        GateParams(workers=0)
+
+
 def test_method_registry_rejects_unknown_names():
     assert {"reskill", "reskill_no_prior", "reskill_no_residual", "ppo"} <= set(METHODS)
     with pytest.raises(ValueError, match="reskill_no_prior"):

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from ray.rllib.callbacks.callbacks import RLlibCallback
 
-from pipeline.rl.envs.gate import residual_weight
 from pipeline.rl.envs.hierarchy import HIGH
 from pipeline.rl.envs.task_env import task_step_counters
 
@@ -81,7 +80,7 @@ def make_callbacks(gate, success_window: int) -> type:
             if gate is None:
                 return
             steps = float(result.get("env_runners", {}).get(TASK_STEPS, 0.0))
-            w = residual_weight(steps, gate.centre, gate.growth, gate.from_zero)
+            w = gate.weight(steps)
             algorithm.env_runner_group.foreach_env_runner(
                 lambda runner: _set_weight_on_runner(runner, w), local_env_runner=True
             )

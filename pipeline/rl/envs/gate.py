@@ -7,9 +7,12 @@ it in along a logistic curve over the global count x of environment steps:
 
 paper: C = 10,000 steps, k = 0.0003; reference code: C = 18,000, k = 0.001 (PyramidStack
 C = 45,000, k = 0.000125), counted per MPI worker. Here x is the lifetime count of task env
-steps over all env runners, computed on the driver after every training iteration and sent to
-every env runner (``pipeline.rl.envs.callbacks``), so w is the same everywhere and does not depend on
-the number of workers.
+steps over all env runners divided by ``rl.gate.workers``, computed on the driver after every
+training iteration and sent to every env runner (``pipeline.rl.envs.callbacks``), so w is the same
+everywhere and does not depend on how many env runners sample. ``workers`` = 1 (default) reads
+C and k in global steps; the reference's 15 MPI workers each count their own ~1/15 of the steps,
+so its C = 18,000 per worker is w = 0.5 after ~270,000 global steps: ``workers: 15`` with the
+reference's C and k is that schedule.
 
 The raw logistic is not 0 at x = 0: with the paper's C and k it starts at 0.047, so the residual's
 untrained noise reaches the robot from the first step. ``from_zero`` (``rl.gate.from_zero``,
@@ -22,7 +25,7 @@ from __future__ import annotations
 
 import math
 
-from pipeline.sections import NonNegativeFloat, PositiveFloat, Section
+from pipeline.sections import NonNegativeFloat, PositiveFloat, PositiveInt, Section
 
 
 class GateParams(Section):
@@ -35,6 +38,13 @@ class GateParams(Section):
     from_zero: bool = True
     """Rescale the logistic to start at exactly 0 (the paper's description); false = the raw
     logistic, 0.047 at step 0 with the paper's centre and growth (``pipeline.rl.envs.gate``)."""
+    workers: PositiveInt = 1
+    """The gate reads task steps / workers: 1 = global steps; the reference code counts each of
+    its 15 MPI workers' own steps (``workers: 15`` with its centre and growth)."""
+
+    def weight(self, task_steps: float) -> float:
+        """w after ``task_steps`` global task steps."""
+        return residual_weight(task_steps / self.workers, self.centre, self.growth, self.from_zero)
 
 
 def _logistic(env_steps: float, centre: float, growth: float) -> float:

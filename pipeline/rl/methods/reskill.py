@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import Any
 
 from pipeline.rl.algorithms.ppo_params import PPOLevelParams
-from pipeline.rl.envs.gate import GateParams, residual_weight
+from pipeline.rl.envs.gate import GateParams
 from pipeline.rl.methods.base import Method, register
 from pipeline.rl.trial import Trial
 from pipeline.sections import UnitFloat
@@ -93,7 +93,7 @@ def hierarchy_env_config(trial: Trial, uses_prior: bool, uses_residual: bool,
         time_limit=rl.time_limit, seed=trial.seed,
         skills=trial.skills.data, uses_prior=uses_prior, prior=prior, uses_residual=uses_residual,
         high_action_limit=rl.high_action_limit,
-        residual_weight=residual_weight(0, rl.gate.centre, rl.gate.growth, rl.gate.from_zero),
+        residual_weight=rl.gate.weight(0),
         residual_noise_correlation=rl.residual.noise_correlation if uses_residual else None,
     ).to_config()
 
