@@ -63,7 +63,12 @@ runs, the skill model's two calls are timed on their own: the decoder (every tas
 flow's inverse (every skill).
 
     .venv/bin/python benchmarks/rl_throughput.py [--task slippery_push] [--iterations 4] \
-        [--runs "reskill_sac" "reskill_sac, RLlib's Q" ...]
+        [--runs "reskill_sac" "reskill_sac, RLlib's Q" spirl ...]
+
+``--runs`` also takes any registered method's name (``spirl``, ``parrot``, ``reskill_no_prior``,
+...): its trial as the sweep builds it. With the hierarchy in the run, every method's time per
+task step is printed against it: the figures behind ``Method.relative_cost``, which the sweep's
+order and ``python -m stages.rl --plan`` use.
 
 Prints a table and writes ``benchmarks/results/rl_throughput.json``.
 """
@@ -90,7 +95,7 @@ from pipeline.config import load_params
 from pipeline.rl.algorithms.ppo import ReSkillPPO
 from pipeline.rl.envs.callbacks import TASK_STEPS, make_callbacks
 from pipeline.rl.envs.hierarchy import ReSkillEnv
-from pipeline.rl.methods import get_method
+from pipeline.rl.methods import METHODS, get_method
 from pipeline.rl.learners.sac import FiniteSACLearner, ReSkillSACLearner
 from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.rl.envs.task_env import FlatTaskEnv
@@ -327,8 +332,11 @@ def main() -> None:
     parser.add_argument("--envs-per-runner", type=int, default=None,
                         help="vectorised envs per env runner, for every run "
                              "(default: rl.num_envs_per_env_runner)")
-    parser.add_argument("--runs", nargs="+", choices=RUNS, default=list(RUNS), metavar="RUN",
-                        help=f"the runs to time (default: all): {', '.join(map(repr, RUNS))}")
+    methods = tuple(m for m in METHODS if m not in RUNS)
+    parser.add_argument("--runs", nargs="+", choices=RUNS + methods, default=list(RUNS),
+                        metavar="RUN",
+                        help=f"the runs to time (default: all): {', '.join(map(repr, RUNS))}; "
+                             f"or any method's trial as the sweep builds it: {', '.join(methods)}")
     args = parser.parse_args()
 
     params = load_params()
@@ -370,13 +378,14 @@ def main() -> None:
         HAC_METHOD: lambda: library("hac"),
         HAC_MULTI_STREAM: lambda: library("hac", run_params=multi_stream("hac")),
         SB3_PPO: lambda: SB3Run(params, flat_config, envs, args.seed),
+        **{m: (lambda m=m: library(m)) for m in methods},
     }
     runs = list(args.runs)
     if SB3_PPO in runs and importlib.util.find_spec("stable_baselines3") is None:
         print(f"{SB3_PPO}: skipped, Stable-Baselines3 is not installed (pip install -e '.[bench]')")
         runs.remove(SB3_PPO)
     ceiling = physics_ceiling(env_id, seed=args.seed)
-    algos = {name: builders[name]() for name in RUNS if name in runs}
+    algos = {name: builders[name]() for name in RUNS + methods if name in runs}
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
     for iteration in range(args.iterations + 1):  # the first iteration is a warm-up
@@ -408,6 +417,11 @@ def main() -> None:
             print(f"{label}: {ratios[key]:.2f}x")
     floor_of = {PPO_METHOD: PPO_FLOOR, SB3_PPO: PPO_FLOOR, RLLIB_PPO: PPO_FLOOR,
                 HIERARCHY: HIERARCHY_FLOOR}
+    if HIERARCHY in medians:  # the sweep's cost model (Method.relative_cost): time per step
+        relative = {name: medians[HIERARCHY] / rate for name, rate in medians.items()
+                    if name in methods or name in (PPO_METHOD, RESKILL_SAC, HAC_METHOD, SAC_METHOD)}
+        print("time per task step / the hierarchy's: "
+              + ", ".join(f"{name} {value:.2f}" for name, value in relative.items()))
     of_floor = {name: medians[name] / floor[floor_of[name]] for name in medians if name in floor_of}
     for name, share in of_floor.items():
         print(f"{name} / {floor_of[name]}: {share:.2f}")
@@ -420,6 +434,7 @@ def main() -> None:
         "physics_ceiling_steps_per_s": ceiling,
         "share_of_physics": {name: rate / ceiling for name, rate in medians.items()},
         "floors_steps_per_s": floor, "share_of_floor": of_floor,
+        "time_per_step_over_hierarchy": relative if HIERARCHY in medians else {},
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "sac_q_network": params.rl.sac.q_network,
         "reskill_sac_q_network": params.rl.reskill_sac.q_network,

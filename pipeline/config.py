@@ -115,10 +115,11 @@ def validate_params(data: dict[str, Any], source: str = "params") -> Params:
         raise ParamsError(_describe(err, source)) from None
 
 
-def load_or_exit(path: str | Path = DEFAULT_PARAMS) -> Params:
-    """For stages: the validated parameters, or a one-paragraph error and exit status 2."""
+def load_or_exit(path: str | Path = DEFAULT_PARAMS, scale: str | None = None) -> Params:
+    """For stages: the validated parameters (of ``scale``, default the file's), or a
+    one-paragraph error and exit status 2."""
     try:
-        return load_params(path)
+        return load_params(path, scale)
     except ParamsError as err:
         print(f"error: bad parameters\n{err}", file=sys.stderr)
         raise SystemExit(2) from None
