@@ -29,7 +29,9 @@ import heapq
 import math
 from dataclasses import dataclass
 
+import pipeline.envs
 from pipeline.config import Params
+from pipeline.rl.methods import get_method
 
 RESKILL_SECONDS_PER_TASK_STEP = 1 / 1350
 """``reskill`` at the default settings, sample + learn, one core: ``benchmarks/rl_throughput.py``'s
@@ -60,10 +62,6 @@ class PlannedMethod:
 
 def plan(params: Params, tasks: list[str] | None = None) -> list[PlannedMethod]:
     """Every task's (``tasks``, default all of ``rl.tasks``) methods, with their trials' cost."""
-    import pipeline.envs
-
-    from pipeline.rl.methods import get_method
-
     rl = params.rl
     runners = rl.num_env_runners
     planned = []
