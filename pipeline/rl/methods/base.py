@@ -29,9 +29,10 @@ class Method(ABC):
     summary: str
     """One line for the README and the report."""
     relative_cost: float = 1.0
-    """Rough training time of a trial relative to ``reskill``'s (the same task steps): the
-    sweep starts the costliest trials first, so that a long trial runs beside short ones
-    instead of alone at the end with the other CPUs idle."""
+    """Training time per task step relative to ``reskill``'s, as ``benchmarks/rl_throughput.py
+    --runs "ReSkill hierarchy" <method>`` prints it: the sweep starts the costliest trials first,
+    so that a long trial runs beside short ones instead of alone at the end with the other CPUs
+    idle, and ``python -m stages.rl --plan`` prices a sweep with it."""
     owned_sections: tuple[str, ...] = ()
     """Keys of ``rl`` that belong to this method (its own params section, e.g. ``("ppo",)``):
     they are left out of every other method's trial fingerprint, so changing them re-runs only

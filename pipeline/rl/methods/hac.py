@@ -81,7 +81,7 @@ class HACMethod(Method):
     summary = "HAC: two goal-conditioned SAC levels (subgoals: gripper and object positions), no prior"
     owned_sections = ("hac",)
     sections = {"hac": HACParams()}
-    relative_cost = 1.3  # SlipperyPush 60k-step trial: 251 s of training at 0.1 updates per step (596 s at 0.25)
+    relative_cost = 2.7
 
     def env_config(self, trial) -> dict[str, Any]:
         from pipeline.rl.envs.spec import HACEnvSpec

@@ -37,7 +37,7 @@ class Parrot(FlatSAC):
     owned_sections = ("parrot",)
     sections = {"parrot": ParrotParams()}
     normalize_actions = True  # RLlib maps SAC's [-1, 1] onto +-base_action_limit
-    relative_cost = 1.0  # SlipperyPush's 60k-step trial trained in 207 s
+    relative_cost = 2.8
 
     def section(self, params):
         return params.rl.parrot

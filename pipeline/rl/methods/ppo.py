@@ -20,6 +20,7 @@ class FlatPPO(FlatTaskMethod):
     name = "ppo"
     summary = "flat PPO on the bare task (no skills)"
     owned_sections = ("ppo",)
+    relative_cost = 0.8
     sections = {"ppo": PPOLevelParams(log_std_init=-0.5)}
     # SpinningUp's settings, log-std -0.5 as the reference code's Gaussian policies
 

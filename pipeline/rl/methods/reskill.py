@@ -48,8 +48,10 @@ class ReSkillMethod(Method):
     prior = "flow"
     """Which of the skill model's priors high-level actions go through (``ReSkillEnv``)."""
 
-    def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str):
+    def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str,
+                 relative_cost: float = 1.0):
         self.name = name
+        self.relative_cost = relative_cost
         self.uses_prior = uses_prior
         """High-level actions are mapped through the skill prior's inverse (else they are z)."""
         self.uses_residual = uses_residual
@@ -201,6 +203,6 @@ def residual_ppo_config(trial: Trial):
 
 RESKILL = register(ReSkillMethod("reskill", True, True, "skill prior + residual (the paper's method)"))
 NO_PRIOR = register(ReSkillMethod("reskill_no_prior", False, True,
-                                  "high level outputs z directly; residual"))
+                                  "high level outputs z directly; residual", relative_cost=0.97))
 NO_RESIDUAL = register(ReSkillMethod("reskill_no_residual", True, False,
-                                     "skill prior, decoded actions as they are"))
+                                     "skill prior, decoded actions as they are", relative_cost=0.77))

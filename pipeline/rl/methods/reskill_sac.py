@@ -125,17 +125,16 @@ RESKILL_SAC_PARAMS = ReSkillSACParams()
 
 
 class ReSkillSACMethod(ReSkillMethod):
-    relative_cost = 8.0  # ~40-50 s per 2,000-step iteration beside a make run, PPO's ~3-5 s
+    relative_cost = 3.1  # its SAC updates: benchmarks/rl_throughput.py (docs/results.md)
 
     def __init__(self, name: str, uses_prior: bool, uses_residual: bool, summary: str,
                  section: str = "reskill_sac", prior: str = "flow",
                  relative_cost: float | None = None,
                  section_default: SkillSACParams | None = None):
-        super().__init__(name, uses_prior, uses_residual, summary)
+        super().__init__(name, uses_prior, uses_residual, summary,
+                         relative_cost if relative_cost is not None else self.relative_cost)
         self.sections = {**ReSkillMethod.sections,
                          section: section_default if section_default is not None else RESKILL_SAC_PARAMS}
-        if relative_cost is not None:
-            self.relative_cost = relative_cost
         self.section = section
         """Its params, ``rl.<section>``: ``SkillSACParams`` (+ the residual's: ``ReSkillSACParams``)."""
         self.owned_sections = (section,)

@@ -65,7 +65,7 @@ class FlatSAC(FlatTaskMethod):
     summary = "flat SAC on the bare task (no skills)"
     owned_sections = ("sac",)
     sections = {"sac": SACParams()}
-    relative_cost = 1.7  # training wall time per 60k-step trial: 273-347 s against reskill's 162-251 s
+    relative_cost = 2.2
     normalize_actions = False
     """The task's actions are [-1, 1], the squashed Gaussian's own range; a subclass whose env
     has other bounds sets True and RLlib maps [-1, 1] onto them (``act`` does the same)."""

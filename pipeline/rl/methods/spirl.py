@@ -26,5 +26,4 @@ SPIRL = register(ReSkillSACMethod(
     section="spirl", prior="gaussian",
     # SPiRL starts the KL weight at 1 (../shared/REFERENCE.md section 8)
     section_default=SkillSACParams(high_initial_alpha=1.0),
-    # no residual: SlipperyPush's 60k-step trial trained in 326 s (its own make-run-scale sweep)
-    relative_cost=1.6))
+    relative_cost=3.5))

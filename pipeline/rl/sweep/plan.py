@@ -9,13 +9,16 @@ The cost model, per trial of method m on a task:
 - training: task steps x ``RESKILL_SECONDS_PER_TASK_STEP`` x m's ``relative_cost``. With
   ``rl.num_env_runners`` = r > 0 the sampling share (``SAMPLING_SHARE``) is spread over the r
   env runners and the learner's share stays on the trial's own CPU;
+- start-up: ``TRIAL_START_SECONDS`` for the trial's process, its env and its modules;
 - evaluation: every checkpoint is evaluated (``rl.checkpoint_every`` iterations), each
   ``rl.evaluation.episodes`` episodes of the task's ``max_episode_steps`` at
   ``EVAL_SECONDS_PER_TASK_STEP``, twice where they are also sampled (``rl.evaluation.stochastic``:
   the final one, or every one), plus the task's ``evaluate_on`` variants at the final one.
 
 The constants are measured on one core of the 2-core development machine (``docs/results.md``,
-"Throughput and cost"); another machine's cores scale every figure alike.
+"Throughput and cost"); another machine's cores scale every figure alike. The figures are a
+lower bound: Tune's and MLflow's bookkeeping, checkpoint writes, the final evaluation's video and
+skill-drift rollouts are not in them.
 
 Wall time: Tune gives every trial 1 + r CPUs, so a node of K cores holds K // (1 + r) trials at a
 time; the sweep starts the costliest first (``pipeline.rl.sweep.run.schedule``) and each next trial
@@ -39,6 +42,8 @@ RESKILL_SECONDS_PER_TASK_STEP = 1 / 1350
 SAMPLING_SHARE = 0.75
 """The share of a ``reskill`` task step spent sampling (the rest: the learner), from
 ``benchmarks/profile_trial.py`` (learner 24 %, the rest of training 1.5 %)."""
+TRIAL_START_SECONDS = 6.0
+"""A trial's process start-up, what ``rl.reuse_trial_processes`` saves (docs/decisions.md#trial-processes)."""
 EVAL_SECONDS_PER_TASK_STEP = 5.2 / (100 * 100)
 """An evaluation step of ``reskill``, batched (``rl.evaluation.batch_envs``): 100 SlipperyPush
 episodes of 100 steps in 5.2 s (``benchmarks/profile_trial.py``)."""
@@ -75,7 +80,8 @@ def plan(params: Params, tasks: list[str] | None = None) -> list[PlannedMethod]:
             planned.append(PlannedMethod(
                 task=task, method=method, seeds=len(rl.seeds_of(method)), task_steps=steps,
                 cpus=1 + runners,
-                trial_seconds=steps * per_step + evaluation_seconds(params, task, steps, episode)))
+                trial_seconds=TRIAL_START_SECONDS + steps * per_step
+                + evaluation_seconds(params, task, steps, episode)))
     return planned
 
 
