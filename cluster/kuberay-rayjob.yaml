@@ -8,9 +8,11 @@
 #   kubectl apply -f cluster/kuberay-rayjob.yaml
 #   kubectl logs -f job/reskill-paper-grid      # the submitter's log: dvc repro's output
 #
-# RL trials write their folders where they run, so head and workers mount one ReadWriteMany
-# volume (NFS, CephFS, Filestore, EFS...) at the same path (README, "Scales, clusters,
-# parameters"). Token auth: KubeRay creates the cluster's token and sets RAY_AUTH_MODE and
+# RL trials keep their folders in the storage RESKILL_RL_STORAGE names (pipeline/rl/sweep/storage.py):
+# here a folder of one ReadWriteMany volume (NFS, CephFS, Filestore, EFS...) that head and
+# workers mount; a bucket (s3://..., gs://...) works as well, with the pods' credentials, and
+# then only the head needs the volume (for the checkout). The driver gathers every trial from the
+# storage into the checkout's outputs (README, "Scales, clusters, parameters"). Token auth: KubeRay creates the cluster's token and sets RAY_AUTH_MODE and
 # RAY_AUTH_TOKEN in every container. Checked for its structure by tests/test_cluster_files.py;
 # the CRD's own schema is not available offline.
 apiVersion: v1
@@ -31,7 +33,7 @@ spec:
   entrypoint: >-
     bash -c 'cd /mnt/reskill/checkout
     && (test -e .venv || ln -s /opt/reskill/.venv .venv)
-    && make run SCALE=paper'
+    && RESKILL_RL_STORAGE=/mnt/reskill/storage make run SCALE=paper'
   shutdownAfterJobFinishes: true
   ttlSecondsAfterFinished: 600
   rayClusterSpec:

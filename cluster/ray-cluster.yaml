@@ -3,12 +3,15 @@
 # set docker.image). Start it, then the paper grid, from your laptop:
 #
 #   ray up cluster/ray-cluster.yaml
-#   ray exec cluster/ray-cluster.yaml 'cd /mnt/reskill/checkout && RAY_ADDRESS=auto make run SCALE=paper'
+#   ray exec cluster/ray-cluster.yaml 'cd /mnt/reskill/checkout && RAY_ADDRESS=auto RESKILL_RL_STORAGE=/mnt/reskill/storage make run SCALE=paper'
 #   ray down cluster/ray-cluster.yaml
 #
-# RL trials write their folders where they run, so every node mounts the same shared file system
-# (NFS here) at /mnt/reskill, with the project's git checkout in /mnt/reskill/checkout
-# (README, "Scales, clusters, parameters"). Token auth: the token file in the share is read by
+# RL trials keep their folders in the storage RESKILL_RL_STORAGE names (pipeline/rl/sweep/storage.py):
+# here a folder of the NFS share every node mounts at /mnt/reskill; a bucket (s3://..., gs://...)
+# works as well, with the nodes' credentials. The driver runs in the project's git checkout
+# (/mnt/reskill/checkout here; only the head needs it) and gathers every trial from the storage
+# (README, "Scales, clusters, parameters"). Build the image from the checkout's commit: the
+# workers run the image's code. Token auth: the token file in the share is read by
 # every node and by the driver (RAY_AUTH_TOKEN_PATH); create it once with
 #   python -c "import secrets; print(secrets.token_hex(32))" > /mnt/reskill/ray_auth_token
 # Checked against Ray's own schema by tests/test_cluster_files.py.

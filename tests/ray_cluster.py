@@ -11,6 +11,15 @@ machine, other people's too.
 
 Everything listens on 127.0.0.1 (Ray reports the machine's interface address as the node
 address anyway; the traffic stays on this machine).
+
+``hidden={path: replacement}`` starts every node but the head as another machine would see this
+one's files: in its own user, mount and PID namespaces (``unshare``, no root needed where the
+kernel allows unprivileged user namespaces; ``isolation_unavailable()`` says why not), with each
+``path`` covered by a bind mount of its ``replacement`` (say, the driver's checkout by a copy of
+the code alone: what a node's image holds). Such a node has the custom resource
+``ISOLATED_RESOURCE``, so a driver can tell it apart, and ``kill_node`` takes it down at once, as
+a machine that is lost: SIGKILL to its namespace's first process, which the kernel follows by
+killing every process in the namespace.
 """
 
 from __future__ import annotations
@@ -32,6 +41,38 @@ from pathlib import Path
 import psutil
 
 RAY = Path(sys.executable).parent / "ray"
+ISOLATED_RESOURCE = "isolated_node"
+"""The custom resource (1) of a node started with hidden paths."""
+UNSHARE = ["unshare", "--user", "--map-root-user", "--mount", "--pid", "--fork",
+           "--kill-child=SIGKILL", "--mount-proc"]
+"""A process in its own user (mapped to root, to mount), mount and PID namespaces; killed with
+unshare, and all of the namespace with it."""
+BIND_AND_EXEC = 'while [ "$1" != -- ]; do mount --bind "$2" "$1" || exit 97; shift 2; done; ' \
+    'shift; exec "$@"'
+"""sh -c: ``path replacement ... -- command``: bind each replacement over its path, then run."""
+
+
+def isolation_unavailable() -> str | None:
+    """Why this machine cannot start a node with hidden paths (``None`` if it can): unshare is
+    missing, or the kernel refuses unprivileged user/mount/PID namespaces or the bind mount."""
+    if shutil.which("unshare") is None:
+        return "no unshare command (util-linux) on this machine"
+    with tempfile.TemporaryDirectory() as scratch:
+        hidden, cover = Path(scratch, "hidden"), Path(scratch, "cover")
+        hidden.mkdir()
+        cover.mkdir()
+        (cover / "seen").touch()
+        try:
+            proc = subprocess.run([*UNSHARE, "sh", "-c", BIND_AND_EXEC, "sh", str(hidden),
+                                   str(cover), "--", "test", "-e", str(hidden / "seen")],
+                                  capture_output=True, text=True, timeout=20, check=False)
+        except (OSError, subprocess.TimeoutExpired) as err:
+            return f"unshare failed to run: {err}"
+    if proc.returncode != 0:
+        return ("this machine does not let an unprivileged user start a process in its own user, "
+                f"mount and PID namespaces with a bind mount (unshare exit {proc.returncode}: "
+                f"{proc.stderr.strip()[-300:]})")
+    return None
 WORKER_PORTS = 20
 """Ports in each node's worker port range (each worker process binds one)."""
 
@@ -74,6 +115,7 @@ class Node:
     temp_dir: Path
     log: Path
     ports: dict[str, int]
+    isolated: bool = False
     seen: dict[int, psutil.Process] = field(default_factory=dict)
     """Every process of this node seen so far (pid -> handle, so pid reuse is detected)."""
 
@@ -144,14 +186,19 @@ class Node:
 class LocalRayCluster:
     """``num_nodes`` Ray nodes of ``cpus_per_node`` CPUs each, on 127.0.0.1."""
 
-    def __init__(self, num_nodes: int = 2, cpus_per_node: int = 1):
+    def __init__(self, num_nodes: int = 2, cpus_per_node: int = 1,
+                 hidden: dict[Path, Path] | None = None, head_env: dict[str, str] | None = None):
         self.num_nodes = num_nodes
         self.cpus_per_node = cpus_per_node
+        self.hidden = dict(hidden or {})
+        """Paths every node but the head sees covered by another folder (the module's doc)."""
+        self.head_env = dict(head_env or {})
+        """Extra environment of the head's processes (say, Ray's health-check settings)."""
         self.token = secrets.token_hex(32)
         self.root = Path(tempfile.mkdtemp(prefix="rt", dir="/tmp"))
         self.nodes: list[Node] = []
         self.retired: list[Node] = []
-        """Nodes whose ``ray start`` failed and that were started again."""
+        """Nodes whose ``ray start`` failed and that were started again, or that were killed."""
         self.taken: set[int] = set()
         self.gcs_port: int | None = None
 
@@ -191,18 +238,26 @@ class LocalRayCluster:
         cmd = [str(RAY), "start", "--block", "--node-ip-address=127.0.0.1",
                f"--num-cpus={self.cpus_per_node}", f"--temp-dir={temp_dir}",
                "--disable-usage-stats"]
+        env = self.env(join=False)
+        isolated = not head and bool(self.hidden)
         if head:
             self.gcs_port = free_port(self.taken)
             cmd += ["--head", f"--port={self.gcs_port}", "--include-dashboard=false"]
+            env.update(self.head_env)
         else:
             cmd += [f"--address={self.address}"]
+        if isolated:
+            cmd += [f"--resources={json.dumps({ISOLATED_RESOURCE: 1})}"]
         cmd += [f"--{k}={v}" for k, v in ports.items()]
+        if isolated:
+            covers = [str(p) for path, cover in self.hidden.items() for p in (path, cover)]
+            cmd = [*UNSHARE, "sh", "-c", BIND_AND_EXEC, "sh", *covers, "--", *cmd]
         log = temp_dir.with_suffix(".log")
         with open(log, "wb") as out:
-            proc = subprocess.Popen(cmd, env=self.env(join=False), stdout=out,
+            proc = subprocess.Popen(cmd, env=env, stdout=out,
                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                     start_new_session=True)
-        node = Node(name, proc, temp_dir, log, ports)
+        node = Node(name, proc, temp_dir, log, ports, isolated)
         self.nodes.append(node)
         return node
 
@@ -250,10 +305,13 @@ class LocalRayCluster:
                            f"{self.logs()}")
 
     def alive_nodes(self) -> list[dict]:
-        """The cluster's alive nodes as a fresh driver sees them: [{node_id, ip, cpus}]."""
+        """The cluster's alive nodes as a fresh driver sees them: [{node_id, ip, cpus,
+        isolated}]."""
         code = ("import json, ray; ray.init(logging_level='ERROR'); "
                 "print('NODES', json.dumps([{'node_id': n['NodeID'], 'ip': n['NodeManagerAddress'],"
-                " 'cpus': n['Resources'].get('CPU', 0)} for n in ray.nodes() if n['Alive']]))")
+                " 'cpus': n['Resources'].get('CPU', 0), "
+                f"'isolated': '{ISOLATED_RESOURCE}' in n['Resources']}}"
+                " for n in ray.nodes() if n['Alive']]))")
         proc = subprocess.run([sys.executable, "-c", code], env=self.env(), capture_output=True,
                               text=True, timeout=20, check=False)
         for line in proc.stdout.splitlines():
@@ -291,6 +349,22 @@ class LocalRayCluster:
         return "\n".join(parts)
 
     # -- stop -----------------------------------------------------------------------------------
+
+    def kill_node(self, node: Node) -> None:
+        """Take ``node`` down at once, as a lost machine: SIGKILL to all its processes (an
+        isolated node's namespace goes with its first process); it is kept for ``stop``'s
+        accounting."""
+        node.track()
+        _signal_group(node, signal.SIGKILL)
+        for p in node.alive():
+            try:
+                p.kill()
+            except psutil.Error:
+                pass
+        node.proc.wait(timeout=10)
+        psutil.wait_procs(node.alive(), timeout=10)
+        self.nodes.remove(node)
+        self.retired.append(node)
 
     def stop(self, grace: float = 5.0) -> list[psutil.Process]:
         """Stop every node: SIGTERM each process group (joined nodes first), SIGKILL what is

@@ -40,7 +40,8 @@ def test_the_launcher_runs_the_image_with_token_auth_and_the_share_on_every_node
     assert "RAY_AUTH_MODE=token" in options and "RAY_AUTH_TOKEN_PATH=" in options
     head = " ".join(config["head_start_ray_commands"])
     assert "--include-dashboard=false" in head
-    assert "make run SCALE=paper" in (CLUSTER / "ray-cluster.yaml").read_text()
+    assert re.search(rf"RESKILL_RL_STORAGE={SHARE}/\S+ make run SCALE=paper",
+                     (CLUSTER / "ray-cluster.yaml").read_text())
 
 
 def rayjob_documents() -> list[dict]:
@@ -50,10 +51,10 @@ def rayjob_documents() -> list[dict]:
 def test_the_rayjob_runs_the_paper_grid_with_token_auth_on_one_shared_volume():
     claim, job = rayjob_documents()
     assert claim["kind"] == "PersistentVolumeClaim"
-    assert claim["spec"]["accessModes"] == ["ReadWriteMany"]  # every node writes trial folders
+    assert claim["spec"]["accessModes"] == ["ReadWriteMany"]  # every node writes to the storage
     assert (job["apiVersion"], job["kind"]) == ("ray.io/v1", "RayJob")
     spec = job["spec"]
-    assert "make run SCALE=paper" in spec["entrypoint"]
+    assert re.search(rf"RESKILL_RL_STORAGE={SHARE}/\S+ make run SCALE=paper", spec["entrypoint"])
     cluster = spec["rayClusterSpec"]
     assert cluster["authOptions"] == {"mode": "token"}
     pods = [cluster["headGroupSpec"]["template"]] + [g["template"] for g in cluster["workerGroupSpecs"]]

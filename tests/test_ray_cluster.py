@@ -8,22 +8,30 @@ must place them on both, and each node's own log dir must hold an EpisodeRunner 
 The data set must equal the one the same command collects on its own embedded cluster:
 episodes are seeded by index, not by placement.
 
-The RL smoke sweep (``rl@slippery_push``) then runs in a copy of the checkout against the same
-kind of cluster: its Tune trials (1 CPU each) land on both nodes, and the driver logs every trial
-into the copy's MLflow store.
+The RL drill (``rl@slippery_push`` at the smoke scale, in a copy of the checkout) runs on a
+cluster whose worker node is another machine as far as files go: it runs in its own user, mount
+and PID namespaces, where the copy's path shows a copy of the code alone (no data, models, runs,
+results: what a node's image holds); skipped, with the reason, where the kernel does not allow
+that. The trials keep their folders in storage both nodes see (``RESKILL_RL_STORAGE``, a folder
+standing in for NFS or a bucket). The sweep's records must equal the same sweep's run locally,
+its outputs must have a local run's shape, and the driver must log every trial into the copy's
+MLflow store. Then the worker node is killed while one of its trials is between checkpoints:
+that trial must resume on the head from its last checkpoint, with nothing lost or repeated.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 from param_files import small_collect, write_params  # tests/param_files.py
-from ray_cluster import LocalRayCluster  # tests/ray_cluster.py
+from ray_cluster import ISOLATED_RESOURCE, LocalRayCluster, isolation_unavailable  # tests/ray_cluster.py
 from repo_copy import copy_checkout, run, stage_env  # tests/repo_copy.py
 
 from pipeline.paths import REPO_ROOT
@@ -61,9 +69,8 @@ def embedded_reference(tmp_path) -> Path:
     return out / "data"
 
 
-@pytest.fixture
-def cluster():
-    c = LocalRayCluster(num_nodes=2, cpus_per_node=1)
+def running(c: LocalRayCluster):
+    """Start ``c``, yield it, stop it; then every process it started must be gone."""
     try:
         c.start()
         yield c
@@ -75,6 +82,11 @@ def cluster():
     assert not left, f"processes of the test cluster still alive: {left}"
     assert not strays, f"processes naming the cluster's temp dir still alive: {strays}"
     assert not Path(c.root).exists()
+
+
+@pytest.fixture
+def cluster():
+    yield from running(LocalRayCluster(num_nodes=2, cpus_per_node=1))
 
 
 ACTOR_QUERY = """
@@ -140,6 +152,14 @@ def test_collect_on_two_node_cluster_equals_embedded(embedded_reference, cluster
 
 RL_TASK = "slippery_push"
 TRIAL_ACTOR_CLASS = "ImplicitFunc"  # the actor class of a Tune function trainable
+CANNOT_ISOLATE = isolation_unavailable()
+needs_isolation = pytest.mark.skipif(CANNOT_ISOLATE is not None,
+                                     reason=f"no node without the checkout: {CANNOT_ISOLATE}")
+LOST_NODE_DETECTION = {"RAY_health_check_period_ms": "500", "RAY_health_check_timeout_ms": "1000",
+                       "RAY_health_check_failure_threshold": "3"}
+"""The head's GCS declares a silent node dead after ~2 s instead of Ray's ~30 s."""
+TIMINGS = ("wall_s", "eval_s")
+"""Evaluation record keys that measure time, not what was learnt."""
 
 
 @pytest.fixture
@@ -155,37 +175,188 @@ def smoke_skills_repo(tmp_path) -> Path:
     return repo
 
 
-@pytest.mark.timeout(600)
-def test_rl_smoke_sweep_on_two_node_cluster_lands_in_mlflow(smoke_skills_repo, cluster):
+@pytest.fixture
+def isolated_cluster(smoke_skills_repo, tmp_path):
+    """A head (the driver's machine: it sees the copy) and a worker node on which the copy's path
+    holds the code alone, 1 CPU each."""
+    image = copy_checkout(tmp_path / "node-image")
+    yield from running(LocalRayCluster(num_nodes=2, cpus_per_node=1,
+                                       hidden={smoke_skills_repo: image},
+                                       head_env=LOST_NODE_DETECTION))
+
+
+@pytest.fixture
+def local_sweep(smoke_skills_repo, tmp_path) -> Path:
+    """The same sweep run locally (embedded cluster, folders in place), in a copy of the copy,
+    before any cluster starts."""
+    local = tmp_path / "local"
+    shutil.copytree(smoke_skills_repo, local, symlinks=True)
+    run([sys.executable, "-m", "stages.rl", "--task", RL_TASK], local, timeout=480)
+    return local
+
+
+SEES_QUERY = """
+import json, sys, ray
+ray.init(logging_level="ERROR")
+@ray.remote(num_cpus=0, resources={sys.argv[1]: 0.01})
+def sees(paths):
+    import os
+    return {p: os.path.exists(p) for p in paths}
+print("SEES", json.dumps(ray.get(sees.remote(sys.argv[2:]))))
+"""
+
+
+def isolated_node_sees(cluster: LocalRayCluster, paths: list[Path]) -> dict[str, bool]:
+    """Which of ``paths`` exist for a task on the isolated node."""
+    proc = subprocess.run([sys.executable, "-c", SEES_QUERY, ISOLATED_RESOURCE, *map(str, paths)],
+                          env=cluster.env(), capture_output=True, text=True, timeout=60,
+                          check=False)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("SEES ")]
+    assert lines, f"query on the isolated node failed ({proc.returncode}):\n{proc.stderr[-3000:]}"
+    return json.loads(lines[-1][len("SEES "):])
+
+
+def cluster_env(cluster: LocalRayCluster, storage: Path) -> dict[str, str]:
+    return stage_env(RESKILL_RL_STORAGE=str(storage),
+                     **{k: v for k, v in cluster.env(join=True).items() if k.startswith("RAY_")})
+
+
+def tree(root: Path) -> set[str]:
+    """The files below ``root``, relative."""
+    return {str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()}
+
+
+def without_timings(records: list[dict]) -> list[dict]:
+    return [{k: v for k, v in r.items() if k not in TIMINGS} for r in records]
+
+
+@needs_isolation
+@pytest.mark.timeout(900)
+def test_rl_sweep_through_a_node_without_the_checkout_equals_the_local_run(
+        local_sweep, smoke_skills_repo, isolated_cluster, tmp_path):
     import mlflow
 
-    repo = smoke_skills_repo
+    repo, cluster = smoke_skills_repo, isolated_cluster
     nodes = cluster.wait_for_nodes(2, timeout=30)
-    join = stage_env(**{k: v for k, v in cluster.env(join=True).items()
-                        if k.startswith("RAY_")})
-    run([sys.executable, "-m", "stages.rl", "--task", RL_TASK], repo, timeout=480, env=join)
+    isolated = {n["node_id"] for n in nodes if n["isolated"]}
+    assert len(isolated) == 1, nodes
+    # the worker node has the code, not the driver's files
+    seen = isolated_node_sees(cluster, [repo / "params.yaml", repo / "pipeline",
+                                        repo / "models", repo / "data"])
+    assert seen == {str(repo / "params.yaml"): True, str(repo / "pipeline"): True,
+                    str(repo / "models"): False, str(repo / "data"): False}, seen
 
-    params = load_params(repo / "params.yaml")
-    expected = {(m, s) for m in params.rl.methods for s in params.rl.seeds_of(m)}
+    storage = tmp_path / "storage"
+    run([sys.executable, "-m", "stages.rl", "--task", RL_TASK], repo, timeout=600,
+        env=cluster_env(cluster, storage))
+
+    # the same records as the local run, and outputs of the same shape
     records = json.loads((repo / "results" / f"{RL_TASK}.json").read_text())
-    assert {(r["method"], r["seed"]) for r in records} == expected
+    expected = json.loads((local_sweep / "results" / f"{RL_TASK}.json").read_text())
+    assert without_timings(records) == without_timings(expected)
+    for output in (f"runs/rl/{RL_TASK}/trials", f"models/rl/{RL_TASK}",
+                   f"results/videos/{RL_TASK}"):
+        assert tree(repo / output) == tree(local_sweep / output), output
+    assert (json.loads((repo / "metrics" / f"rl-{RL_TASK}.json").read_text()).keys()
+            == json.loads((local_sweep / "metrics" / f"rl-{RL_TASK}.json").read_text()).keys())
 
-    # the trials ran on the cluster, on both of its 1-CPU nodes: one trial process per trial, or
-    # with rl.reuse_trial_processes (the smoke scale's) at least one per node, reused
+    # the trials ran on both nodes, at least one on the node without the checkout
+    params = load_params(repo / "params.yaml")
+    planned = {(m, s) for m in params.rl.methods for s in params.rl.seeds_of(m)}
     trials = actors(cluster, TRIAL_ACTOR_CLASS)
-    if params.rl.reuse_trial_processes:
-        assert len(nodes) <= len(trials) <= len(expected), actors(cluster, "*")
-    else:
-        assert len(trials) == len(expected), actors(cluster, "*")
     assert {a["node_id"] for a in trials} == {n["node_id"] for n in nodes}, trials
+    ran_on = {(m, s): json.loads((repo / "runs" / "rl" / RL_TASK / "trials" / m / f"seed-{s}"
+                                  / "result.json").read_text())["started_on"]
+              for m, s in planned}
+    assert any(starts[0]["node"] in isolated for starts in ran_on.values()), ran_on
 
-    # and the driver logged them into the copy's store, one run per trial
+    # and the driver logged them into the copy's store, one run per trial, with its artifacts
     client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
     experiment = client.get_experiment_by_name(f"rl-{RL_TASK}")
     assert experiment is not None
     runs = client.search_runs([experiment.experiment_id])
-    assert {(r.data.tags["method"], int(r.data.tags["seed"])) for r in runs} == expected
+    assert {(r.data.tags["method"], int(r.data.tags["seed"])) for r in runs} == planned
     for r in runs:
         assert r.data.tags["task"] == RL_TASK and "skill_model_sha256" in r.data.tags
         assert 0.0 <= r.data.metrics["eval_success_rate"] <= 1.0
         assert r.info.status == "FINISHED"
+        assert "policy" in {a.path for a in client.list_artifacts(r.info.run_id)}
+
+
+KILL_ITERATIONS = 12
+"""Iterations of each trial of the lost-node drill (a checkpoint after each)."""
+
+
+def stored_state(storage: Path, method: str, seed: int) -> dict | None:
+    """The trial state of the last checkpoint in the storage (None before the first)."""
+    folder = storage / "rl" / RL_TASK / "trials" / method / f"seed-{seed}"
+    try:
+        pointer = json.loads((folder / "checkpoint.json").read_text())
+        return json.loads((folder / pointer["dir"] / "trial_state.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+@needs_isolation
+@pytest.mark.timeout(900)
+def test_a_trial_on_a_lost_node_resumes_on_another_from_its_last_checkpoint(
+        smoke_skills_repo, isolated_cluster, tmp_path):
+    import mlflow
+    import yaml
+
+    repo, cluster = smoke_skills_repo, isolated_cluster
+    overlay = repo / "params" / "smoke.yaml"
+    smoke = yaml.safe_load(overlay.read_text())
+    smoke["rl"].update(methods=["ppo"], seeds=[0, 1],
+                       env_steps=KILL_ITERATIONS * smoke["rl"]["task_steps_per_iteration"])
+    overlay.write_text(yaml.safe_dump(smoke))
+    nodes = cluster.wait_for_nodes(2, timeout=30)
+    isolated = next(n["node_id"] for n in nodes if n["isolated"])
+    storage = tmp_path / "storage"
+    log = tmp_path / "stage.log"
+    with open(log, "wb") as out:
+        stage = subprocess.Popen([sys.executable, "-m", "stages.rl", "--task", RL_TASK], cwd=repo,
+                                 env=cluster_env(cluster, storage), stdout=out,
+                                 stderr=subprocess.STDOUT)
+    try:
+        # wait until a trial on the isolated node has a checkpoint and more to do, then lose it
+        deadline, victim = time.monotonic() + 400, None
+        while victim is None and time.monotonic() < deadline and stage.poll() is None:
+            for seed in (0, 1):
+                state = stored_state(storage, "ppo", seed)
+                if (state and state["started_on"][-1]["node"] == isolated
+                        and 2 <= state["iteration"] <= KILL_ITERATIONS - 3):
+                    victim = (seed, state["iteration"])
+            time.sleep(0.1)
+        assert victim is not None, f"no trial checkpointed on the isolated node:\n{log.read_text()[-4000:]}"
+        cluster.kill_node(next(n for n in cluster.nodes if n.isolated))
+        stage.wait(timeout=600)
+    finally:
+        if stage.poll() is None:
+            stage.kill()
+            stage.wait()
+    assert stage.returncode == 0, log.read_text()[-6000:]
+
+    seed, killed_after = victim
+    folder = repo / "runs" / "rl" / RL_TASK / "trials" / "ppo" / f"seed-{seed}"
+    result = json.loads((folder / "result.json").read_text())
+    # resumed from a checkpoint at or after the one seen, on the head
+    (resumed_at,) = result["resumed_at_iterations"]
+    assert killed_after <= resumed_at < KILL_ITERATIONS, result["resumed_at_iterations"]
+    assert [s["node"] == isolated for s in result["started_on"]] == [True, False]
+    # nothing lost or repeated: one evaluation per iteration, in order, in the records and MLflow
+    steps = [e["env_steps"] for e in result["evaluations"]]
+    assert len(steps) == KILL_ITERATIONS and steps == sorted(set(steps)), steps
+    records = json.loads((repo / "results" / f"{RL_TASK}.json").read_text())
+    assert [r["env_steps"] for r in records if r["seed"] == seed] == steps
+    assert sorted({r["seed"] for r in records}) == [0, 1]
+    client = mlflow.MlflowClient(tracking_uri=f"sqlite:///{repo / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name(f"rl-{RL_TASK}")
+    (run_of_victim,) = client.search_runs([experiment.experiment_id],
+                                          filter_string=f"tags.seed = '{seed}'")
+    history = client.get_metric_history(run_of_victim.info.run_id, "eval_success_rate")
+    assert sorted(m.step for m in history) == [int(s) for s in steps]
+    assert run_of_victim.info.status == "FINISHED"
+    # the storage keeps one checkpoint per trial
+    stored = storage / "rl" / RL_TASK / "trials" / "ppo" / f"seed-{seed}"
+    assert len([p for p in stored.iterdir() if p.name.startswith("checkpoint-")]) == 1

@@ -50,12 +50,16 @@ class SkillModelBlob:
 @dataclass(frozen=True)
 class Trial:
     """One trial: ``task`` x ``seed`` under ``params`` (a ``pipeline.config.Params``), with the
-    task's skill model. A dict is accepted for ``skills`` (a model file's dict) and wrapped."""
+    task's skill model. A dict is accepted for ``skills`` (a model file's dict) and wrapped.
+    ``inputs``: the method's other input files as data (``Method.trial_inputs``), read by the
+    sweep's driver, since the node a trial runs on may not see the driver's files; empty where
+    the trial is built beside the files (replay, benchmarks), and the method reads them itself."""
 
     params: Any
     task: str
     seed: int
     skills: SkillModelBlob
+    inputs: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         if isinstance(self.skills, dict):

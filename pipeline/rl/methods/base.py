@@ -76,6 +76,12 @@ class Method(ABC):
         command that makes it; the RL stage checks them before Ray starts."""
         return []
 
+    def trial_inputs(self, params, task: str) -> dict[str, Any]:
+        """The ``required_files`` as data for ``Trial.inputs``: the sweep's driver reads them and
+        ships them to the trial, which may run on a machine without them. JSON- or
+        torch-picklable; default none."""
+        return {}
+
     def modules(self, algo) -> dict[str, Any]:
         """The trained RLModules by agent id, as the evaluation episodes look them up (a flat
         method: its single module under ``pipeline.rl.evaluation.evaluate.SINGLE_AGENT``)."""

@@ -28,6 +28,20 @@ def bc_policy_path(params, task: str) -> Path:
     return BC_ROOT / params.rl.tasks[task].skills / "policy.pt"
 
 
+BC_POLICY = "bc_policy"
+"""``Trial.inputs`` key: the BC policy file's dict (``pipeline.bc.train.load_policy``)."""
+
+
+def read_bc_policy(params, task: str) -> dict[str, Any]:
+    from pipeline.bc.train import load_policy  # torch: only where the policy is read
+
+    path = bc_policy_path(params, task)
+    if not path.exists():
+        raise FileNotFoundError(f"{path} is missing; run `dvc repro bc@"
+                                f"{params.rl.tasks[task].skills}`")
+    return load_policy(path)
+
+
 class BCFinetune(FlatPPO):
     name = "bc_finetune"
     summary = "behaviour cloning on the task's data set, then flat PPO"
@@ -42,21 +56,17 @@ class BCFinetune(FlatPPO):
                  f"must equal bc.hidden ({params.bc.hidden}): PPO fine-tunes the BC policy")]
 
     def build_config(self, trial):
-        from pipeline.bc.train import load_policy
-
         params, task = trial.params, trial.task
-        path = bc_policy_path(params, task)
-        if not path.exists():
-            raise FileNotFoundError(f"{path} is missing; run `dvc repro bc@"
-                                    f"{params.rl.tasks[task].skills}`")
-        policy = load_policy(path)
-        expected = trial.skills.normalization
-        if policy["normalization"] != expected:
-            raise ValueError(f"{path} was fitted on inputs normalised "
+        policy = trial.inputs.get(BC_POLICY) or read_bc_policy(params, task)
+        if policy["normalization"] != trial.skills.normalization:
+            raise ValueError(f"{bc_policy_path(params, task)} was fitted on inputs normalised "
                              f"otherwise than the task's skill model's; run `dvc repro bc@"
                              f"{params.rl.tasks[task].skills}`")
         return build_flat_ppo_config(trial, params.rl.bc_finetune, self.env_config(trial),
                                      init_policy=policy["state_dict"])
+
+    def trial_inputs(self, params, task: str) -> dict[str, Any]:
+        return {BC_POLICY: read_bc_policy(params, task)}
 
     def required_files(self, params, task: str) -> list[tuple[Path, str]]:
         return [(bc_policy_path(params, task), f"dvc repro bc@{params.rl.tasks[task].skills}")]

@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import ray
 import torch
 from ray import tune
 
@@ -45,6 +46,7 @@ from pipeline.rl.evaluation.export import export_policy
 from pipeline.rl.learners.faults import NonFiniteValue, non_finite_cause
 from pipeline.rl.learners.ppo import LEVEL_STATISTICS
 from pipeline.rl.methods import METHODS, get_method, register
+from pipeline.rl.sweep.storage import TrialStore, mirror_trial, storage_uri, store_of
 from pipeline.rl.sweep.tracking import MLflowTrialLogger
 from pipeline.rl.sweep.trial_files import (
     CHECKPOINT_DIR,
@@ -53,7 +55,6 @@ from pipeline.rl.sweep.trial_files import (
     STATE_FILE,
     TRIAL_FILE,
     VIDEO_NAME,
-    trial_dir,
 )
 from pipeline.rl.trial import Trial
 from pipeline.runtime import init_ray
@@ -120,24 +121,28 @@ def schedule(trials) -> list[dict]:
     return sorted(trials, key=lambda t: -get_method(t["method"]).relative_cost)
 
 
-def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str) -> list[dict]:
-    """Every trial of the grid (each of the task's methods, ``rl.methods_of``, x its seeds) with its folder, fingerprint and
-    whether it is already finished; clears the folders of trials whose fingerprint changed."""
+def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str,
+                storage: str | None = None) -> list[dict]:
+    """Every trial of the grid (each of the task's methods, ``rl.methods_of``, x its seeds) with
+    its folder (in ``run_dir``, and in ``storage`` where one is set;
+    ``pipeline.rl.sweep.storage``), fingerprint and whether it is already finished; clears the
+    folders of trials whose fingerprint changed."""
     shared = shared_trial_params(params, task, skills_sha256)
     trials = []
     for method in params.rl.methods_of(task):
         for seed in params.rl.seeds_of(method):
-            folder = trial_dir(run_dir, method, seed)
+            store = TrialStore.of(run_dir, storage, task, method, seed)
             fingerprint = trial_fingerprint(shared, params, method, seed)
-            stamp = folder / TRIAL_FILE
-            if folder.exists() and (not stamp.exists()
-                                    or json.loads(stamp.read_text())["fingerprint"] != fingerprint):
+            stamp = store.read_json(TRIAL_FILE)
+            if store.exists() and (stamp is None or stamp["fingerprint"] != fingerprint):
                 print(f"rl@{task}: {method} seed {seed}: parameters or skill model changed; "
                       "training it again")
-                shutil.rmtree(folder)
-            trials.append({"task": task, "method": method, "seed": seed, "dir": str(folder),
-                           "fingerprint": fingerprint,
-                           "finished": (folder / RESULT_FILE).exists()})
+                store.clear()
+            finished = (store.read_json(RESULT_FILE) is not None
+                        or store.mirror_holds(fingerprint))
+            trials.append({"task": task, "method": method, "seed": seed, "dir": store.local,
+                           "storage": store.remote, "fingerprint": fingerprint,
+                           "finished": finished})
     return trials
 
 
@@ -185,24 +190,36 @@ def trial_name(method: str, seed: int) -> str:
 
 
 def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, skills_blob: dict,
-                methods: dict, skill_model: dict) -> None:
+                methods: dict, inputs: dict[str, dict], skill_model: dict) -> None:
     """Tune function trainable: one task x method x seed run (``config["trial"]``, a key of
-    ``trials``), in its own folder. ``skill_model``: the path and SHA-256 of the skill model
+    ``trials``), in its own folder (``pipeline.rl.sweep.storage``: in place, or a scratch
+    folder synced with the storage). ``skill_model``: the path and SHA-256 of the skill model
     file ``skills_blob`` was read from, recorded with the exported policy."""
     planned = trials[config["trial"]]
     for method in methods.values():  # a method registered in the driver only (e.g. by a test)
         if method.name not in METHODS:
             register(method)
     params = params_model().model_validate(params)  # with the sections of methods just registered
-    rl, task, seed = params.rl, planned["task"], planned["seed"]
     method = methods[planned["method"]]
-    trial = Trial(params, task, seed, skills_blob)
-    folder = Path(planned["dir"])
-    folder.mkdir(parents=True, exist_ok=True)
+    trial = Trial(params, planned["task"], planned["seed"], skills_blob,
+                  inputs=inputs[method.name])
+    store = store_of(planned)
+    folder = store.open_workdir()
+    try:
+        _train(trial, method, planned, store, folder, skill_model)
+    finally:
+        store.close_workdir(folder)
+
+
+def _train(trial: Trial, method, planned: dict, store: TrialStore, folder: Path,
+           skill_model: dict) -> None:
+    params, task, seed = trial.params, trial.task, trial.seed
+    rl = params.rl
     if rl.torch_threads is not None:  # before any torch work of the trial
         torch.set_num_threads(rl.torch_threads)
     write_json_atomic(folder / TRIAL_FILE, {k: planned[k] for k in ("task", "method", "seed",
                                                                     "fingerprint")})
+    store.push_files(folder, TRIAL_FILE)
     algo = method.build_config(trial).build_algo()
     modules = method.modules(algo)
     agents = sorted(modules)
@@ -216,6 +233,9 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
             # out of MLflow; the logger skips it if it did arrive (it logs each step once).
             tune.report(state[LAST_REPORT])
     state["torch_threads"] = torch.get_num_threads()  # recorded with the result
+    # which Ray node ran the trial from which iteration (a resumed trial has several)
+    state.setdefault("started_on", []).append({"node": ray.get_runtime_context().get_node_id(),
+                                               "iteration": state["iteration"]})
 
     eval_config = method.env_config(trial.with_seed(rl.evaluation.seed))
     steps = state["evaluations"][-1]["env_steps"] if state["evaluations"] else 0.0
@@ -264,6 +284,7 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
                                      "eval_s": time.perf_counter() - evaluation_start, **outcome})
         state[LAST_REPORT] = metrics
         _save_checkpoint(folder, algo, state)
+        store.push_checkpoint(folder, state["iteration"])
         if finished:
             export_policy(folder / POLICY_DIR, method.modules(algo), {
                 "task": task, "method": method.name, "seed": seed,
@@ -272,6 +293,7 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
                 "params": params.model_dump(mode="json")})
             write_json_atomic(folder / RESULT_FILE,
                               {k: v for k, v in state.items() if k != LAST_REPORT})
+            store.push_finished(folder)
         tune.report(metrics)
         if finished:
             break
@@ -364,9 +386,10 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
     from ray.tune import FailureConfig, RunConfig, TuneConfig, Tuner
 
     run_dir = Path(run_dir).resolve()
+    storage = storage_uri()  # RESKILL_RL_STORAGE, checked before Ray starts
     skills_sha = hashlib.sha256(Path(skills_file).read_bytes()).hexdigest()
     skill_model = {"path": _relative_to_repo(Path(skills_file)), "sha256": skills_sha}
-    trials = plan_trials(params, task, run_dir, skills_sha)
+    trials = plan_trials(params, task, run_dir, skills_sha, storage)
     pending = schedule(t for t in trials if not t["finished"])
     print(f"rl@{task}: {len(trials) - len(pending)} of {len(trials)} trials finished; "
           f"running {len(pending)}")
@@ -374,10 +397,13 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
         init_ray(params.run.num_cpus)
         blob = FrozenSkills.from_file(skills_file).to_config()
         methods = {name: get_method(name) for name in params.rl.methods_of(task)}
+        # files a trial needs beyond the skill model, read here: its node may not see them
+        inputs = {name: method.trial_inputs(params, task) for name, method in methods.items()}
         by_name = {trial_name(t["method"], t["seed"]): t for t in pending}
         trainable = tune.with_resources(
             tune.with_parameters(train_trial, trials=by_name, params=params.model_dump(mode="json"),
-                                 skills_blob=blob, methods=methods, skill_model=skill_model),
+                                 skills_blob=blob, methods=methods, inputs=inputs,
+                                 skill_model=skill_model),
             trial_resources(params),
         )
         logger = MLflowTrialLogger(f"rl-{task}", by_name, params,
@@ -401,6 +427,8 @@ def run_sweep(params: Params, task: str, skills_file: Path, run_dir: Path, resul
         grid = tuner.fit()
         if grid.errors:
             raise RuntimeError(f"{len(grid.errors)} trial(s) of rl@{task} failed: {grid.errors[0]}")
+    for trial in trials:  # finished in the storage, by this run or an earlier one
+        mirror_trial(trial)
     return collect_results(trials, results_json, videos_dir, policies_dir)
 
 

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ray import tune
 
+from pipeline.rl.sweep.storage import mirror_trial
 from pipeline.rl.sweep.trial_files import POLICY_DIR, RESULT_FILE, VIDEO_NAME
 from pipeline.runtime import init_mlflow
 
@@ -100,7 +101,9 @@ class MLflowTrialLogger(tune.Callback):
 
     def on_trial_complete(self, iteration, trials, trial, **info):
         run_id = self._run_for(trial)
-        log_trial_artifacts(self.client, run_id, Path(self.trials[trial.config["trial"]]["dir"]))
+        planned = self.trials[trial.config["trial"]]
+        mirror_trial(planned)  # from the storage, where the trial ran on another machine
+        log_trial_artifacts(self.client, run_id, Path(planned["dir"]))
         self.client.set_terminated(run_id, status="FINISHED")
 
     def on_trial_error(self, iteration, trials, trial, **info):
