@@ -162,16 +162,44 @@ TIMINGS = ("wall_s", "eval_s")
 """Evaluation record keys that measure time, not what was learnt."""
 
 
-@pytest.fixture
-def smoke_skills_repo(tmp_path) -> Path:
+DRILL_METHODS = ["reskill", "bc_finetune", "reskill_sac"]
+"""The drill's sweep: the hierarchy with its PPO levels, a method that reads an input file of its
+own (the BC policy), and an off-policy one."""
+
+
+@pytest.fixture(scope="module")
+def smoke_skills(tmp_path_factory) -> Path:
     """A copy of the checkout at the smoke scale with its block skill model and BC policy trained
-    (on an embedded cluster, before the two nodes start), ready for ``rl@slippery_push``."""
-    repo = copy_checkout(tmp_path / "repo")
+    (on an embedded cluster, before any cluster starts), ready for ``rl@slippery_push``."""
+    repo = copy_checkout(tmp_path_factory.mktemp("smoke-skills"))
     python = sys.executable
     run([python, "-m", "pipeline.config", "set-scale", "smoke"], repo, timeout=60)
     run([python, "-m", "stages.collect", "--dataset", "block", "--no-progress"], repo, timeout=180)
     run([python, "-m", "stages.skills", "--dataset", "block", "--no-progress"], repo, timeout=300)
     run([python, "-m", "stages.bc", "--dataset", "block", "--no-progress"], repo, timeout=300)
+    return repo
+
+
+def sweep_of(repo: Path, method_seeds: dict[str, list[int]], env_steps: int | None = None) -> None:
+    """Make the copy's RL sweep these methods x seeds (and ``env_steps`` per trial)."""
+    import yaml
+
+    base = yaml.safe_load((repo / "params.yaml").read_text())
+    base["rl"].update(methods=list(method_seeds), method_seeds=method_seeds)
+    (repo / "params.yaml").write_text(yaml.safe_dump(base))
+    if env_steps is not None:
+        overlay = repo / "params" / "smoke.yaml"
+        smoke = yaml.safe_load(overlay.read_text())
+        smoke["rl"]["env_steps"] = env_steps
+        overlay.write_text(yaml.safe_dump(smoke))
+
+
+@pytest.fixture
+def smoke_skills_repo(smoke_skills, tmp_path) -> Path:
+    """This test's own copy of ``smoke_skills``, sweeping ``DRILL_METHODS`` at one seed."""
+    repo = tmp_path / "repo"
+    shutil.copytree(smoke_skills, repo, symlinks=True)
+    sweep_of(repo, {method: [0] for method in DRILL_METHODS})
     return repo
 
 
@@ -263,6 +291,7 @@ def test_rl_sweep_through_a_node_without_the_checkout_equals_the_local_run(
     # the trials ran on both nodes, at least one on the node without the checkout
     params = load_params(repo / "params.yaml")
     planned = {(m, s) for m in params.rl.methods for s in params.rl.seeds_of(m)}
+    assert planned == {(m, 0) for m in DRILL_METHODS}
     trials = actors(cluster, TRIAL_ACTOR_CLASS)
     assert {a["node_id"] for a in trials} == {n["node_id"] for n in nodes}, trials
     ran_on = {(m, s): json.loads((repo / "runs" / "rl" / RL_TASK / "trials" / m / f"seed-{s}"
@@ -302,14 +331,11 @@ def stored_state(storage: Path, method: str, seed: int) -> dict | None:
 def test_a_trial_on_a_lost_node_resumes_on_another_from_its_last_checkpoint(
         smoke_skills_repo, isolated_cluster, tmp_path):
     import mlflow
-    import yaml
 
     repo, cluster = smoke_skills_repo, isolated_cluster
-    overlay = repo / "params" / "smoke.yaml"
-    smoke = yaml.safe_load(overlay.read_text())
-    smoke["rl"].update(methods=["ppo"], seeds=[0, 1],
-                       env_steps=KILL_ITERATIONS * smoke["rl"]["task_steps_per_iteration"])
-    overlay.write_text(yaml.safe_dump(smoke))
+    # two ppo trials (one per node) of KILL_ITERATIONS iterations each
+    per_iteration = load_params(repo / "params.yaml").rl.task_steps_per_iteration
+    sweep_of(repo, {"ppo": [0, 1]}, env_steps=KILL_ITERATIONS * per_iteration)
     nodes = cluster.wait_for_nodes(2, timeout=30)
     isolated = next(n["node_id"] for n in nodes if n["isolated"])
     storage = tmp_path / "storage"

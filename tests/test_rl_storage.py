@@ -138,3 +138,12 @@ def test_a_trial_finished_in_the_run_folder_and_absent_from_the_storage_counts_a
     (workdir / TRIAL_FILE).write_text('{"fingerprint": "g"}')
     store.push_files(workdir, TRIAL_FILE)
     assert not store.mirror_holds("f")  # the storage has the trial: it decides
+
+
+def test_the_rl_stage_refuses_a_bad_storage_before_any_work(monkeypatch, capsys):
+    from stages.rl import main
+
+    monkeypatch.setenv(STORAGE_ENV, "relative/folder")
+    assert main(["--task", "slippery_push"]) == 2
+    err = capsys.readouterr().err
+    assert f"{STORAGE_ENV}='relative/folder': a relative path" in err

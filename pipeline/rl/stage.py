@@ -27,6 +27,7 @@ from pipeline.data.shards import write_json_atomic
 from pipeline.paths import REPO_ROOT
 from pipeline.rl.evaluation.results import final_summary
 from pipeline.rl.methods import get_method
+from pipeline.rl.sweep.storage import StorageError, storage_uri
 
 
 class RLStageError(ValueError):
@@ -43,8 +44,13 @@ def policies_dir(task: str) -> Path:
 
 
 def check_inputs(params: Params, task: str) -> Path:
-    """The skill model file of ``task``; raises ``RLStageError`` naming the parameter."""
+    """The skill model file of ``task``; raises ``RLStageError`` naming the parameter (or the
+    environment variable)."""
 
+    try:
+        storage_uri()  # RESKILL_RL_STORAGE, where the trials keep their folders
+    except StorageError as err:
+        raise RLStageError(str(err)) from None
     if task not in params.rl.tasks:
         raise RLStageError(f"rl.tasks has no task {task!r}; known: {', '.join(params.rl.tasks)}")
     env = params.rl.tasks[task].env
