@@ -33,8 +33,7 @@ stages:
         - data/trajectories/${key}:
             persist: true
       metrics:
-        - metrics/collect-${key}.json:
-            cache: false
+        - metrics/collect-${key}.json
 
   # skills@<dataset>: VAE skill embedding + conditional real NVP skill prior, trained jointly on
   # H-step windows of the data set; one MLflow run per execution (experiment skills-<dataset>).
@@ -63,11 +62,9 @@ stages:
         - models/skills/${key}/skill_model.pt
         - models/skills/${key}/skill_space.png
       metrics:
-        - models/skills/${key}/metrics.json:
-            cache: false
+        - models/skills/${key}/metrics.json
       plots:
         - models/skills/${key}/history.csv:
-            cache: false
             x: epoch
             y: val_recon_mse
 
@@ -95,16 +92,15 @@ stages:
         - params/${scale}.yaml:
       outs:
         - models/bc/${key}/policy.pt
-        - models/bc/${key}/history.json:
-            cache: false
+        - models/bc/${key}/history.json
       metrics:
-        - models/bc/${key}/metrics.json:
-            cache: false
+        - models/bc/${key}/metrics.json
 
   # rl@<task>: Tune sweep of rl.methods x rl.seeds, one RLlib run per trial (the hierarchy with the
   # frozen skill model, or a flat baseline); one MLflow run per trial (experiment rl-<task>). The
-  # sweep folder is persisted (and not cached): an interrupted sweep resumes from its checkpoints,
-  # and a rerun trains only the trials whose own fingerprint changed (pipeline/rl/sweep/run.py).
+  # sweep folder is persisted: an interrupted sweep resumes from its checkpoints, and a rerun
+  # trains only the trials whose own fingerprint changed (pipeline/rl/sweep/run.py). Every output
+  # of every stage is cached, so `dvc push` / `dvc pull` carry a whole run (docs/sharing.md).
   rl:
     foreach: ${rl.tasks}
     do:
@@ -131,13 +127,11 @@ stages:
       outs:
         - runs/rl/${key}:
             persist: true
-            cache: false
         - results/${key}.json
         - results/videos/${key}
         - models/rl/${key}   # exported policies (weights only), replayed by stages.rollout
       metrics:
-        - metrics/rl-${key}.json:
-            cache: false
+        - metrics/rl-${key}.json
 
   # exploration: the paper's Table 1 and Figure 6 from the methods' own untrained policies
   # (exploration.strategies) on exploration.tasks; the report draws them (pipeline/exploration/tables.py).
@@ -165,8 +159,7 @@ stages:
     outs:
       - results/exploration.json
     metrics:
-      - metrics/exploration.json:
-          cache: false
+      - metrics/exploration.json
 
   # report: success-rate curves per task (mean and spread over seeds, one line per method, the
   # scripted controller dashed), the exploration table, reports/summary.md. The scripted baseline
@@ -198,8 +191,7 @@ stages:
     outs:
       - reports
     metrics:
-      - metrics/report.json:
-          cache: false
+      - metrics/report.json
 
 # `dvc plots show` / `dvc plots diff`: the RL success curves, a panel per task and a line per
 # method (mean over seeds; template .dvc/plots/methods.json), and the skill-model loss above.

@@ -248,6 +248,36 @@ def test_second_repro_has_nothing_to_do(smoke_repo):
     assert json.loads(status.stdout or "{}") == {}
 
 
+def test_a_fresh_clone_pulls_the_run_from_a_remote_and_replays_a_policy_untrained(
+        smoke_repo, tmp_path):
+    """docs/sharing.md: `dvc push` to a remote (a local path here), `git clone` + `dvc pull`
+    elsewhere; the clone's `dvc status` is clean and its policies replay, nothing trained."""
+    remote = tmp_path / "remote"
+    run(["dvc", "remote", "add", "--default", "team", str(remote)], smoke_repo, timeout=60)
+    commit(smoke_repo, "the smoke run and its remote")
+    run(["dvc", "push"], smoke_repo, timeout=600)
+    clone = tmp_path / "clone"
+    run(["git", "clone", "-q", str(smoke_repo), str(clone)], tmp_path, timeout=120)
+    assert not (clone / "models").exists()  # git holds none of the outputs
+    run(["dvc", "pull"], clone, timeout=600)
+    status = run(["dvc", "status", "--json"], clone, timeout=300)
+    assert json.loads(status.stdout or "{}") == {}
+    for output in ("data/trajectories/block/manifest.json", "models/skills/block/skill_model.pt",
+                   "models/rl/slippery_push/reskill/seed-0/policy.json",
+                   "runs/rl/slippery_push/trials/reskill/seed-0/result.json"):
+        assert (clone / output).read_bytes() == (smoke_repo / output).read_bytes(), output
+    shown = run([sys.executable, "-m", "stages.rollout", "--task", "slippery_push", "--method",
+                 "reskill", "--seed", "0", "--no-video"], clone, timeout=600)
+    records = json.loads((clone / "results" / "slippery_push.json").read_text())
+    final = max((r for r in records if r["method"] == "reskill" and r["seed"] == 0),
+                key=lambda r: r["env_steps"])
+    assert json.loads(shown.stdout)["successes"] == final["successes"]
+    assert not (clone / "mlflow.db").exists()  # no stage ran in the clone
+    # and a rerun in the clone has nothing to do
+    assert "Stage 'rl@slippery_push' didn't change" in run(["dvc", "repro"], clone,
+                                                           timeout=300).stdout
+
+
 def test_dvc_exp_run_tries_a_parameter_and_runs_only_what_it_changes(smoke_repo):
     """Last in this file: an experiment run changes the workspace (as `dvc exp run` does)."""
     commit(smoke_repo, "the smoke run")  # dvc.lock: the baseline the experiment is compared to
