@@ -372,3 +372,5 @@ report:                 # report stage (pipeline/report)
     - [reskill_sac, reskill]  # success both reach (pipeline/report/efficiency.py); a pair is skipped
                           # on a task that does not run both
   efficiency_min_success: 0.1  # no ratio below this matched success
+  claims_suboptimal_below: 0.9  # claim (b): a scripted controller is sub-optimal when its interval is below this
+  claims_fail_below: 0.1  # claim (c): SAC, PPO, HAC fail to learn when their intervals are below this

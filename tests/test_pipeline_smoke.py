@@ -136,6 +136,12 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
     # deterministic only, by default (rl.evaluation.variants_stochastic)
     assert not any("stochastic_successes" in r["variants"]["held_out"] for r in finals.values())
     assert "## Generalisation: complex_hook" in summary and "held_out" in summary
+    # the claims table: a row for every claim, each with a verdict
+    assert "## The paper's claims" in summary
+    decided = json.loads((smoke_repo / "metrics" / "report.json").read_text())["claims"]
+    assert set("abcdefghi") <= {c["claim"] for c in decided}
+    assert {c["verdict"] for c in decided} <= {"reproduced", "not reproduced", "not decided",
+                                               "not run"}
 
 
 def test_the_exploration_stage_gives_table_1_and_figure_6(smoke_repo):

@@ -24,6 +24,12 @@ class ReportParams(Section):
     efficiency_min_success: UnitFloat = 0.1
     """Below this matched success (the lower of the pair's final rates) no ratio is given:
     a few lucky episodes are no level to compare the steps to."""
+    claims_suboptimal_below: UnitFloat = 0.9
+    """Claim (b) of the claims table (``pipeline.report.claims``): a scripted controller is
+    sub-optimal on a task when its success interval lies below this."""
+    claims_fail_below: UnitFloat = 0.1
+    """Claim (c): a flat method (SAC, PPO, HAC) fails to learn a task when its final success
+    interval lies below this."""
 
     def cross_checks(self, root: Section) -> list[Problem]:
         problems: list[Problem] = []

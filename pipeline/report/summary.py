@@ -12,7 +12,8 @@ controller"), and writes to ``reports/``:
   (pooled over seeds x episodes, 95% bootstrap intervals), the IQM and normalised AUC (95%
   intervals over seeds), the task steps and wall time to 0.5 success, the scripted baseline
   (95% Wilson interval), the sample efficiency of ``report.efficiency_pairs`` at matched success
-  (``pipeline.report.efficiency``), the exploration table of the skill models, Table 1 from the agents' own untrained policies (``results/exploration.json``, dvc stage
+  (``pipeline.report.efficiency``), the paper's claims each with a verdict
+  (``pipeline.report.claims``), the exploration table of the skill models, Table 1 from the agents' own untrained policies (``results/exploration.json``, dvc stage
   ``exploration``) with the paper's numbers, and links to the figures and videos;
 - ``exploration.png``: Figure 6, the strategies' exploratory paths from the same start states;
 - ``curves.csv``: the mean curve over seeds of every task and method, for ``dvc plots``;
@@ -36,7 +37,7 @@ from pipeline.controllers import BASELINE_FOR
 from pipeline.controllers.evaluate import evaluate
 from pipeline.data.shards import write_json_atomic
 from pipeline.paths import REPO_ROOT
-from pipeline.report import efficiency
+from pipeline.report import claims, efficiency
 from pipeline.report import exploration as exploration_report
 from pipeline.rl.stage import summarize
 
@@ -226,6 +227,24 @@ def efficiency_lines(params: Params, summary: dict, records_by_task: dict[str, l
     return ["", *efficiency.table_lines(comparisons, params.report.efficiency_min_success)]
 
 
+def claims_lines(params: Params, summary: dict, exploration: dict | None) -> list[str]:
+    """The claims table (``pipeline.report.claims``); the verdicts stored in
+    ``summary["claims"]``."""
+    verdicts = claims.decide(summary, list(params.rl.tasks), exploration,
+                             params.report.claims_suboptimal_below,
+                             params.report.claims_fail_below)
+    summary["claims"] = claims.as_records(verdicts)
+    counts = {v: sum(x.verdict == v for x in verdicts) for v in
+              (claims.REPRODUCED, claims.NOT_REPRODUCED, claims.NOT_DECIDED, claims.NOT_RUN)}
+    return ["", "## The paper's claims", "",
+            "Each claim decided from the numbers above by their 95% intervals: *reproduced* when "
+            "the intervals lie apart in the claimed direction, *not reproduced* when apart the "
+            "other way, *not decided* when they overlap, *not run* when the run lacks a method "
+            "the claim names (`pipeline/report/claims.py`). "
+            + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
+            *claims.table_lines(verdicts)]
+
+
 def _fmt_wilson(baseline: dict) -> str:
     low, high = baseline["ci95"]
     return f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}]"
@@ -307,6 +326,10 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
     write_curves_csv(records_by_task, methods, out_dir / CURVES_CSV)
     lines += generalisation_lines(params, summary, baselines)
     lines += efficiency_lines(params, summary, records_by_task)
+    exploration_file = REPO_ROOT / "results" / "exploration.json"
+    exploration = (json.loads(exploration_file.read_text()) if exploration_file.exists()
+                   else None)
+    lines += claims_lines(params, summary, exploration)
 
     lines += ["", "## Success-rate curves", ""]
     for task in params.rl.tasks:
@@ -317,10 +340,7 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
             lines.append(f"Videos of one evaluated episode: {links}.")
         lines.append("")
 
-    exploration_file = REPO_ROOT / "results" / "exploration.json"
-    if exploration_file.exists():
-
-        exploration = json.loads(exploration_file.read_text())
+    if exploration is not None:
         lines += ["## Exploration of the agents' own untrained policies (the paper's Table 1)", "",
                   *exploration_report.table_lines(exploration), ""]
         figure = exploration_report.FIGURE

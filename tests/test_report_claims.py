@@ -1,0 +1,115 @@
+"""The claims table (``pipeline.report.claims``): verdicts from intervals, on summaries that
+``final_summary`` computes from evaluation records."""
+
+from __future__ import annotations
+
+import pytest
+
+from pipeline.report import claims
+from pipeline.report.claims import NOT_DECIDED, NOT_REPRODUCED, NOT_RUN, REPRODUCED, Rate
+from pipeline.rl.evaluation.results import final_summary
+
+EPISODES = 100
+
+
+def records(method: str, rates: list[float], steps=(1000.0, 2000.0)) -> list[dict]:
+    """One record per seed and step: at the last step each seed succeeds in ``rate`` of its
+    episodes (before it, in none)."""
+    out = []
+    for seed, rate in enumerate(rates):
+        for step in steps:
+            wins = round(rate * EPISODES) if step == steps[-1] else 0
+            outcomes = [1] * wins + [0] * (EPISODES - wins)
+            out.append({"method": method, "seed": seed, "env_steps": step, "wall_s": step / 100,
+                        "success_rate": wins / EPISODES, "successes": outcomes})
+    return out
+
+
+def task_summary(rates: dict[str, list[float]], scripted: tuple[float, float, float]) -> dict:
+    recs = [r for method, rs in rates.items() for r in records(method, rs)]
+    value, low, high = scripted
+    return {"methods": final_summary(recs, list(rates)),
+            "scripted": {"controller": "push", "success_rate": value, "ci95": [low, high]}}
+
+
+def by_claim(verdicts, task="slippery_push") -> dict[str, str]:
+    return {v.claim: v.verdict for v in verdicts if v.scope == task}
+
+
+def test_intervals_decide_a_comparison_only_when_they_lie_apart():
+    high, mid, low = Rate("h", 0.9, 0.85, 0.95), Rate("m", 0.6, 0.5, 0.9), Rate("l", 0.1, 0.05, 0.2)
+    assert claims.above(high, low) == REPRODUCED
+    assert claims.above(low, high) == NOT_REPRODUCED
+    assert claims.above(high, mid) == NOT_DECIDED
+    assert claims.below(low, 0.3) == REPRODUCED and claims.below(high, 0.3) == NOT_REPRODUCED
+    assert claims.below(mid, 0.7) == NOT_DECIDED
+    assert claims.combined([REPRODUCED, REPRODUCED]) == REPRODUCED
+    assert claims.combined([REPRODUCED, NOT_DECIDED]) == NOT_DECIDED
+    assert claims.combined([NOT_DECIDED, NOT_REPRODUCED]) == NOT_REPRODUCED
+    assert claims.combined([]) == NOT_RUN
+
+
+def test_a_run_where_reskill_wins_reproduces_the_paper_and_one_where_it_loses_does_not():
+    winning = task_summary({"reskill": [0.95, 0.9, 0.92], "reskill_no_residual": [0.5, 0.45, 0.55],
+                            "reskill_no_prior": [0.1, 0.0, 0.05], "spirl": [0.3, 0.35, 0.3],
+                            "parrot": [0.2, 0.1, 0.15], "ppo": [0.0, 0.0, 0.0],
+                            "sac": [0.0, 0.01, 0.0], "hac": [0.0, 0.0, 0.0],
+                            "bc_finetune": [0.2, 0.25, 0.3]}, (0.65, 0.58, 0.71))
+    verdicts = claims.decide({"slippery_push": winning}, ["slippery_push"], None, 0.9, 0.1)
+    assert by_claim(verdicts) == {c: REPRODUCED for c in "abcdefg"}
+    losing = task_summary({"reskill": [0.4, 0.35, 0.38], "reskill_no_residual": [0.6, 0.58, 0.56],
+                           "spirl": [0.4, 0.42, 0.36], "ppo": [0.3, 0.3, 0.3]},
+                          (0.65, 0.58, 0.71))
+    verdicts = claims.decide({"slippery_push": losing}, ["slippery_push"], None, 0.9, 0.1)
+    assert by_claim(verdicts) == {
+        "a": NOT_REPRODUCED,  # below the scripted controller
+        "b": REPRODUCED,
+        "c": NOT_REPRODUCED,  # ppo learnt 0.3: not a failure to learn
+        "d": NOT_DECIDED,  # level with SPiRL (PaRRot did not run: not needed to decide)
+        "e": NOT_REPRODUCED,
+        "f": NOT_RUN,
+        "g": REPRODUCED,  # no-residual's curve (to 0.58) lies above SPiRL's (to 0.39)
+    }
+
+
+def test_the_numbers_of_a_verdict_name_the_strongest_rival_and_the_intervals():
+    summary = task_summary({"reskill": [0.9, 0.9], "spirl": [0.2, 0.3], "parrot": [0.5, 0.6]},
+                           (0.1, 0.05, 0.2))
+    (d,) = [v for v in claims.decide({"t": summary}, ["t"], None, 0.9, 0.1) if v.claim == "d"]
+    assert d.numbers.startswith("reskill 0.90 [") and "strongest: parrot 0.55 [" in d.numbers
+    lines = claims.table_lines([d])
+    assert lines[2] == f"| (d) | t | {d.test} | {d.numbers} | reproduced |"
+
+
+def test_held_out_variants_and_the_exploration_order_are_decided_by_their_intervals():
+    recs = records("reskill", [0.9, 0.8, 0.85])
+    for r in recs:  # the held-out objects: half the train objects' success
+        r["variants"] = {"held_out": {"success_rate": r["success_rate"] / 2,
+                                      "successes": [s if i % 2 else 0
+                                                    for i, s in enumerate(r["successes"])]}}
+    summary = {"methods": final_summary(recs, ["reskill"]),
+               "scripted": {"controller": "hook", "success_rate": 0.5, "ci95": [0.43, 0.57]},
+               "scripted_variants": {"held_out": {"controller": "hook", "success_rate": 0.1,
+                                                  "ci95": [0.06, 0.15]}}}
+    exploration = {"strategies": {
+        "skill_prior": {"share": 0.40, "share_ci": [0.35, 0.45], "paper_share": 0.454},
+        "skill_space": {"share": 0.12, "share_ci": [0.09, 0.15], "paper_share": 0.0939},
+        "behaviour_prior": {"share": 0.10, "share_ci": [0.08, 0.13], "paper_share": 0.02},
+        "gaussian": {"share": 0.01, "share_ci": [0.0, 0.02], "paper_share": 0.0056}}}
+    verdicts = claims.decide({"complex_hook": summary}, ["complex_hook"], exploration, 0.9, 0.1)
+    (held_out,) = [v for v in verdicts if v.claim == "i"]
+    assert (held_out.scope, held_out.verdict) == ("complex_hook: held_out", REPRODUCED)
+    (order,) = [v for v in verdicts if v.claim == "h"]
+    # skill space and behaviour prior overlap: the order is not decided
+    assert order.verdict == NOT_DECIDED and order.numbers.startswith("skill_prior 40.0%")
+    exploration["strategies"]["behaviour_prior"].update(share=0.05, share_ci=[0.03, 0.07])
+    (order,) = [v for v in claims.decide({}, [], exploration, 0.9, 0.1) if v.claim == "h"]
+    assert order.verdict == REPRODUCED
+
+
+@pytest.mark.parametrize("level", [0.0, 1.0])
+def test_the_levels_are_parameters(level):
+    summary = task_summary({"reskill": [0.5, 0.5]}, (0.5, 0.45, 0.55))
+    verdicts = by_claim(claims.decide({"slippery_push": summary}, ["slippery_push"], None,
+                                      level, level))
+    assert verdicts["b"] == (NOT_REPRODUCED if level == 0.0 else REPRODUCED)
