@@ -26,6 +26,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -339,6 +340,7 @@ def test_a_trial_on_a_lost_node_resumes_on_another_from_its_last_checkpoint(
     nodes = cluster.wait_for_nodes(2, timeout=30)
     isolated = next(n["node_id"] for n in nodes if n["isolated"])
     storage = tmp_path / "storage"
+    scratch_before = set(Path(tempfile.gettempdir()).glob("reskill-*-seed-*"))
     log = tmp_path / "stage.log"
     with open(log, "wb") as out:
         stage = subprocess.Popen([sys.executable, "-m", "stages.rl", "--task", RL_TASK], cwd=repo,
@@ -383,6 +385,8 @@ def test_a_trial_on_a_lost_node_resumes_on_another_from_its_last_checkpoint(
     history = client.get_metric_history(run_of_victim.info.run_id, "eval_success_rate")
     assert sorted(m.step for m in history) == [int(s) for s in steps]
     assert run_of_victim.info.status == "FINISHED"
+    # no scratch folder outlives its trial outside the nodes' Ray session dirs
+    assert set(Path(tempfile.gettempdir()).glob("reskill-*-seed-*")) == scratch_before
     # the storage keeps one checkpoint per trial
     stored = storage / "rl" / RL_TASK / "trials" / "ppo" / f"seed-{seed}"
     assert len([p for p in stored.iterdir() if p.name.startswith("checkpoint-")]) == 1

@@ -4,6 +4,7 @@ or a bucket: what a trial pushes, a node pulls and the driver mirrors, and what 
 from __future__ import annotations
 
 import json
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -34,7 +35,8 @@ def checkpoint(workdir: Path, iteration: int) -> None:
 
 
 @pytest.fixture
-def store(tmp_path) -> TrialStore:
+def store(tmp_path, monkeypatch) -> TrialStore:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # scratch folders below the test's
     return TrialStore.of(tmp_path / "run", str(tmp_path / "storage"), "slippery_push", "ppo", 0)
 
 
@@ -60,8 +62,8 @@ def test_without_storage_the_trial_works_in_its_run_folder(tmp_path):
 
 
 def test_a_node_resumes_from_the_last_pushed_checkpoint_and_the_driver_mirrors_it(store, tmp_path):
-    first = store.open_workdir()
-    assert first != Path(store.local) and not any(first.iterdir())  # a new trial: empty scratch
+    first = store.open_workdir(tmp_path / "node-a")
+    assert first.parent == tmp_path / "node-a" and not any(first.iterdir())  # new: empty scratch
     (first / TRIAL_FILE).write_text('{"fingerprint": "f"}')
     store.push_files(first, TRIAL_FILE)
     for iteration in (1, 2):

@@ -204,7 +204,9 @@ def train_trial(config: dict[str, Any], trials: dict[str, dict], params: dict, s
     trial = Trial(params, planned["task"], planned["seed"], skills_blob,
                   inputs=inputs[method.name])
     store = store_of(planned)
-    folder = store.open_workdir()
+    # Tune starts a trial in its working dir, inside the node's Ray session dir: a scratch
+    # folder left by a killed trial goes with the session
+    folder = store.open_workdir(Path.cwd())
     try:
         _train(trial, method, planned, store, folder, skill_model)
     finally:

@@ -141,14 +141,18 @@ class TrialStore:
 
     # -- what the trial process does ------------------------------------------------------------
 
-    def open_workdir(self) -> Path:
+    def open_workdir(self, scratch_parent: Path | None = None) -> Path:
         """The folder the trial works in: ``local`` itself, or a new scratch folder on this node
-        holding what the storage has of the trial (its fingerprint, its last checkpoint)."""
+        (in ``scratch_parent``, say the Tune trial's working dir, which goes with the node's Ray
+        session; default the system temp dir) holding what the storage has of the trial (its
+        fingerprint, its last checkpoint)."""
         if self.remote is None:
             Path(self.local).mkdir(parents=True, exist_ok=True)
             return Path(self.local)
+        if scratch_parent is not None:
+            Path(scratch_parent).mkdir(parents=True, exist_ok=True)
         scratch = Path(tempfile.mkdtemp(prefix=f"reskill-{Path(self.local).parent.name}-"
-                                               f"{Path(self.local).name}-"))
+                                               f"{Path(self.local).name}-", dir=scratch_parent))
         self.pull_into(scratch)
         return scratch
 
