@@ -140,6 +140,7 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
     assert "## The paper's claims" in summary
     decided = json.loads((smoke_repo / "metrics" / "report.json").read_text())["claims"]
     assert set("abcdefghi") <= {c["claim"] for c in decided}
+    assert "block_collect" not in {c["scope"] for c in decided}  # the skills' own task
     assert {c["verdict"] for c in decided} <= {"reproduced", "not reproduced", "not decided",
                                                "not run"}
 

@@ -113,3 +113,13 @@ def test_the_levels_are_parameters(level):
     verdicts = by_claim(claims.decide({"slippery_push": summary}, ["slippery_push"], None,
                                       level, level))
     assert verdicts["b"] == (NOT_REPRODUCED if level == 0.0 else REPRODUCED)
+
+
+def test_the_claims_are_about_the_downstream_tasks_not_the_skills_own_task():
+    from pipeline.config import load_params
+    from pipeline.report.summary import claim_tasks
+
+    params = load_params()
+    tasks = claim_tasks(params)
+    assert "block_collect" in params.rl.tasks and "block_collect" not in tasks
+    assert tasks == [t for t in params.rl.tasks if t != "block_collect"]

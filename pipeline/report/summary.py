@@ -227,10 +227,17 @@ def efficiency_lines(params: Params, summary: dict, records_by_task: dict[str, l
     return ["", *efficiency.table_lines(comparisons, params.report.efficiency_min_success)]
 
 
+def claim_tasks(params: Params) -> list[str]:
+    """The tasks the paper's claims are about: the downstream ones, not a task on a collection
+    data set's own env (the ladder's ``block_collect``, where the skills were collected)."""
+    collection_envs = {dataset.env for dataset in params.collect.datasets.values()}
+    return [task for task, spec in params.rl.tasks.items() if spec.env not in collection_envs]
+
+
 def claims_lines(params: Params, summary: dict, exploration: dict | None) -> list[str]:
     """The claims table (``pipeline.report.claims``); the verdicts stored in
     ``summary["claims"]``."""
-    verdicts = claims.decide(summary, list(params.rl.tasks), exploration,
+    verdicts = claims.decide(summary, claim_tasks(params), exploration,
                              params.report.claims_suboptimal_below,
                              params.report.claims_fail_below)
     summary["claims"] = claims.as_records(verdicts)
@@ -240,7 +247,8 @@ def claims_lines(params: Params, summary: dict, exploration: dict | None) -> lis
             "Each claim decided from the numbers above by their 95% intervals: *reproduced* when "
             "the intervals lie apart in the claimed direction, *not reproduced* when apart the "
             "other way, *not decided* when they overlap, *not run* when the run lacks a method "
-            "the claim names (`pipeline/report/claims.py`). "
+            "the claim names (`pipeline/report/claims.py`); on the downstream tasks, not on "
+            "the skills' own collection task. "
             + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
             *claims.table_lines(verdicts)]
 
