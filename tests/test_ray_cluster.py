@@ -387,6 +387,7 @@ def test_a_trial_on_a_lost_node_resumes_on_another_from_its_last_checkpoint(
     assert run_of_victim.info.status == "FINISHED"
     # no scratch folder outlives its trial outside the nodes' Ray session dirs
     assert set(Path(tempfile.gettempdir()).glob("reskill-*-seed-*")) == scratch_before
-    # the storage keeps one checkpoint per trial
+    # a finished trial keeps no checkpoint, in the storage or its mirror
     stored = storage / "rl" / RL_TASK / "trials" / "ppo" / f"seed-{seed}"
-    assert len([p for p in stored.iterdir() if p.name.startswith("checkpoint-")]) == 1
+    assert not [p for p in stored.iterdir() if p.name.startswith("checkpoint")]
+    assert not (folder / "checkpoint").exists()

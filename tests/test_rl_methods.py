@@ -549,7 +549,8 @@ def test_sweep_runs_only_new_or_changed_trials(skills_file, tmp_path, mlflow_sto
     first = tiny(base, ["reskill_no_residual"], [0])
     run_tiny_sweep(first, skills_file, tmp_path)
     kept = _trial_files(tmp_path, "reskill_no_residual", 0)
-    assert "result.json" in kept and "checkpoint/trial_state.json" in kept
+    assert "result.json" in kept and "policy/policy.json" in kept
+    assert not any(name.startswith("checkpoint/") for name in kept)  # a finished trial keeps none
 
     # a seed and a method more: only the three new trials run
     grown = tiny(base, ["reskill_no_residual", "ppo"], [0, 1])

@@ -86,6 +86,9 @@ def test_a_node_resumes_from_the_last_pushed_checkpoint_and_the_driver_mirrors_i
     (second / RESULT_FILE).write_text('{"evaluations": []}')
     store.push_finished(second)
     assert store.read_json(RESULT_FILE) == {"evaluations": []}
+    # finished: the checkpoint goes, here and in the storage
+    assert not (second / CHECKPOINT_DIR).exists()
+    assert sorted(p.name for p in stored.iterdir()) == [POLICY_DIR, RESULT_FILE, TRIAL_FILE]
     expected = files(second)
     store.close_workdir(second)
 

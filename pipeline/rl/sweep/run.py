@@ -11,7 +11,8 @@ Each trial is a Tune function trainable (``train_trial``): it builds its method'
 trains until its budget of task env steps is spent, evaluates every ``rl.checkpoint_every``
 iterations and then saves a checkpoint into its folder (written beside and renamed into place,
 so a kill never leaves half a checkpoint); a trial that starts (again) with a checkpoint in its
-folder resumes from it, whether Tune retried it after a failure or the stage was rerun. Tune
+folder resumes from it, whether Tune retried it after a failure or the stage was rerun. A
+finished trial keeps its result, policy and video, not its checkpoint (nothing resumes it). Tune
 only schedules: trials ask for 1 + ``num_env_runners`` CPUs, so an embedded 2-core cluster runs
 two at a time.
 
@@ -295,7 +296,7 @@ def _train(trial: Trial, method, planned: dict, store: TrialStore, folder: Path,
                 "params": params.model_dump(mode="json")})
             write_json_atomic(folder / RESULT_FILE,
                               {k: v for k, v in state.items() if k != LAST_REPORT})
-            store.push_finished(folder)
+            store.push_finished(folder)  # and drops the checkpoint: a finished trial never resumes
         tune.report(metrics)
         if finished:
             break

@@ -193,8 +193,26 @@ class TrialStore:
                 fs.delete_dir(info.path)
 
     def push_finished(self, workdir: Path) -> None:
-        """The final policy and video, then the result (which marks the trial finished)."""
+        """The final policy and video, then the result (which marks the trial finished), then
+        the checkpoint goes (``drop_checkpoint``)."""
         self.push_files(workdir, POLICY_DIR, VIDEO_NAME, RESULT_FILE)
+        self.drop_checkpoint(workdir)
+
+    def drop_checkpoint(self, workdir: Path) -> None:
+        """Delete a finished trial's checkpoint, here and in the storage: nothing resumes a
+        finished trial (a changed fingerprint trains it from scratch), and RLlib's checkpoint is
+        most of the folder's bytes (its pickled config carries the skill model), which would
+        otherwise fill DVC's cache and remote."""
+        shutil.rmtree(workdir / CHECKPOINT_DIR, ignore_errors=True)
+        if self.remote is None:
+            return
+        fs, root = self._fs()
+        if fs.get_file_info(f"{root}/{CHECKPOINT_POINTER}").type == pafs.FileType.File:
+            fs.delete_file(f"{root}/{CHECKPOINT_POINTER}")
+        for info in fs.get_file_info(pafs.FileSelector(root)):
+            if (info.type == pafs.FileType.Directory
+                    and info.base_name.startswith(STORED_CHECKPOINT_PREFIX)):
+                fs.delete_dir(info.path)
 
     # -- the layout -----------------------------------------------------------------------------
 
