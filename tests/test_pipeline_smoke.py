@@ -193,6 +193,16 @@ def test_runs_are_in_the_copys_mlflow_store(smoke_repo):
                     f"{module}.advantage_std"} <= set(run.data.metrics)
 
 
+def assert_replay_matches_final_evaluation(repo: Path) -> None:
+    """`stages.rollout` on the evaluation's own episodes gives the sweep's final outcomes."""
+    shown = run([sys.executable, "-m", "stages.rollout", "--task", "slippery_push", "--method",
+                 "reskill", "--seed", "0", "--no-video"], repo, timeout=600)
+    records = json.loads((repo / "results" / "slippery_push.json").read_text())
+    final = max((r for r in records if r["method"] == "reskill" and r["seed"] == 0),
+                key=lambda r: r["env_steps"])
+    assert json.loads(shown.stdout)["successes"] == final["successes"]
+
+
 def test_every_trial_exports_a_policy_that_replays_its_final_evaluation(smoke_repo):
     import torch
 
@@ -211,12 +221,7 @@ def test_every_trial_exports_a_policy_that_replays_its_final_evaluation(smoke_re
     assert Path(result["video"]).stat().st_size > 0
     assert Path(result["video"]).is_relative_to(smoke_repo / "rollouts")
     # with the evaluation's own episodes, the outcomes of the sweep's final evaluation
-    shown = run([sys.executable, "-m", "stages.rollout", "--task", "slippery_push", "--method",
-                 "reskill", "--seed", "0", "--no-video"], smoke_repo, timeout=600)
-    records = json.loads((smoke_repo / "results" / "slippery_push.json").read_text())
-    final = max((r for r in records if r["method"] == "reskill" and r["seed"] == 0),
-                key=lambda r: r["env_steps"])
-    assert json.loads(shown.stdout)["successes"] == final["successes"]
+    assert_replay_matches_final_evaluation(smoke_repo)
 
 
 def test_rl_runs_hold_their_video_curve_and_policy(smoke_repo):
@@ -273,12 +278,7 @@ def test_a_fresh_clone_pulls_the_run_from_a_remote_and_replays_a_policy_untraine
                    "models/rl/slippery_push/reskill/seed-0/policy.json",
                    "runs/rl/slippery_push/trials/reskill/seed-0/result.json"):
         assert (clone / output).read_bytes() == (smoke_repo / output).read_bytes(), output
-    shown = run([sys.executable, "-m", "stages.rollout", "--task", "slippery_push", "--method",
-                 "reskill", "--seed", "0", "--no-video"], clone, timeout=600)
-    records = json.loads((clone / "results" / "slippery_push.json").read_text())
-    final = max((r for r in records if r["method"] == "reskill" and r["seed"] == 0),
-                key=lambda r: r["env_steps"])
-    assert json.loads(shown.stdout)["successes"] == final["successes"]
+    assert_replay_matches_final_evaluation(clone)
     assert not (clone / "mlflow.db").exists()  # no stage ran in the clone
     # and a rerun in the clone has nothing to do
     assert "Stage 'rl@slippery_push' didn't change" in run(["dvc", "repro"], clone,
