@@ -74,7 +74,7 @@ def main() -> None:
     from pipeline.rl.methods import get_method
     from pipeline.rl.envs.skill_policy import FrozenSkills
     from pipeline.rl.stage import check_inputs
-    from pipeline.rl.sweep.run import _flat_metrics
+    from pipeline.rl.sweep.run import _flat_metrics, evaluate_variants
     from pipeline.runtime import init_ray
 
     torch.set_num_threads(1)
@@ -101,12 +101,20 @@ def main() -> None:
             outcome = evaluate(method, eval_config, method.modules(algo), episodes,
                                params.rl.evaluation.seed, gate=metrics["residual_weight"],
                                batch_envs=params.rl.evaluation.batch_envs)
+            # the task's evaluate_on variants (ComplexHook's held-out objects), as the sweep's final evaluation
+            variants = (evaluate_variants(params, args.task, method, algo, eval_config,
+                                          metrics["residual_weight"])
+                        if params.rl.tasks[args.task].evaluate_on else {})
             curve.append({"env_steps": steps, "success_rate": outcome["success_rate"],
                           "stochastic_success_rate": outcome["stochastic_success_rate"],
+                          "successes": outcome["successes"],
+                          "variants": {name: {"success_rate": v["success_rate"], "successes": v["successes"]}
+                                       for name, v in variants.items()},
                           "train_success_rate": metrics["train_success_rate"],
                           "wall_s": round(time.perf_counter() - started, 1), "learners": stats})
             line += (f" | eval deterministic {outcome['success_rate']:.3f} "
-                     f"stochastic {outcome['stochastic_success_rate']:.3f}")
+                     f"stochastic {outcome['stochastic_success_rate']:.3f}"
+                     + "".join(f" {name} {v['success_rate']:.3f}" for name, v in variants.items()))
             if args.out:
                 run_args = vars(args) | {"out": str(args.out), "model": str(model)}
                 write_json_atomic(args.out, {"args": run_args, "curve": curve})
