@@ -151,13 +151,23 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
       env: ReSkill/BlockCollect-v0
       skills: block
       methods: [reskill, reskill_no_residual]  # the ladder's two rungs (reskill_no_prior: +4.5 min of make run)
-    slippery_push: {env: ReSkill/SlipperyPush-v0, skills: block}
+    slippery_push:
+      env: ReSkill/SlipperyPush-v0
+      skills: block
+      method_budgets:   # a method's own budget: x rl.env_steps, evaluations every checkpoint_every iterations past the task's (docs/decisions.md#method-budgets)
+        reskill: {env_steps_factor: 10, checkpoint_every: 50}              # 600k: both rungs at 0.8, above the push controller from 400k
+        reskill_no_residual: {env_steps_factor: 10, checkpoint_every: 50}  # claim (e) compares the two at 600k
     table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
-    pyramid_stack: {env: ReSkill/PyramidStack-v0, skills: block}
+    pyramid_stack:      # every method scores 0 at these budgets (docs/results.md#pyramidstack-why-nothing-succeeds-at-this-projects-budgets)
+      env: ReSkill/PyramidStack-v0
+      skills: block
+      methods: [reskill, reskill_no_prior, hac, ppo, sac]  # claims (c) and (f); the skill baselines: -12.5 min of make run
     complex_hook:       # trained on the train objects (envs.complex_hook.object_set), also evaluated on the held-out ones
       env: ReSkill/ComplexHook-v0
       skills: hook
       evaluate_on: {held_out: {object_set: held_out}}
+      method_budgets:
+        reskill: {env_steps_factor: 5, checkpoint_every: 50}  # 300k: above the hook controller on both object sets from 300k
   methods: [reskill, reskill_no_prior, reskill_no_residual, reskill_sac, spirl, parrot, hac, ppo, sac, bc_finetune]  # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
   method_seeds:         # a method's own seeds instead of `seeds`: the baselines, the no-prior

@@ -19,6 +19,16 @@ skills:
   exploration:
     steps: 20000        # the paper counts the first 20k steps
 rl:
+  tasks:                    # every method on every task at the same budget (the paper's grid)
+    slippery_push:
+      method_budgets:
+        reskill: {env_steps_factor: 1, checkpoint_every: null}
+        reskill_no_residual: {env_steps_factor: 1, checkpoint_every: null}
+    pyramid_stack:
+      methods: null
+    complex_hook:
+      method_budgets:
+        reskill: {env_steps_factor: 1, checkpoint_every: null}
   seeds: [0, 1, 2, 3, 4]    # the paper's 5 seeds
   method_seeds:             # every method at the paper's 5 seeds (the default scale: 1 for these)
     ppo: [0, 1, 2, 3, 4]

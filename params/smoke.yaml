@@ -22,6 +22,14 @@ skills:
 bc:
   epochs: 2
 rl:
+  tasks:               # the default's longer method budgets at 2x the task's, not 10x
+    slippery_push:
+      method_budgets:
+        reskill: {env_steps_factor: 2}
+        reskill_no_residual: {env_steps_factor: 2}
+    complex_hook:
+      method_budgets:
+        reskill: {env_steps_factor: 2}
   seeds: [0]
   env_steps: 600
   task_steps_per_iteration: 300

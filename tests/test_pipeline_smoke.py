@@ -108,6 +108,9 @@ def test_rl_sweeps_and_report_cover_every_task_and_method(smoke_repo):
         records = json.loads((smoke_repo / "results" / f"{task}.json").read_text())
         assert {(r["method"], r["seed"]) for r in records} == trials
         assert all(0.0 <= r["success_rate"] <= 1.0 and r["env_steps"] > 0 for r in records)
+        for method in methods:  # each on its own budget (rl.tasks.<task>.method_budgets)
+            assert max(r["env_steps"] for r in records if r["method"] == method) >= \
+                params.rl.env_steps_of(task, method)
         episodes = params.rl.evaluation.episodes
         assert all(len(r["successes"]) == episodes for r in records)
         # rl.evaluation.stochastic "final": each trial samples at its last evaluation only

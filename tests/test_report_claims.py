@@ -123,3 +123,49 @@ def test_the_claims_are_about_the_downstream_tasks_not_the_skills_own_task():
     tasks = claim_tasks(params)
     assert "block_collect" in params.rl.tasks and "block_collect" not in tasks
     assert tasks == [t for t in params.rl.tasks if t != "block_collect"]
+
+
+def curve(method: str, rates_by_step: dict[float, list[float]]) -> list[dict]:
+    """Records of ``method``: at each step, each seed succeeds in its ``rate`` of the episodes."""
+    out = []
+    for step, rates in rates_by_step.items():
+        for seed, rate in enumerate(rates):
+            wins = round(rate * EPISODES)
+            out.append({"method": method, "seed": seed, "env_steps": step, "wall_s": step / 100,
+                        "success_rate": wins / EPISODES,
+                        "successes": [1] * wins + [0] * (EPISODES - wins)})
+    return out
+
+
+def test_methods_with_different_budgets_are_compared_at_the_smaller_one():
+    # reskill trained 10x longer: far above SPiRL at its own end, below it at SPiRL's budget
+    k = 1000.0
+    recs = (curve("reskill", {30 * k: [0.1] * 3, 60 * k: [0.2] * 3, 300 * k: [0.9] * 3,
+                              600 * k: [0.95] * 3})
+            + curve("reskill_no_residual", {30 * k: [0.1] * 3, 60 * k: [0.3] * 3, 600 * k: [0.5] * 3})
+            + curve("spirl", {30 * k: [0.5] * 3, 60 * k: [0.7] * 3}))
+    summary = {"methods": final_summary(recs, ["reskill", "reskill_no_residual", "spirl"], 60 * k),
+               "scripted": {"controller": "push", "success_rate": 0.6, "ci95": [0.55, 0.65]}}
+    assert summary["methods"]["reskill"]["by_steps"]["60000"]["mean"] == pytest.approx(0.2)
+    verdicts = {v.claim: v for v in claims.decide({"t": summary}, ["t"], None, 0.9, 0.1)
+                if v.scope == "t"}
+    assert verdicts["d"].verdict == NOT_REPRODUCED  # 0.20 at 60k against SPiRL's 0.70 at 60k
+    assert "reskill at 60k 0.20" in verdicts["d"].numbers and "spirl 0.70" in verdicts["d"].numbers
+    assert verdicts["e"].verdict == REPRODUCED  # the same budget: the finals, 0.95 against 0.50
+    assert "reskill 0.95" in verdicts["e"].numbers
+    assert verdicts["a"].verdict == NOT_REPRODUCED  # SPiRL is a baseline, at 60k
+    # against a scripted controller (no budget) reskill's final rate counts
+    assert claims._above_all("a", "t", summary["methods"], [claims.scripted_rate(
+        summary["scripted"])], "test").verdict == REPRODUCED
+    # the AUC spans the budget both had: reskill's 300k and 600k evaluations are left out
+    assert summary["methods"]["reskill"]["auc"]["value"] == pytest.approx((0.1 + 0.2) / 2)
+
+
+def test_a_longer_trial_without_an_evaluation_at_the_shared_budget_is_not_decided():
+    recs = (curve("reskill", {600e3: [0.95] * 3})
+            + curve("reskill_no_residual", {60e3: [0.1] * 3}))
+    summary = {"methods": final_summary(recs, ["reskill", "reskill_no_residual"]),
+               "scripted": {"controller": "push", "success_rate": 0.6, "ci95": [0.55, 0.65]}}
+    verdict = next(v for v in claims.decide({"t": summary}, ["t"], None, 0.9, 0.1)
+                   if v.claim == "e")
+    assert verdict.verdict == NOT_DECIDED and "no evaluation at a shared budget" in verdict.numbers

@@ -57,6 +57,8 @@ def tiny(params: Params, methods: list[str], seeds: list[int], **rl_changes) -> 
               checkpoint_every=10, num_envs_per_env_runner=1,
               method_seeds={})  # every method on `seeds`; a test that wants its own passes them
     rl["evaluation"].update(episodes=1, video="none")
+    for spec in rl["tasks"].values():  # every method on the task's budget
+        spec["method_budgets"] = {}
     for level in ("high", "residual", "ppo"):
         rl[level].update(minibatch_size=50, num_epochs=1)
     rl["high"]["minibatch_size"] = 10
@@ -529,6 +531,33 @@ def test_a_tasks_budget_factor_and_evaluation_variants_reach_its_trials(skills_f
         Params.model_validate(raw)
 
 
+def test_a_methods_own_budget_trains_longer_evaluates_where_the_task_stops_and_leaves_the_rest(
+        skills_file, tmp_path, mlflow_store):
+    from pipeline.rl.sweep.run import plan_trials
+
+    base = tiny(load_params(), ["reskill_no_residual", "ppo"], [0], checkpoint_every=1)
+    raw = base.model_dump(mode="json")
+    # 3x the task's 400 steps; past them an evaluation every 3 iterations instead of every one
+    raw["rl"]["tasks"][TASK]["method_budgets"] = {
+        "reskill_no_residual": {"env_steps_factor": 3, "checkpoint_every": 3}}
+    longer = Params.model_validate(raw)
+    assert [longer.rl.env_steps_of(TASK, m) for m in ("reskill_no_residual", "ppo")] == [1200, 400]
+    before, after = ({t["method"]: t["fingerprint"] for t in plan_trials(p, TASK, tmp_path / n, "0" * 64)}
+                     for p, n in ((base, "a"), (longer, "b")))
+    assert before["ppo"] == after["ppo"]  # another method's budget
+    assert before["reskill_no_residual"] != after["reskill_no_residual"]
+
+    records = run_tiny_sweep(longer, skills_file, tmp_path)
+    steps = {m: [r["env_steps"] for r in records if r["method"] == m]
+             for m in ("reskill_no_residual", "ppo")}
+    assert steps == {"reskill_no_residual": [200, 400, 600, 1200], "ppo": [200, 400]}
+
+    raw["rl"]["tasks"][TASK]["method_budgets"] = {"reskil": {"env_steps_factor": 3}}
+    with pytest.raises(ValueError, match=r"rl.tasks.slippery_push.method_budgets.reskil = .*"
+                                         r"unknown method"):
+        Params.model_validate(raw)
+
+
 def test_the_costliest_trials_start_first_and_the_rest_keep_their_planned_order(tmp_path):
     from pipeline.rl.sweep.run import plan_trials, schedule
 
@@ -536,6 +565,12 @@ def test_the_costliest_trials_start_first_and_the_rest_keep_their_planned_order(
     trials = plan_trials(params, TASK, tmp_path, skills_sha256="0" * 64)
     assert [(t["method"], t["seed"]) for t in schedule(trials)] == [
         ("sac", 0), ("reskill", 0), ("reskill", 1), ("ppo", 0), ("ppo", 1)]
+    # a trial's cost is its method's cost per step x its own budget
+    raw = params.model_dump(mode="json")
+    raw["rl"]["tasks"][TASK]["method_budgets"] = {"ppo": {"env_steps_factor": 10}}
+    longer_ppo = plan_trials(Params.model_validate(raw), TASK, tmp_path, skills_sha256="0" * 64)
+    assert [(t["method"], t["seed"]) for t in schedule(longer_ppo)] == [
+        ("ppo", 0), ("ppo", 1), ("sac", 0), ("reskill", 0), ("reskill", 1)]
 
 
 def _trial_files(tmp_path: Path, method: str, seed: int) -> dict[str, float]:

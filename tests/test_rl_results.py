@@ -161,3 +161,13 @@ def test_matched_success_compares_the_steps_to_the_lower_final_rate_and_the_wall
     assert low["level"] == 0.0 and low["ratio"] is None and low["steps"] == {}
     assert any("none (level < 0.10)" in line for line in table_lines({"t": [low]}, 0.1))
     assert compare(records, "fast", "absent", min_success=0.1) is None
+
+
+def test_rates_by_steps_pool_the_evaluations_every_seed_had():
+    from pipeline.rl.evaluation.results import rates_by_steps
+
+    records = [record("m", 0, 10, [1, 0]), record("m", 1, 10, [1, 1]), record("m", 0, 20, [1, 1]),
+               record("m", 1, 30, [0, 0]), record("other", 0, 10, [0, 0])]
+    rates = rates_by_steps(records, "m")
+    assert list(rates) == ["10"]  # 20 and 30: one seed each
+    assert rates["10"]["mean"] == 0.75 and rates["10"]["episodes"] == 4

@@ -10,7 +10,10 @@ normalised AUC's interval over seeds, the exploration shares' intervals over epi
   wholly above, else *not decided*;
 - a claim over several comparisons (every baseline, every pair of an ordering) is *reproduced*
   when all are, *not reproduced* when any is not, else *not decided*;
-- a claim whose methods the run does not have is *not run*.
+- a claim whose methods the run does not have is *not run*;
+- two methods that trained for different task steps (``rl.tasks.<task>.method_budgets``) are
+  compared at the smaller budget: the longer one's evaluation at that count
+  (``at_common_budget``); a scripted controller against ``reskill``'s final rate.
 
 The claims, lettered as in ``docs/results.md``: (a) ReSkill beats every baseline in final success
 on each task (the paper's Fig. 5); (b) the scripted controllers are sub-optimal on every task
@@ -108,20 +111,20 @@ def decide(summary: dict, tasks: list[str], exploration: dict | None, suboptimal
     for task in tasks:
         if task not in summary:
             continue
-        methods = {m: r for m, e in summary[task]["methods"].items()
-                   if (r := method_rate(e, m)) is not None}
+        entries = summary[task]["methods"]
+        methods = {m: r for m, e in entries.items() if (r := method_rate(e, m)) is not None}
         scripted = scripted_rate(summary[task]["scripted"])
         verdicts += [
-            _above_all("a", task, methods, [*BASELINES, scripted], "reskill above every baseline "
+            _above_all("a", task, entries, [*BASELINES, scripted], "reskill above every baseline "
                        "and the scripted controller"),
             Verdict("b", task, f"scripted controller below {suboptimal_below:.2f}", str(scripted),
                     below(scripted, suboptimal_below)),
             _below_all("c", task, methods, FLAT_RL, fail_below),
-            _above_all("d", task, methods, list(SKILL_BASELINES), "reskill above PaRRot and "
+            _above_all("d", task, entries, list(SKILL_BASELINES), "reskill above PaRRot and "
                        "SPiRL"),
-            _above_all("e", task, methods, ["reskill_no_residual"],
+            _above_all("e", task, entries, ["reskill_no_residual"],
                        "reskill above reskill_no_residual"),
-            _above_all("f", task, methods, ["reskill_no_prior"],
+            _above_all("f", task, entries, ["reskill_no_prior"],
                        "reskill above reskill_no_prior"),
             _converges_faster(task, summary[task]["methods"]),
             *_held_out(task, summary[task]),
@@ -131,17 +134,50 @@ def decide(summary: dict, tasks: list[str], exploration: dict | None, suboptimal
     return [v for v in verdicts if v is not None]
 
 
-def _above_all(claim: str, task: str, methods: dict[str, Rate], others: list, test: str
-               ) -> Verdict:
-    mine = methods.get(RESKILL)
-    rivals = [o if isinstance(o, Rate) else methods.get(o) for o in others]
-    rivals = [r for r in rivals if r is not None]
-    if mine is None or not rivals:
+def rate_at(entry: dict, method: str, steps: float) -> Rate | None:
+    """``method``'s pooled deterministic success at its last evaluation of every seed at or
+    before ``steps`` task steps (``by_steps`` of the summary), named with that count."""
+    reached = [key for key in entry.get("by_steps", {}) if float(key) <= steps * (1 + 1e-6)]
+    if not reached:
+        return None
+    key = max(reached, key=float)
+    low, high = entry["by_steps"][key]["ci95"]
+    return Rate(f"{method} at {float(key) / 1000:.0f}k", entry["by_steps"][key]["mean"], low, high)
+
+
+def at_common_budget(entries: dict, a: str, b: str) -> tuple[Rate | None, Rate | None]:
+    """``a``'s and ``b``'s rates to compare: their final ones where they trained for the same
+    task steps, else each at the smaller of the two budgets (``rl.tasks.<task>.method_budgets``
+    gives a method more steps than the methods it is compared with; the comparison is fair only
+    at a budget both had)."""
+    steps_a, steps_b = entries[a]["env_steps"], entries[b]["env_steps"]
+    if abs(steps_a - steps_b) <= 1e-6 * max(steps_a, steps_b):
+        return method_rate(entries[a], a), method_rate(entries[b], b)
+    common = min(steps_a, steps_b)
+    return (method_rate(entries[a], a) if steps_a == common else rate_at(entries[a], a, common),
+            method_rate(entries[b], b) if steps_b == common else rate_at(entries[b], b, common))
+
+
+def _above_all(claim: str, task: str, entries: dict, others: list, test: str) -> Verdict:
+    """``reskill`` above each of ``others`` (a method name, or a scripted controller's Rate),
+    each method at the budget both had (``at_common_budget``)."""
+    mine = method_rate(entries[RESKILL], RESKILL) if RESKILL in entries else None
+    pairs = []
+    for other in others:
+        if isinstance(other, Rate):
+            pairs.append((mine, other))
+        elif other in entries and method_rate(entries[other], other) is not None:
+            pairs.append(at_common_budget(entries, RESKILL, other))
+    if mine is None or not pairs:
         return Verdict(claim, task, test, "-", NOT_RUN)
-    verdict = combined([above(mine, r) for r in rivals])
-    strongest = max(rivals, key=lambda r: r.value)
-    shown = str(strongest) if len(rivals) == 1 else f"strongest: {strongest}"
-    return Verdict(claim, task, test, f"{mine}; {shown}", verdict)
+    # a pair without an evaluation at the shared budget cannot be told apart
+    verdict = combined([above(a, b) if a and b else NOT_DECIDED for a, b in pairs])
+    shown_pairs = [(a, b) for a, b in pairs if a and b]
+    if not shown_pairs:
+        return Verdict(claim, task, test, f"{mine}; no evaluation at a shared budget", verdict)
+    ours, strongest = max(shown_pairs, key=lambda pair: pair[1].value)
+    shown = str(strongest) if len(pairs) == 1 else f"strongest: {strongest}"
+    return Verdict(claim, task, test, f"{ours}; {shown}", verdict)
 
 
 def _below_all(claim: str, task: str, methods: dict[str, Rate], names: tuple, level: float

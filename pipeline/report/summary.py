@@ -248,7 +248,10 @@ def claims_lines(params: Params, summary: dict, exploration: dict | None) -> lis
             "the intervals lie apart in the claimed direction, *not reproduced* when apart the "
             "other way, *not decided* when they overlap, *not run* when the run lacks a method "
             "the claim names (`pipeline/report/claims.py`); on the downstream tasks, not on "
-            "the skills' own collection task. "
+            "the skills' own collection task. Two methods with different budgets "
+            "(`rl.tasks.<task>.method_budgets`) are compared at the smaller one (\"at 60k\": the "
+            "longer trial's evaluation there); a scripted controller against `reskill`'s final "
+            "rate. "
             + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", "",
             *claims.table_lines(verdicts)]
 
@@ -294,11 +297,13 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
              "first reaches 0.5 deterministic success. *IQM*: interquartile mean of the seeds' "
              "final deterministic rates (with fewer than 4 seeds, their mean); *AUC*: area under "
              "each seed's deterministic curve over the steps it spans, divided by them (the "
-             "curve's average height), averaged over seeds; both with 95% intervals from "
+             "curve's average height; up to the task's own budget, where a method trained for "
+             "longer), averaged over seeds; both with 95% intervals from "
              "resampling seeds. Scripted controller: "
              f"{params.report.baseline_episodes} seeded episodes, 95% Wilson interval.", "",
-             "| task | method | seeds | deterministic | stochastic | IQM | AUC | steps to 0.5 |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| task | method | seeds | task steps | deterministic | stochastic | IQM | AUC | "
+             "steps to 0.5 |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     fewer = {m: params.rl.seeds_of(m) for m in methods
              if len(params.rl.seeds_of(m)) < len(params.rl.seeds)}
     if fewer:
@@ -314,22 +319,23 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
         records = json.loads(results_file.read_text()) if results_file.exists() else []
         records_by_task[task] = records
         task_methods = params.rl.methods_of(task)
-        final = summarize(records, task_methods)
+        final = summarize(records, task_methods, params.rl.env_steps_of(task))
         baseline = baselines[(task, None)]
         plot_task(task, records, task_methods, baseline, out_dir / f"{task}.png")
         summary[task] = {"methods": final, "scripted": baseline}
         for method in task_methods:
             entry = final.get(method)
             if entry is None:
-                lines.append(f"| {task} | {method} | 0 | - | - | - | - | - |")
+                lines.append(f"| {task} | {method} | 0 | - | - | - | - | - | - |")
                 continue
             lines.append(f"| {task} | {method} | {entry['seeds']} | "
+                         f"{entry['env_steps'] / 1000:.0f}k | "
                          f"{_fmt_rate(entry['deterministic'])} | {_fmt_rate(entry['stochastic'])} | "
                          f"{_fmt_value(entry.get('iqm'))} | {_fmt_value(entry.get('auc'))} | "
                          f"{_fmt_steps(entry['steps_to_0.5'])} |")
         low, high = baseline["ci95"]
         lines.append(f"| {task} | scripted {baseline['controller']} | - | "
-                     f"{baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}] | - | - | - | - |")
+                     f"- | {baseline['success_rate']:.2f} [{low:.2f}, {high:.2f}] | - | - | - | - |")
 
     write_curves_csv(records_by_task, methods, out_dir / CURVES_CSV)
     lines += generalisation_lines(params, summary, baselines)

@@ -22,6 +22,18 @@ from pipeline.sections import (
 )
 
 
+class MethodBudget(Section):
+    """One method's own budget on one task (``rl.tasks.<task>.method_budgets.<method>``)."""
+
+    env_steps_factor: PositiveFloat
+    """The method's trials of the task train for ``rl.env_steps`` x this task steps, instead of
+    the task's ``env_steps_factor``."""
+    checkpoint_every: PositiveInt | None = None
+    """Training iterations between checkpoints (each evaluated) past the task's own budget
+    (null: ``rl.checkpoint_every``). Up to that budget the trial keeps ``rl.checkpoint_every``,
+    so it is also evaluated where the task's other methods stop: the claims compare there."""
+
+
 class RLTaskParams(Section):
     env: str
     """Gymnasium id of the downstream task."""
@@ -38,6 +50,10 @@ class RLTaskParams(Section):
     env_steps_factor: PositiveFloat = 1.0
     """This task's trials train for ``rl.env_steps`` x this task steps (a factor rather than a
     count, so that every scale's budget applies to it in proportion)."""
+    method_budgets: dict[str, MethodBudget] = {}
+    """Methods of this task that train for longer (or shorter) than ``env_steps_factor``: the
+    claims a budget decides need it only for the methods they compare there (e.g. the two
+    ReSkill rungs on SlipperyPush), and the rest keep the task's budget."""
 
 
 class RLEvaluationParams(Section):
@@ -73,14 +89,21 @@ class RLParams(Section):
     tasks: dict[str, RLTaskParams] = {
         "block_collect": RLTaskParams(env="ReSkill/BlockCollect-v0", skills="block",
                                       methods=["reskill", "reskill_no_residual"]),
-        "slippery_push": RLTaskParams(env="ReSkill/SlipperyPush-v0", skills="block"),
+        "slippery_push": RLTaskParams(
+            env="ReSkill/SlipperyPush-v0", skills="block",
+            method_budgets={m: MethodBudget(env_steps_factor=10, checkpoint_every=50)
+                            for m in ("reskill", "reskill_no_residual")}),
         "table_cleanup": RLTaskParams(env="ReSkill/TableCleanup-v0", skills="block"),
-        "pyramid_stack": RLTaskParams(env="ReSkill/PyramidStack-v0", skills="block"),
-        "complex_hook": RLTaskParams(env="ReSkill/ComplexHook-v0", skills="hook",
-                                     evaluate_on={"held_out": {"object_set": "held_out"}}),
+        "pyramid_stack": RLTaskParams(env="ReSkill/PyramidStack-v0", skills="block",
+                                      methods=["reskill", "reskill_no_prior", "hac", "ppo", "sac"]),
+        "complex_hook": RLTaskParams(
+            env="ReSkill/ComplexHook-v0", skills="hook",
+            evaluate_on={"held_out": {"object_set": "held_out"}},
+            method_budgets={"reskill": MethodBudget(env_steps_factor=5, checkpoint_every=50)}),
     }
     """The RL tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task. ``block_collect`` is the
-    sanity check: the skills' own collection env, where the agent must match the controllers."""
+    sanity check: the skills' own collection env, where the agent must match the controllers.
+    The budgets and methods per task: docs/decisions.md#method-budgets."""
     methods: list[str] = Field(
         default=["reskill", "reskill_no_prior", "reskill_no_residual", "reskill_sac", "spirl",
                  "parrot", "hac", "ppo", "sac", "bc_finetune"],
@@ -145,9 +168,25 @@ class RLParams(Section):
     """Training iterations between checkpoints (each one is evaluated)."""
     evaluation: RLEvaluationParams = RLEvaluationParams()
 
-    def env_steps_of(self, task: str) -> int:
-        """Task env steps per trial of ``task``: ``env_steps`` x its ``env_steps_factor``."""
-        return max(1, round(self.env_steps * self.tasks[task].env_steps_factor))
+    def env_steps_of(self, task: str, method: str | None = None) -> int:
+        """Task env steps per trial of ``task``: ``env_steps`` x its ``env_steps_factor``, or x
+        ``method``'s own factor where ``method_budgets`` gives it one."""
+        spec = self.tasks[task]
+        budget = spec.method_budgets.get(method) if method is not None else None
+        factor = budget.env_steps_factor if budget is not None else spec.env_steps_factor
+        return max(1, round(self.env_steps * factor))
+
+    def evaluates_at(self, task: str, method: str, iteration: int, task_steps: float) -> bool:
+        """Whether a trial of ``method`` on ``task`` checkpoints and evaluates after training
+        ``iteration`` (its ``task_steps`` so far), its last one aside (always evaluated): every
+        ``checkpoint_every`` iterations up to the task's own budget, then every
+        ``method_budgets.<method>.checkpoint_every``."""
+        budget = self.tasks[task].method_budgets.get(method)
+        every = self.checkpoint_every
+        if (budget is not None and budget.checkpoint_every is not None
+                and task_steps > self.env_steps_of(task)):
+            every = budget.checkpoint_every
+        return iteration % every == 0
 
     def methods_of(self, task: str) -> list[str]:
         """The methods ``task``'s sweep trains, in ``methods``' order: those also in
@@ -189,6 +228,12 @@ class RLParams(Section):
             for method in spec.methods or []:
                 if method not in METHODS:
                     problems.append((f"rl.tasks.{task}.methods", method, f"unknown method; {allowed}"))
+        for task, spec in self.tasks.items():
+            # a budget of a method the grid leaves out is kept for when it is back in
+            for method, budget in spec.method_budgets.items():
+                if method not in METHODS:
+                    problems.append((f"rl.tasks.{task}.method_budgets.{method}",
+                                     budget.model_dump(), f"unknown method; {allowed}"))
         for method, seeds in self.method_seeds.items():
             if method not in self.methods:
                 problems.append((f"rl.method_seeds.{method}", seeds,

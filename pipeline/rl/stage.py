@@ -84,10 +84,11 @@ def check_skill_model(path: Path, dataset: str) -> None:
                            f"`dvc repro skills@{dataset}`") from None
 
 
-def summarize(records: list[dict], methods: list[str]) -> dict:
-    """Final success per method (``pipeline.rl.evaluation.results.final_summary``)."""
+def summarize(records: list[dict], methods: list[str], auc_until: float | None = None) -> dict:
+    """Final success per method (``pipeline.rl.evaluation.results.final_summary``; the AUC
+    over the evaluations up to ``auc_until`` task steps, the task's own budget)."""
 
-    return final_summary(records, methods)
+    return final_summary(records, methods, auc_until)
 
 
 def run_rl_stage(params: Params, task: str) -> dict:
@@ -105,6 +106,6 @@ def run_rl_stage(params: Params, task: str) -> dict:
     records = run_sweep(params, task, model, run_dir, REPO_ROOT / "results" / f"{task}.json",
                         REPO_ROOT / "results" / "videos" / task,
                         policies_dir=policies_dir(task))
-    metrics = summarize(records, params.rl.methods_of(task))
+    metrics = summarize(records, params.rl.methods_of(task), params.rl.env_steps_of(task))
     write_json_atomic(REPO_ROOT / "metrics" / f"rl-{task}.json", metrics)
     return metrics

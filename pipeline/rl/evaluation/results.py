@@ -10,6 +10,7 @@ a final record may carry ``variants`` (``rl.tasks.<task>.evaluate_on``), each wi
   seeds x episodes with a 95% confidence interval from a two-level bootstrap (seeds resampled,
   then episodes within each drawn seed), deterministic and stochastic; and the mean and spread
   over seeds.
+- ``rates_by_steps``: the pooled deterministic success at each evaluation every seed had.
 - ``steps_to_reach``: the task env steps (and training wall time) at which the mean over seeds
   first reaches a success rate, or ``None``.
 - ``interquartile_mean`` and ``normalized_auc``, per method in ``final_summary`` with 95%
@@ -138,14 +139,36 @@ def steps_to_reach(records: list[dict], method: str, threshold: float,
             if not np.all(np.isnan(np.array(walls)[:, i])) else None}
 
 
-def final_summary(records: list[dict], methods: list[str]) -> dict:
+def rates_by_steps(records: list[dict], method: str) -> dict[str, dict]:
+    """``method``'s pooled deterministic success (95% CI) at each task-step count where every
+    one of its seeds was evaluated, keyed by the count (a string, as JSON keys are): where
+    methods trained for different budgets, the claims compare them at a count both reached."""
+    by_seed: dict[int, dict[float, dict]] = {}
+    for r in records:
+        if r["method"] == method and "success_rate" in r:
+            by_seed.setdefault(r["seed"], {})[r["env_steps"]] = r
+    if not by_seed:
+        return {}
+    shared = set.intersection(*(set(evaluations) for evaluations in by_seed.values()))
+    return {f"{steps:.0f}": _rate_and_ci([by_seed[seed][steps] for seed in sorted(by_seed)],
+                                         "success_rate", "successes")
+            for steps in sorted(shared)}
+
+
+def final_summary(records: list[dict], methods: list[str], auc_until: float | None = None
+                  ) -> dict:
     """Per method: final deterministic and stochastic success (pooled, 95% CI, over seeds),
-    steps to 0.5, the IQM of the final rates and the normalised AUC (95% CIs over seeds)."""
+    steps to 0.5, the IQM of the final rates, the normalised AUC (95% CIs over seeds; over the
+    evaluations up to ``auc_until`` task steps where given: the budget every method of the task
+    has, so that a method trained for longer is not compared on a longer curve) and the
+    deterministic success at each evaluation (``rates_by_steps``)."""
     summary: dict = {}
     for method in methods:
         finals = list(final_records(records, method).values())
         if not finals:
             continue
+        curve = [r for r in records if r["method"] == method
+                 and (auc_until is None or r["env_steps"] <= auc_until)]
         deterministic = _rate_and_ci(finals, "success_rate", "successes")
         summary[method] = {
             # the seed mean and spread keep the names metrics/rl-<task>.json always had
@@ -159,7 +182,8 @@ def final_summary(records: list[dict], methods: list[str]) -> dict:
             "steps_to_0.5": steps_to_reach(records, method, 0.5),
             "iqm": seed_bootstrap([r["success_rate"] for r in finals], interquartile_mean),
             "auc": seed_bootstrap(
-                [normalized_auc([r for r in records if r["method"] == method and r["seed"] == seed])
+                [normalized_auc([r for r in curve if r["seed"] == seed])
                  for seed in sorted(final_records(records, method))], np.mean),
+            "by_steps": rates_by_steps(records, method),
         }
     return summary

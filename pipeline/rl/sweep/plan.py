@@ -6,11 +6,12 @@ core-hours, then the wall time of the RL stages on N nodes of K cores.
 
 The cost model, per trial of method m on a task:
 
-- training: task steps x ``RESKILL_SECONDS_PER_TASK_STEP`` x m's ``relative_cost``. With
+- training: the trial's task steps (``rl.env_steps_of``) x ``RESKILL_SECONDS_PER_TASK_STEP`` x m's ``relative_cost``. With
   ``rl.num_env_runners`` = r > 0 the sampling share (``SAMPLING_SHARE``) is spread over the r
   env runners and the learner's share stays on the trial's own CPU;
 - start-up: ``TRIAL_START_SECONDS`` for the trial's process, its env and its modules;
-- evaluation: every checkpoint is evaluated (``rl.checkpoint_every`` iterations), each
+- evaluation: every checkpoint is evaluated (``rl.evaluates_at``: every ``rl.checkpoint_every``
+  iterations, sparser past the task's budget where a method's own budget says so), each
   ``rl.evaluation.episodes`` episodes of the task's ``max_episode_steps`` at
   ``EVAL_SECONDS_PER_TASK_STEP``, twice where they are also sampled (``rl.evaluation.stochastic``:
   the final one, or every one), plus the task's ``evaluate_on`` variants at the final one.
@@ -71,9 +72,9 @@ def plan(params: Params, tasks: list[str] | None = None) -> list[PlannedMethod]:
     runners = rl.num_env_runners
     planned = []
     for task in tasks or list(rl.tasks):
-        steps = rl.env_steps_of(task)
         episode = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
         for method in rl.methods_of(task):
+            steps = rl.env_steps_of(task, method)
             per_step = RESKILL_SECONDS_PER_TASK_STEP * get_method(method).relative_cost
             if runners:
                 per_step *= (1 - SAMPLING_SHARE) + SAMPLING_SHARE / runners
@@ -81,15 +82,17 @@ def plan(params: Params, tasks: list[str] | None = None) -> list[PlannedMethod]:
                 task=task, method=method, seeds=len(rl.seeds_of(method)), task_steps=steps,
                 cpus=1 + runners,
                 trial_seconds=TRIAL_START_SECONDS + steps * per_step
-                + evaluation_seconds(params, task, steps, episode)))
+                + evaluation_seconds(params, task, method, steps, episode)))
     return planned
 
 
-def evaluation_seconds(params: Params, task: str, task_steps: int, episode_steps: int) -> float:
-    """The evaluations of one trial of ``task`` (module docstring)."""
+def evaluation_seconds(params: Params, task: str, method: str, task_steps: int,
+                       episode_steps: int) -> float:
+    """The evaluations of one trial of ``method`` on ``task`` (module docstring)."""
     rl, evaluation = params.rl, params.rl.evaluation
     iterations = math.ceil(task_steps / rl.task_steps_per_iteration)
-    count = max(1, math.ceil(iterations / rl.checkpoint_every))
+    count = 1 + sum(rl.evaluates_at(task, method, i, i * rl.task_steps_per_iteration)
+                    for i in range(1, iterations))
     passes = count + (count if evaluation.stochastic == "every" else 1)
     variants = len(rl.tasks[task].evaluate_on)
     passes += variants * (2 if evaluation.variants_stochastic else 1)

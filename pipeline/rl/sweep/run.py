@@ -8,8 +8,9 @@ adding a method or a seed to a finished sweep runs only the new trials, and chan
 method's params re-runs only that method's. A folder whose fingerprint differs is cleared.
 
 Each trial is a Tune function trainable (``train_trial``): it builds its method's algorithm,
-trains until its budget of task env steps is spent, evaluates every ``rl.checkpoint_every``
-iterations and then saves a checkpoint into its folder (written beside and renamed into place,
+trains until its budget of task env steps is spent (``rl.env_steps_of``: the task's, or the
+method's own), evaluates every ``rl.checkpoint_every`` iterations (``rl.evaluates_at``: sparser
+past the task's budget where the method's own budget says so) and then saves a checkpoint into its folder (written beside and renamed into place,
 so a kill never leaves half a checkpoint); a trial that starts (again) with a checkpoint in its
 folder resumes from it, whether Tune retried it after a failure or the stage was rerun. A
 finished trial keeps its result, policy and video, not its checkpoint (nothing resumes it). Tune
@@ -103,8 +104,10 @@ def shared_trial_params(params: Params, task: str, skills_sha256: str) -> dict[s
         "run.seed": params.run.seed,
         "envs": params.envs.model_dump(mode="json"),
         "task": task,
-        # which methods the task runs is not something a trial depends on
-        "rl.tasks": {k: v for k, v in rl["tasks"][task].items() if k != "methods"},
+        # which methods the task runs is not something a trial depends on, nor another
+        # method's budget (a trial's own is added by trial_fingerprint)
+        "rl.tasks": {k: v for k, v in rl["tasks"][task].items()
+                     if k not in ("methods", "method_budgets")},
         "rl": {k: v for k, v in rl.items() if k not in owned and k not in SHARED_EXCLUDED},
         "skill_model_sha256": skills_sha256,
     }
@@ -113,13 +116,17 @@ def shared_trial_params(params: Params, task: str, skills_sha256: str) -> dict[s
 def trial_fingerprint(shared: dict[str, Any], params: Params, method: str, seed: int) -> str:
     content = {"shared": shared, "method": method, "seed": seed,
                "method_params": get_method(method).trial_params(params, shared["task"])}
+    budget = params.rl.tasks[shared["task"]].method_budgets.get(method)
+    if budget is not None:  # absent otherwise: a trial on the task's budget keeps its fingerprint
+        content["budget"] = budget.model_dump(mode="json")
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
 
 def schedule(trials) -> list[dict]:
-    """The order Tune starts ``trials`` in: costliest method first (``Method.relative_cost``),
-    else as planned (``rl.methods`` x seeds)."""
-    return sorted(trials, key=lambda t: -get_method(t["method"]).relative_cost)
+    """The order Tune starts ``trials`` in: costliest first (``Method.relative_cost`` x the
+    trial's task steps), else as planned (``rl.methods`` x seeds): the longest trials do not
+    start last and run alone."""
+    return sorted(trials, key=lambda t: -get_method(t["method"]).relative_cost * t["task_steps"])
 
 
 def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str,
@@ -141,7 +148,8 @@ def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str,
                 store.clear()
             finished = (store.read_json(RESULT_FILE) is not None
                         or store.mirror_holds(fingerprint))
-            trials.append({"task": task, "method": method, "seed": seed, "dir": store.local,
+            trials.append({"task": task, "method": method, "seed": seed,
+                           "task_steps": params.rl.env_steps_of(task, method), "dir": store.local,
                            "storage": store.remote, "fingerprint": fingerprint,
                            "finished": finished})
     return trials
@@ -259,8 +267,8 @@ def _train(trial: Trial, method, planned: dict, store: TrialStore, folder: Path,
         state["wall_s"] = state.get("wall_s", 0.0) + metrics["time_this_iter_s"]
         steps = metrics["env_steps"]
         state["iteration"] += 1
-        finished = metrics["env_steps"] >= rl.env_steps_of(task)
-        if not (finished or state["iteration"] % rl.checkpoint_every == 0):
+        finished = metrics["env_steps"] >= rl.env_steps_of(task, method.name)
+        if not (finished or rl.evaluates_at(task, method.name, state["iteration"], steps)):
             tune.report(metrics)
             continue
         video = folder / VIDEO_NAME if finished and renders_video(rl, method.name, seed) else None
