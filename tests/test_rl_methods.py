@@ -144,6 +144,7 @@ def test_flat_ppo_trains_on_the_bare_task_and_counts_its_steps(skills_blob):
                                   method.act(modules[SINGLE_AGENT], obs, stochastic=True))
     finally:
         algo.stop()
+    assert not Path(algo.logdir).exists()  # and removed when the algorithm stops
 
 
 def test_a_batch_of_episodes_acts_as_each_episode_alone(skills_blob, tmp_path):
@@ -213,6 +214,7 @@ def test_flat_sac_trains_on_the_bare_task_and_acts_with_the_squashed_mean(skills
         assert sampled.shape == (4,) and np.all(np.abs(sampled) <= 1.0)
     finally:
         algo.stop()
+    assert not Path(algo.logdir).exists()
 
 
 def assert_q_is_one_relu_mlp_on_state_and_action(module, hidden: list[int]) -> None:

@@ -17,12 +17,24 @@ def test_the_plan_holds_every_trial_of_the_grid_with_its_budget():
         (task, method) for task in rl.tasks for method in rl.methods_of(task)]
     for p in planned:
         assert p.seeds == len(rl.seeds_of(p.method))
-        assert p.task_steps == rl.env_steps_of(p.task)
+        assert p.task_steps == rl.env_steps_of(p.task, p.method)
         assert p.cpus == 1 + rl.num_env_runners
         assert p.trial_seconds > 0
     by_method = {p.method: p.trial_seconds for p in planned if p.task == "slippery_push"}
     # the costlier a method per task step, the longer its trials
     assert by_method["reskill_sac"] > by_method["sac"] > by_method["reskill"]
+
+
+def test_the_plan_gives_each_method_its_own_budget_and_each_task_its_physics():
+    params = load_params()
+    planned = {(p.task, p.method): p for p in plan(params)}
+    long, short = planned["slippery_push", "reskill"], planned["slippery_push", "reskill_no_prior"]
+    assert long.task_steps == 10 * short.task_steps == 10 * params.rl.env_steps
+    assert long.trial_seconds > 5 * short.trial_seconds
+    # the same trials, 50 MuJoCo substeps per task step against 20
+    ratio = (planned["pyramid_stack", "ppo"].trial_seconds
+             / planned["table_cleanup", "ppo"].trial_seconds)
+    assert 1.3 < ratio < 2.0
 
 
 def test_trials_pack_onto_the_slots_that_free_first():

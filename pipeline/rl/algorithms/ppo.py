@@ -5,13 +5,16 @@ all ``PPOLevelParams``). The methods assemble them into their configs
 
 ``ReSkillPPO`` overrides RLlib's private ``Algorithm._setup_logdir`` (Ray 2.60): an Algorithm
 built outside Tune's trainable wrapper has no public setting for its log dir, which RLlib puts
-under ``~/ray_results``. ``tests/test_rl_methods.py`` checks that it lands in the temp dir.
+under ``~/ray_results``, and removes it when the algorithm stops. ``tests/test_rl_methods.py``
+checks that it lands in the temp dir and is gone after ``stop()``.
 """
 
 from __future__ import annotations
 
 import math
+import shutil
 import tempfile
+from pathlib import Path
 from typing import Any
 
 from ray.rllib.algorithms.ppo import PPO
@@ -35,7 +38,22 @@ class ReSkillPPO(PPO):
     def _setup_logdir(self):
         if self._storage:
             return super()._setup_logdir()
-        self._logdir = tempfile.mkdtemp(prefix="reskill-rllib-")
+        self._logdir = tempfile.mkdtemp(prefix=TEMP_LOGDIR_PREFIX)
+
+    def cleanup(self) -> None:
+        super().cleanup()
+        remove_temp_logdir(self)
+
+
+TEMP_LOGDIR_PREFIX = "reskill-rllib-"
+
+
+def remove_temp_logdir(algo) -> None:
+    """Remove the temp log dir ``_setup_logdir`` made (nothing writes into it outside Tune); a
+    log dir under Tune's storage stays."""
+    logdir = Path(getattr(algo, "_logdir", "") or "")
+    if logdir.name.startswith(TEMP_LOGDIR_PREFIX) and logdir.parent == Path(tempfile.gettempdir()):
+        shutil.rmtree(logdir, ignore_errors=True)
 
 def module_spec(level, init_policy: dict | None = None, prior: dict | None = None) -> RLModuleSpec:
     """The RLModule of one level (``rl.high``, ``rl.residual``, a flat method's section);

@@ -20,7 +20,7 @@ from ray.rllib.utils.metrics import (
     TIMERS,
 )
 
-from pipeline.rl.algorithms.ppo import ReSkillPPO
+from pipeline.rl.algorithms.ppo import ReSkillPPO, remove_temp_logdir
 from pipeline.rl.replay.episodes import (
     FastEpisodeReplayBuffer,
     SortedModuleReplayBuffer,
@@ -187,6 +187,7 @@ class ReSkillSAC(SAC):
         super().cleanup()
         if self.residual_learner_group is not None:
             self.residual_learner_group.shutdown()
+        remove_temp_logdir(self)
 
 RESIDUAL_LEARNER_GROUP = "residual_learner_group"
 """``ReSkillSAC``'s checkpoint component (folder) of the PPO residual's learner group."""

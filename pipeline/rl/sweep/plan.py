@@ -6,7 +6,8 @@ core-hours, then the wall time of the RL stages on N nodes of K cores.
 
 The cost model, per trial of method m on a task:
 
-- training: the trial's task steps (``rl.env_steps_of``) x ``RESKILL_SECONDS_PER_TASK_STEP`` x m's ``relative_cost``. With
+- training: the trial's task steps (``rl.env_steps_of``) x ``RESKILL_SECONDS_PER_TASK_STEP``
+  x the task's physics cost (``physics_factor``: its MuJoCo substeps against SlipperyPush's) x m's ``relative_cost``. With
   ``rl.num_env_runners`` = r > 0 the sampling share (``SAMPLING_SHARE``) is spread over the r
   env runners and the learner's share stays on the trial's own CPU;
 - start-up: ``TRIAL_START_SECONDS`` for the trial's process, its env and its modules;
@@ -50,6 +51,16 @@ EVAL_SECONDS_PER_TASK_STEP = 5.2 / (100 * 100)
 episodes of 100 steps in 5.2 s (``benchmarks/profile_trial.py``)."""
 
 
+MEASURED_SUBSTEPS = 20
+"""SlipperyPush's MuJoCo substeps per task step, where the constants above were measured."""
+TRAINING_PHYSICS_SHARE = 0.40
+"""The share of a ``reskill`` training step in ``mj_step`` (``benchmarks/profile_trial.py``:
+39.8 %). PyramidStack's 50 substeps then cost 1.6x a task step of the 20-substep tasks; measured
+in the default run: 1.55x (``rl@pyramid_stack`` against ``rl@table_cleanup``, the same trials)."""
+EVALUATION_PHYSICS_SHARE = 3.5 / 5.2
+"""The physics' share of an evaluation (``benchmarks/profile_trial.py``: 3.5 of 5.2 s)."""
+
+
 @dataclass(frozen=True)
 class PlannedMethod:
     """The trials of one method on one task."""
@@ -72,18 +83,26 @@ def plan(params: Params, tasks: list[str] | None = None) -> list[PlannedMethod]:
     runners = rl.num_env_runners
     planned = []
     for task in tasks or list(rl.tasks):
-        episode = pipeline.envs.task_params(rl.tasks[task].env, params.envs).max_episode_steps
+        env = pipeline.envs.task_params(rl.tasks[task].env, params.envs)
+        physics = physics_factor(env.n_substeps, TRAINING_PHYSICS_SHARE)
         for method in rl.methods_of(task):
             steps = rl.env_steps_of(task, method)
-            per_step = RESKILL_SECONDS_PER_TASK_STEP * get_method(method).relative_cost
+            per_step = RESKILL_SECONDS_PER_TASK_STEP * get_method(method).relative_cost * physics
             if runners:
                 per_step *= (1 - SAMPLING_SHARE) + SAMPLING_SHARE / runners
             planned.append(PlannedMethod(
                 task=task, method=method, seeds=len(rl.seeds_of(method)), task_steps=steps,
                 cpus=1 + runners,
                 trial_seconds=TRIAL_START_SECONDS + steps * per_step
-                + evaluation_seconds(params, task, method, steps, episode)))
+                + evaluation_seconds(params, task, method, steps, env.max_episode_steps)
+                * physics_factor(env.n_substeps, EVALUATION_PHYSICS_SHARE)))
     return planned
+
+
+def physics_factor(substeps: int, share: float) -> float:
+    """A task step's cost at ``substeps`` MuJoCo substeps against the constants' task's, of
+    which ``share`` is the physics (it scales with the substeps, the rest does not)."""
+    return (1 - share) + share * substeps / MEASURED_SUBSTEPS
 
 
 def evaluation_seconds(params: Params, task: str, method: str, task_steps: int,
