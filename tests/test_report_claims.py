@@ -81,6 +81,13 @@ def test_the_numbers_of_a_verdict_name_the_strongest_rival_and_the_intervals():
     assert lines[2] == f"| (d) | t | {d.test} | {d.numbers} | reproduced |"
 
 
+def test_the_numbers_show_the_rival_that_gives_the_verdict_not_the_strongest_one_beaten():
+    summary = task_summary({"reskill": [0.5, 0.45], "parrot": [0.4, 0.5]}, (0.25, 0.2, 0.3))
+    (a,) = [v for v in claims.decide({"t": summary}, ["t"], None, 0.9, 0.1) if v.claim == "a"]
+    # above the controller, level with PaRRot: PaRRot is what leaves it undecided
+    assert a.verdict == NOT_DECIDED and "strongest: parrot 0.45 [" in a.numbers
+
+
 def test_held_out_variants_and_the_exploration_order_are_decided_by_their_intervals():
     recs = records("reskill", [0.9, 0.8, 0.85])
     for r in recs:  # the held-out objects: half the train objects' success

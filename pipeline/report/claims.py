@@ -171,11 +171,13 @@ def _above_all(claim: str, task: str, entries: dict, others: list, test: str) ->
     if mine is None or not pairs:
         return Verdict(claim, task, test, "-", NOT_RUN)
     # a pair without an evaluation at the shared budget cannot be told apart
-    verdict = combined([above(a, b) if a and b else NOT_DECIDED for a, b in pairs])
-    shown_pairs = [(a, b) for a, b in pairs if a and b]
-    if not shown_pairs:
+    verdicts = [above(a, b) if a and b else NOT_DECIDED for a, b in pairs]
+    verdict = combined(verdicts)
+    # shown: the strongest rival among the pairs that give the verdict
+    deciding = [pair for pair, v in zip(pairs, verdicts) if v == verdict and pair[0] and pair[1]]
+    if not deciding:
         return Verdict(claim, task, test, f"{mine}; no evaluation at a shared budget", verdict)
-    ours, strongest = max(shown_pairs, key=lambda pair: pair[1].value)
+    ours, strongest = max(deciding, key=lambda pair: pair[1].value)
     shown = str(strongest) if len(pairs) == 1 else f"strongest: {strongest}"
     return Verdict(claim, task, test, f"{ours}; {shown}", verdict)
 

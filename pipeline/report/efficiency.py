@@ -115,6 +115,8 @@ def table_lines(comparisons: dict[str, list[dict]], min_success: float) -> list[
     grids = sorted({tuple(e["evaluated_at"]) for entries in comparisons.values() for e in entries})
     if grids:
         points = "; ".join(", ".join(f"{s / 1000:g}k" for s in grid) for grid in grids)
-        lines += ["", f"The steps resolve to the evaluation points ({points} task steps, every "
-                      "`rl.checkpoint_every` iterations): a ratio is only as fine as they are."]
+        lines += ["", f"The steps resolve to the evaluation points ({points} task steps: every "
+                      "`rl.checkpoint_every` iterations, past a task's budget every "
+                      "`method_budgets.<method>.checkpoint_every`): a ratio is only as fine as "
+                      "they are."]
     return lines
