@@ -368,8 +368,9 @@ exploration:            # Table 1 and Figure 6 from the agents' own untrained po
     behaviour_prior: parrot       # PaRRot's flow over single actions
     gaussian: sac                 # a flat policy
   tasks: [slippery_push, table_cleanup, pyramid_stack, complex_hook]  # the steps are spread evenly over these
-  steps: 20000          # task steps per strategy (paper: the first 20k steps of training)
-  seed: 0               # untrained networks and episode seeds (the same start states for every strategy)
+  steps: 20000          # task steps per strategy and seed (paper: the first 20k steps of one training run)
+  seeds: [0, 1, 2, 3, 4]  # untrained draws of the networks, each its own episodes (one seed: the order of
+                          # Table 1 was not decided, docs/decisions.md#exploration-seeds)
   figure_task: slippery_push  # Figure 6 (reports/exploration.png): this task's first episodes
   figure_episodes: 4
   workers: 2            # processes the (strategy, task) jobs run in (1 = in the stage; the same numbers either way)

@@ -72,6 +72,7 @@ rl:
     drift_states: 2
 exploration:
   steps: 200
+  seeds: [0, 1]
   figure_episodes: 1
 report:
   baseline_episodes: 10

@@ -153,8 +153,9 @@ def test_the_exploration_stage_gives_table_1_and_figure_6(smoke_repo):
     results = json.loads((smoke_repo / "results" / "exploration.json").read_text())
     strategies = results["strategies"]
     assert list(strategies) == list(params.exploration.strategies)
-    assert all(entry["steps"] == params.exploration.steps and 0 <= entry["share"] <= 1
-               for entry in strategies.values())
+    seeds = len(params.exploration.seeds)
+    assert all(entry["steps"] == params.exploration.steps * seeds and 0 <= entry["share"] <= 1
+               and len(entry["share_per_seed"]) == seeds for entry in strategies.values())
     summary = (smoke_repo / "reports" / "summary.md").read_text()
     assert "the paper's Table 1" in summary and "45.40%" in summary
     assert (smoke_repo / "reports" / "exploration.png").stat().st_size > 10_000

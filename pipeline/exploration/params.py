@@ -23,10 +23,15 @@ class ExplorationParams(Section):
                                       "complex_hook"], min_length=1)
     """``rl.tasks`` names the steps are spread over (evenly); the paper's Table 1: its four."""
     steps: PositiveInt = 20_000
-    """Task steps per strategy, over all ``tasks`` (the paper: the first 20k steps of training)."""
-    seed: NonNegativeInt = 0
-    """Seeds the untrained networks and the episodes (seed, seed + 1, ...: the same start states
-    for every strategy)."""
+    """Task steps per strategy and seed, over all ``tasks`` (the paper: the first 20k steps of
+    one training run)."""
+    seeds: list[NonNegativeInt] = Field(default=[0, 1, 2, 3, 4], min_length=1)
+    """Untrained draws of every strategy's networks, each exploring ``steps`` task steps of its
+    own: seed s builds the networks from s and, on a task given n of the steps, runs the
+    episodes seeded s x n, s x n + 1, ... (the same start states for every strategy, none shared
+    between seeds; ``pipeline.exploration.tables.episode_seed``).
+    The interval resamples the seeds, then the episodes within each (one seed: the episodes
+    alone, and nothing says how another draw of the networks would explore)."""
     figure_task: str = "slippery_push"
     """The task whose start states Figure 6 (``reports/exploration.png``) draws."""
     figure_episodes: PositiveInt = 4
@@ -44,6 +49,8 @@ class ExplorationParams(Section):
             if task not in root.rl.tasks:
                 problems.append(("exploration.tasks", task,
                                  f"unknown task; allowed: {', '.join(root.rl.tasks)}"))
+        if len(set(self.seeds)) < len(self.seeds):
+            problems.append(("exploration.seeds", self.seeds, "a seed is listed twice"))
         if self.figure_task not in self.tasks:
             problems.append(("exploration.figure_task", self.figure_task,
                              f"not in exploration.tasks ({', '.join(self.tasks)})"))

@@ -4,8 +4,9 @@ Table 1 of the paper is the share of the first 20k training steps in which a tas
 per exploration strategy (skill prior 45.4 %, skill space 9.39 %, behaviour prior 4.72 %,
 Gaussian 0.56 %). Here each strategy is a method (``exploration.strategies``) whose untrained
 policy acts as it does in training, stochastically, for ``exploration.steps`` task steps spread
-evenly over ``exploration.tasks``. Every strategy sees the same start states (episode seeds
-``seed``, ``seed + 1``, ...). "A task object moves" is the skills stage's measure
+evenly over ``exploration.tasks``, once per seed of ``exploration.seeds`` (each seed its own
+untrained networks and its own start states). Every strategy sees the same start states
+(``episode_seed``). "A task object moves" is the skills stage's measure
 (``pipeline.skills.exploration.object_moved``: any object listed in
 ``skills.exploration.objects`` for the task's data set moves more than
 ``skills.exploration.threshold`` in one step).
@@ -15,8 +16,13 @@ algorithm and seeded; a step is read from the task itself (``TaskStepCounter.obs
 below whatever hierarchy or wrappers the method puts around it. With the skill prior the
 residual's gate starts shut (w = 0), so what moves is the skills drawn through the flow.
 
-For Figure 6 the first ``figure_episodes`` episodes on ``figure_task`` keep the gripper's and the
-objects' positions at every step (``traces``); the report draws them over the table.
+The share's interval is a two-level bootstrap, as the RL success rates': the seeds resampled,
+then the episodes within each drawn seed, stratified by task (the steps of one episode are not
+independent draws; its episodes and the networks' draws are).
+
+For Figure 6 the first ``figure_episodes`` episodes of the first seed on ``figure_task`` keep the
+gripper's and the objects' positions at every step (``traces``); the report draws them over the
+table.
 """
 
 from __future__ import annotations
@@ -45,6 +51,14 @@ from pipeline.skills.exploration import object_moved, object_slices
 PAPER_SHARES = {"skill_prior": 0.454, "skill_space": 0.0939, "behaviour_prior": 0.0472,
                 "gaussian": 0.0056}
 """The paper's Table 1 (share of the first 20k steps that move an object, over its tasks)."""
+
+
+def episode_seed(seed: int, steps: int, episode: int) -> int:
+    """The seed of ``episode`` of the draw ``seed`` of a job of at most ``steps`` task steps:
+    ``seed * steps + episode``. A job runs at most ``steps`` episodes (each takes a step), so no
+    two seeds share a start state, and seed 0 starts from 0, 1, 2, ..."""
+    return seed * steps + episode
+
 
 def untrained_modules(method, trial: Trial) -> dict:
     """The method's modules as ``trial`` starts them (seeded by its seed), in eval mode."""
@@ -101,9 +115,10 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
     try:
         while tally["steps"] < steps:
             per_episode.append([0, 0])
+            start = episode_seed(seed, steps, episode)
             if episode < traced_episodes:
-                traces.append({"seed": seed + episode, "gripper": [], "objects": []})
-            run_episode(method, env, modules, seed + episode, stochastic=True, on_step=on_step)
+                traces.append({"seed": start, "gripper": [], "objects": []})
+            run_episode(method, env, modules, start, stochastic=True, on_step=on_step)
             episode += 1
     finally:
         env.close()
@@ -112,19 +127,22 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
             "episode_counts": per_episode, "traces": traces}
 
 
-def share_interval(episode_counts: list[list[list[int]]], seed: int) -> tuple[float, float]:
-    """Interval of the share of moving steps, sum(moving) / sum(steps), from a bootstrap over
-    episodes stratified by task (``episode_counts``: per task its episodes' [steps, moving]):
-    the steps of one episode are not independent draws, its episodes are. The resamples and
+def share_interval(episode_counts: list[list[list[list[int]]]], seed: int) -> tuple[float, float]:
+    """Interval of the share of moving steps, sum(moving) / sum(steps), from a two-level
+    bootstrap: the seeds resampled, then within each drawn seed its episodes, stratified by task
+    (``episode_counts``: per seed, per task, its episodes' [steps, moving]). The resamples and
     the confidence are the RL results' (``pipeline.rl.evaluation.results``)."""
 
     rng = np.random.default_rng(seed)
-    tasks = [np.asarray(counts, dtype=float).reshape(-1, 2) for counts in episode_counts if counts]
-    if not tasks:
+    seeds = [[np.asarray(counts, dtype=float).reshape(-1, 2) for counts in tasks if counts]
+             for tasks in episode_counts]
+    seeds = [tasks for tasks in seeds if tasks]
+    if not seeds:
         return (float("nan"), float("nan"))
     shares = np.empty(resamples)
     for i in range(resamples):
-        drawn = [counts[rng.integers(len(counts), size=len(counts))].sum(axis=0) for counts in tasks]
+        drawn = [counts[rng.integers(len(counts), size=len(counts))].sum(axis=0)
+                 for j in rng.integers(len(seeds), size=len(seeds)) for counts in seeds[j]]
         steps, moving = np.sum(drawn, axis=0)
         shares[i] = moving / max(steps, 1.0)
     tail = (1 - confidence) / 2
@@ -147,27 +165,30 @@ def _explore_job(method_name: str, params, task: str, skills_blob: dict, steps: 
 
 
 def measure_exploration(params, skills_blobs: dict[str, dict], progress: bool = False) -> dict:
-    """Every strategy on every task of ``params.exploration``; ``skills_blobs``: data set ->
-    its skill model's file dict. Returns per strategy the overall share, its method, the
-    paper's share and the per-task results (with traces on ``figure_task``).
+    """Every strategy on every task of ``params.exploration``, once per seed; ``skills_blobs``:
+    data set -> its skill model's file dict. Returns per strategy the overall share over every
+    seed, its interval and per-seed shares, its method, the paper's share and the per-task
+    results (summed over the seeds, each seed's beside them; traces on ``figure_task``).
 
-    The (strategy, task) jobs run in ``exploration.workers`` processes. Each job builds its own
-    seeded modules and seeds its own episodes, so the pool changes no number."""
+    The (strategy, task, seed) jobs run in ``exploration.workers`` processes. Each job builds its
+    own seeded modules and seeds its own episodes, so the pool changes no number."""
 
     ex = params.exploration
     tasks = list(ex.tasks)
     per_task_steps = [ex.steps // len(tasks) + (i < ex.steps % len(tasks)) for i in range(len(tasks))]
-    jobs = {(strategy, task): (ex.strategies[strategy], params, task,
-                               skills_blobs[params.rl.tasks[task].skills], n, ex.seed,
-                               ex.figure_episodes if task == ex.figure_task else 0,
-                               params.rl.torch_threads)
-            for strategy in ex.strategies for task, n in zip(tasks, per_task_steps)}
+    traced = (ex.figure_task, ex.seeds[0])  # Figure 6: the first seed's episodes
+    jobs = {(strategy, task, seed): (ex.strategies[strategy], params, task,
+                                     skills_blobs[params.rl.tasks[task].skills], n, seed,
+                                     ex.figure_episodes if (task, seed) == traced else 0,
+                                     params.rl.torch_threads)
+            for strategy in ex.strategies for task, n in zip(tasks, per_task_steps)
+            for seed in ex.seeds}
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs), desc="exploration", unit="task")
-    done: dict[tuple[str, str], dict] = {}
+        bar = tqdm(total=len(jobs), desc="exploration", unit="job")
+    done: dict[tuple[str, str, int], dict] = {}
     workers = min(ex.workers, len(jobs))
     try:
         if workers <= 1:
@@ -187,17 +208,39 @@ def measure_exploration(params, skills_blobs: dict[str, dict], progress: bool = 
         if bar is not None:
             bar.close()
     results: dict[str, Any] = {}
-    for (strategy, task) in jobs:  # the jobs' order, whatever order they finished in
-        entry = results.setdefault(strategy, {"method": ex.strategies[strategy], "tasks": {}})
-        entry["tasks"][task] = done[(strategy, task)]
-    for strategy, entry in results.items():
-        steps = sum(r["steps"] for r in entry["tasks"].values())
-        moving = sum(r["moving_steps"] for r in entry["tasks"].values())
-        low, high = share_interval([r["episode_counts"] for r in entry["tasks"].values()],
-                                   ex.seed)
-        entry.update(steps=steps, moving_steps=moving, share=moving / max(steps, 1),
-                     share_ci=[low, high], paper_share=PAPER_SHARES.get(strategy))
+    for strategy in ex.strategies:  # the jobs' order, whatever order they finished in
+        per_task = {task: _over_seeds({seed: done[(strategy, task, seed)] for seed in ex.seeds})
+                    for task in tasks}
+        steps = sum(r["steps"] for r in per_task.values())
+        moving = sum(r["moving_steps"] for r in per_task.values())
+        low, high = share_interval(
+            [[per_task[task]["seeds"][i]["episode_counts"] for task in tasks]
+             for i in range(len(ex.seeds))], ex.seeds[0])
+        per_seed = [sum(per_task[t]["seeds"][i]["moving_steps"] for t in tasks)
+                    / max(sum(per_task[t]["seeds"][i]["steps"] for t in tasks), 1)
+                    for i in range(len(ex.seeds))]
+        results[strategy] = {"method": ex.strategies[strategy], "tasks": per_task,
+                             "steps": steps, "moving_steps": moving,
+                             "share": moving / max(steps, 1), "share_ci": [low, high],
+                             "share_per_seed": per_seed, "paper_share": PAPER_SHARES.get(strategy)}
     return results
+
+
+def _over_seeds(runs: dict[int, dict]) -> dict[str, Any]:
+    """One strategy's ``explore_task`` results on one task, one per seed, summed; each seed's
+    counts kept under ``seeds`` (in the order of ``runs``), the traces of the seeds that have
+    them under ``traces``."""
+
+    steps = sum(r["steps"] for r in runs.values())
+    moving = sum(r["moving_steps"] for r in runs.values())
+    first = next(iter(runs.values()))
+    return {"env": first["env"], "objects": first["objects"],
+            "episodes": sum(r["episodes"] for r in runs.values()),
+            "steps": steps, "moving_steps": moving, "share": moving / max(steps, 1),
+            "seeds": [{"seed": seed, **{k: r[k] for k in ("episodes", "steps", "moving_steps",
+                                                          "share", "episode_counts")}}
+                      for seed, r in runs.items()],
+            "traces": [trace for r in runs.values() for trace in r["traces"]]}
 
 
 def run_exploration_stage(params, results_path: Path, metrics_path: Path,

@@ -11,25 +11,30 @@ LABELS = {"skill_prior": "skill prior", "skill_space": "skill space",
 
 
 def table_lines(results: dict) -> list[str]:
-    """Markdown: one row per strategy, its method, the overall and per-task shares, the paper's."""
+    """Markdown: one row per strategy, its method, the overall, per-seed and per-task shares,
+    the paper's."""
     strategies = results["strategies"]
     tasks = list(next(iter(strategies.values()))["tasks"]) if strategies else []
     steps = results["params"]["steps"]
+    seeds = results["params"].get("seeds", [results["params"].get("seed", 0)])
     lines = [f"Share of the task steps that move a task object, in the first {steps:,} task steps "
              "of each strategy's own untrained policy acting as in training (spread evenly over "
-             "the tasks, the same start states for every strategy); the paper's Table 1 beside "
-             "it (its first 20k training steps, over its tasks). Overall: the share and its 95% "
-             "bootstrap interval over episodes (stratified by task; one seed of the networks).", "",
-             "| strategy | method | ours, overall | " + " | ".join(tasks) + " | paper |",
-             "| --- | --- | --- | " + " | ".join("---" for _ in tasks) + " | --- |"]
+             f"the tasks, the same start states for every strategy), for each of {len(seeds)} "
+             "draws of the networks (seeds); the paper's Table 1 beside it (its first 20k "
+             "training steps, over its tasks). Overall: the share over every seed and its 95% "
+             "bootstrap interval (seeds resampled, then episodes within each, stratified by "
+             "task).", "",
+             "| strategy | method | ours, overall | per seed | " + " | ".join(tasks) + " | paper |",
+             "| --- | --- | --- | --- | " + " | ".join("---" for _ in tasks) + " | --- |"]
     for strategy, entry in strategies.items():
         per_task = " | ".join(f"{entry['tasks'][t]['share']:.2%}" for t in tasks)
+        per_seed = " / ".join(f"{share:.1%}" for share in entry.get("share_per_seed", []))
         paper = f"{entry['paper_share']:.2%}" if entry.get("paper_share") is not None else "-"
         interval = entry.get("share_ci")  # results written before it existed have none
         overall = f"{entry['share']:.2%}" + (
             f" [{interval[0]:.1%}, {interval[1]:.1%}]" if interval else "")
         lines.append(f"| {LABELS.get(strategy, strategy)} | `{entry['method']}` | "
-                     f"{overall} | {per_task} | {paper} |")
+                     f"{overall} | {per_seed or '-'} | {per_task} | {paper} |")
     return lines
 
 

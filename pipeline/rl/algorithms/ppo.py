@@ -26,6 +26,9 @@ from pipeline.rl.rllib_overrides import check_rllib
 
 check_rllib()  # this module overrides private RLlib methods: fail on an unchecked Ray
 
+TEMP_LOGDIR_PREFIX = "reskill-rllib-"
+"""The log dirs ``ReSkillPPO`` and ``ReSkillSAC`` make in the system temp dir (and remove)."""
+
 
 class ReSkillPPO(PPO):
     """RLlib's PPO, with its log dir in the system temp dir when no Tune storage is given.
@@ -45,15 +48,13 @@ class ReSkillPPO(PPO):
         remove_temp_logdir(self)
 
 
-TEMP_LOGDIR_PREFIX = "reskill-rllib-"
-
-
 def remove_temp_logdir(algo) -> None:
     """Remove the temp log dir ``_setup_logdir`` made (nothing writes into it outside Tune); a
     log dir under Tune's storage stays."""
     logdir = Path(getattr(algo, "_logdir", "") or "")
     if logdir.name.startswith(TEMP_LOGDIR_PREFIX) and logdir.parent == Path(tempfile.gettempdir()):
         shutil.rmtree(logdir, ignore_errors=True)
+
 
 def module_spec(level, init_policy: dict | None = None, prior: dict | None = None) -> RLModuleSpec:
     """The RLModule of one level (``rl.high``, ``rl.residual``, a flat method's section);

@@ -7,7 +7,8 @@ core-hours, then the wall time of the RL stages on N nodes of K cores.
 The cost model, per trial of method m on a task:
 
 - training: the trial's task steps (``rl.env_steps_of``) x ``RESKILL_SECONDS_PER_TASK_STEP``
-  x the task's physics cost (``physics_factor``: its MuJoCo substeps against SlipperyPush's) x m's ``relative_cost``. With
+  x the task's physics cost (``physics_factor``: its MuJoCo substeps against SlipperyPush's)
+  x m's ``relative_cost``. With
   ``rl.num_env_runners`` = r > 0 the sampling share (``SAMPLING_SHARE``) is spread over the r
   env runners and the learner's share stays on the trial's own CPU;
 - start-up: ``TRIAL_START_SECONDS`` for the trial's process, its env and its modules;
@@ -45,7 +46,8 @@ SAMPLING_SHARE = 0.75
 """The share of a ``reskill`` task step spent sampling (the rest: the learner), from
 ``benchmarks/profile_trial.py`` (learner 24 %, the rest of training 1.5 %)."""
 TRIAL_START_SECONDS = 6.0
-"""A trial's process start-up, what ``rl.reuse_trial_processes`` saves (docs/decisions.md#trial-processes)."""
+"""A trial's process start-up, what ``rl.reuse_trial_processes`` saves
+(docs/decisions.md#trial-processes)."""
 EVAL_SECONDS_PER_TASK_STEP = 5.2 / (100 * 100)
 """An evaluation step of ``reskill``, batched (``rl.evaluation.batch_envs``): 100 SlipperyPush
 episodes of 100 steps in 5.2 s (``benchmarks/profile_trial.py``)."""

@@ -10,12 +10,12 @@ method's params re-runs only that method's. A folder whose fingerprint differs i
 Each trial is a Tune function trainable (``train_trial``): it builds its method's algorithm,
 trains until its budget of task env steps is spent (``rl.env_steps_of``: the task's, or the
 method's own), evaluates every ``rl.checkpoint_every`` iterations (``rl.evaluates_at``: sparser
-past the task's budget where the method's own budget says so) and then saves a checkpoint into its folder (written beside and renamed into place,
-so a kill never leaves half a checkpoint); a trial that starts (again) with a checkpoint in its
-folder resumes from it, whether Tune retried it after a failure or the stage was rerun. A
-finished trial keeps its result, policy and video, not its checkpoint (nothing resumes it). Tune
-only schedules: trials ask for 1 + ``num_env_runners`` CPUs, so an embedded 2-core cluster runs
-two at a time.
+past the task's budget where the method's own budget says so) and then saves a checkpoint into
+its folder (written beside and renamed into place, so a kill never leaves half a checkpoint); a
+trial that starts (again) with a checkpoint in its folder resumes from it, whether Tune retried
+it after a failure or the stage was rerun. A finished trial keeps its result, policy and video,
+not its checkpoint (nothing resumes it). Tune only schedules: trials ask for 1 +
+``num_env_runners`` CPUs, so an embedded 2-core cluster runs two at a time.
 
 MLflow logging happens on the driver (``pipeline.rl.sweep.tracking``): one writer to the store, runs
 keyed by the trial's folder and fingerprint, metrics by env steps.
@@ -64,7 +64,8 @@ from pipeline.skills.exploration import object_slices
 
 EVAL_KEY = "eval_success_rate"
 STOCHASTIC_EVAL_KEY = "eval_stochastic_success_rate"
-DRIFT_KEY = "skill_drift_object_m"  # pipeline.rl.evaluation.drift: how far the residual moves a skill's object
+DRIFT_KEY = "skill_drift_object_m"
+"""``pipeline.rl.evaluation.drift``: how far the residual moves a skill's object."""
 SHARED_EXCLUDED = ("methods", "seeds", "method_seeds", "tasks", "reuse_trial_processes")
 """``rl`` keys that are not part of every trial's fingerprint (the grid itself, the task's own
 entry being added separately; how trials are scheduled onto processes)."""
