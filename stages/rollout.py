@@ -1,6 +1,7 @@
 """Replay a trained policy: seeded episodes of an exported policy, success rate as JSON, a video.
 
     python -m stages.rollout --task slippery_push --method reskill --seed 0 --episodes 5
+    python -m stages.rollout --task slippery_push --method reskill --seed 0 --residual-weight 0
 
 Not a DVC stage: it reads what ``rl@<task>`` exported (models/rl/<task>/<method>/seed-<n>/)
 and writes only the video (default rollouts/<task>/<method>-seed-<n>-<mode>.gif).
@@ -36,6 +37,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-video", action="store_true", help="do not render")
     parser.add_argument("--stochastic", action="store_true",
                         help="sample actions as in training (default: deterministic, the mode)")
+    parser.add_argument("--residual-weight", type=float, default=None, metavar="W",
+                        help="run with the residual's gate at W in [0, 1] (0: the skills as "
+                        "decoded, what the high level alone achieves; default: the policy's own "
+                        "weight at the end of training)")
     parser.add_argument("--policy", type=Path, default=None, metavar="DIR",
                         help="read the policy from DIR instead of models/rl/<task>/<method>/seed-<n>")
     parser.add_argument("--skill-model", type=Path, default=None, metavar="PATH",
@@ -53,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         result = rollout(args.task, args.method, args.seed, episodes=args.episodes,
                          episode_seed=args.episode_seed, stochastic=args.stochastic,
-                         video_path=video, folder=args.policy, skills_file=args.skill_model)
+                         video_path=video, folder=args.policy, skills_file=args.skill_model,
+                         residual_weight=args.residual_weight)
     except (PolicyFileError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

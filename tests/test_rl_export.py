@@ -119,6 +119,77 @@ def test_the_rollout_command_names_what_is_wrong(sweep, skills_file, tmp_path, c
     assert "format_version 0" in capsys.readouterr().err
 
 
+def test_with_the_gate_shut_a_replay_runs_the_skills_as_decoded(sweep, skills_file, tmp_path,
+                                                                 capsys):
+    from pipeline.rl.evaluation.rollout import rollout
+    from stages.rollout import main
+
+    folder = sweep["out"] / "policies" / "reskill" / "seed-0"
+    # the residual's weights scrambled: with the gate shut they play no part, at full weight
+    # they move the episodes
+    scrambled = tmp_path / "scrambled"
+    scrambled.mkdir()
+    for f in folder.iterdir():
+        (scrambled / f.name).write_bytes(f.read_bytes())
+    state = torch.load(folder / "residual.pt", weights_only=True)
+    generator = torch.Generator().manual_seed(0)
+    torch.save({k: torch.randn(v.shape, generator=generator) * 10 for k, v in state.items()},
+               scrambled / "residual.pt")
+    kwargs = dict(skills_file=skills_file, episodes=6, stochastic=False)
+    shut = rollout(TASK, "reskill", 0, folder=folder, residual_weight=0.0, **kwargs)
+    assert shut["residual_weight"] == 0.0 and "trained_residual_weight" in shut
+    assert rollout(TASK, "reskill", 0, folder=scrambled, residual_weight=0.0,
+                   **kwargs)["successes"] == shut["successes"]
+    kwargs["episodes"] = 1  # rendered: one episode shows it
+    full = rollout(TASK, "reskill", 0, folder=folder, residual_weight=1.0, video_path=tmp_path
+                   / "full.gif", **kwargs)
+    scrambled_full = rollout(TASK, "reskill", 0, folder=scrambled, residual_weight=1.0,
+                             video_path=tmp_path / "scrambled.gif", **kwargs)
+    assert (tmp_path / "full.gif").read_bytes() != (tmp_path / "scrambled.gif").read_bytes()
+    assert full["residual_weight"] == scrambled_full["residual_weight"] == 1.0
+    # bad values and methods without a residual are refused by name
+    assert main(["--task", TASK, "--method", "reskill", "--seed", "0", "--policy", str(folder),
+                 "--skill-model", str(skills_file), "--residual-weight", "1.5", "--no-video"]) == 2
+    assert "--residual-weight 1.5: must be in [0, 1]" in capsys.readouterr().err
+    assert main(["--task", TASK, "--method", "sac", "--seed", "0", "--policy",
+                 str(sweep["out"] / "policies" / "sac" / "seed-0"), "--skill-model",
+                 str(skills_file), "--residual-weight", "0", "--no-video"]) == 2
+    assert "method sac has no residual (methods with one: reskill" in capsys.readouterr().err
+
+
+def test_a_policy_loads_whatever_became_of_the_sections_it_does_not_depend_on(sweep, skills_file,
+                                                                             tmp_path):
+    from pipeline.rl.evaluation.export import PolicyFileError, load_policy
+    from pipeline.rl.evaluation.rollout import rollout
+
+    folder = sweep["out"] / "policies" / "reskill" / "seed-0"
+    description = json.loads((folder / "policy.json").read_text())
+
+    def variant(name: str, params: dict) -> Path:
+        copy = tmp_path / name
+        copy.mkdir()
+        for f in folder.iterdir():
+            (copy / f.name).write_bytes(f.read_bytes())
+        (copy / "policy.json").write_text(json.dumps(dict(description, params=params)))
+        return copy
+
+    # an exploration section of an older schema (a key since renamed): the policy replays as
+    # it did, the section at its default
+    older = dict(description["params"], exploration=dict(description["params"]["exploration"],
+                                                         seed=0))
+    older["exploration"].pop("seeds")
+    folder_older = variant("older", older)
+    replayed = rollout(TASK, "reskill", 0, folder=folder_older, skills_file=skills_file)
+    assert replayed["successes"] == final_record(sweep["records"], "reskill")["successes"]
+    assert load_policy(folder_older, skills_file).params.exploration.seeds == \
+        load_params().exploration.seeds
+    # a section the policy depends on is not guessed at
+    broken = dict(description["params"], rl=dict(description["params"]["rl"], bogus=1))
+    with pytest.raises(PolicyFileError, match=r"its params do not hold with this version of "
+                                              r"the code .*rl.bogus"):
+        load_policy(variant("broken", broken), skills_file)
+
+
 def test_each_finished_run_holds_its_video_curve_and_policy(sweep):
     import mlflow
 

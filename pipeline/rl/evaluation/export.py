@@ -14,6 +14,12 @@ the RL stage as ``models/rl/<task>/<method>/seed-<n>/`` (a DVC output of ``rl@<t
   and SHA-256: the modules are rebuilt around it, and a different file is refused) and the
   trial's effective params.
 
+A policy depends on the params of its trial's fingerprint (``POLICY_SECTIONS``); the sweep keeps a
+finished trial when only the other sections change (the data, skill training, exploration, the
+report), so its recorded copy of those may be of an older schema. ``load_policy`` takes each of
+them as recorded where it is still valid and at its default where it is not; a recorded policy
+section that does not validate is refused by name.
+
 ``load_policy`` rebuilds the modules from the method's own RLlib config (the same
 ``Method.build_config`` the trial trained with, so the networks match the state dicts exactly)
 without building an algorithm: no learners, no env runners.
@@ -36,6 +42,9 @@ from pipeline.rl.trial import SkillModelBlob, Trial
 
 FORMAT_VERSION = 1
 POLICY_FILE = "policy.json"
+POLICY_SECTIONS = ("run", "envs", "rl")
+"""The params sections a trial's fingerprint covers (``pipeline.rl.sweep.run``): what shapes a
+policy."""
 
 
 class PolicyFileError(ValueError):
@@ -102,6 +111,35 @@ class LoadedPolicy:
         return self.method.env_config(Trial(self.params, self.task, episode_seed, self.skills))
 
 
+def recorded_params(recorded: dict[str, Any], source: Path):
+    """The params a policy recorded, as this version reads them: ``POLICY_SECTIONS`` as recorded
+    (refused when they do not validate), every other section as recorded where it validates,
+    else at its default (see the module's docstring)."""
+    from pydantic import ValidationError
+
+    from pipeline.sections import Section
+
+    model = params_model()
+    kept = dict(recorded)
+    for name, field in model.model_fields.items():
+        section = field.annotation
+        if name in POLICY_SECTIONS or name not in kept or not (
+                isinstance(section, type) and issubclass(section, Section)):
+            continue
+        try:
+            section.model_validate(kept[name])
+        except ValidationError:
+            del kept[name]  # an older schema of a section the policy does not depend on
+    try:
+        return model.model_validate(kept)
+    except ValidationError as err:
+        raise PolicyFileError(f"{source}: its params do not hold with this version of the code "
+                              f"({err.error_count()} problem(s); first: "
+                              f"{'.'.join(map(str, err.errors()[0]['loc']))}: "
+                              f"{err.errors()[0]['msg']}); retrain the policy (`dvc repro`)"
+                              ) from None
+
+
 def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     """Rebuild the modules of the policy exported to ``folder`` and load their weights.
 
@@ -113,7 +151,7 @@ def load_policy(folder: Path, skills_file: Path | None = None) -> LoadedPolicy:
     folder = Path(folder)
     description = read_description(folder)
     method = get_method(description["method"])
-    params = params_model().model_validate(description["params"])
+    params = recorded_params(description["params"], folder / POLICY_FILE)
     skills_file = Path(skills_file) if skills_file else REPO_ROOT / description["skill_model"]
     if not skills_file.is_file():
         raise PolicyFileError(f"{folder / POLICY_FILE}: its skill model {skills_file} does not "
