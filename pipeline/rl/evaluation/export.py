@@ -34,11 +34,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from pipeline.config import params_model
 from pipeline.data.shards import sha256_file
 from pipeline.paths import REPO_ROOT
 from pipeline.rl.methods import get_method
 from pipeline.rl.trial import SkillModelBlob, Trial
+from pipeline.sections import Section
 
 FORMAT_VERSION = 1
 POLICY_FILE = "policy.json"
@@ -115,10 +118,6 @@ def recorded_params(recorded: dict[str, Any], source: Path):
     """The params a policy recorded, as this version reads them: ``POLICY_SECTIONS`` as recorded
     (refused when they do not validate), every other section as recorded where it validates,
     else at its default (see the module's docstring)."""
-    from pydantic import ValidationError
-
-    from pipeline.sections import Section
-
     model = params_model()
     kept = dict(recorded)
     for name, field in model.model_fields.items():

@@ -16,6 +16,7 @@ from pathlib import Path
 from pipeline.paths import REPO_ROOT
 from pipeline.rl.evaluation.evaluate import run_episodes
 from pipeline.rl.evaluation.export import PolicyFileError, load_policy
+from pipeline.rl.methods.base import METHODS
 from pipeline.rl.stage import policies_dir
 
 
@@ -53,8 +54,6 @@ def rollout(task: str, method: str, seed: int, episodes: int | None = None,
         raise PolicyFileError(f"{folder}: holds task {policy.task}, method {policy.method.name}, "
                               f"seed {policy.seed}, not {task}, {method}, {seed}")
     if residual_weight is not None and not getattr(policy.method, "uses_residual", False):
-        from pipeline.rl.methods.base import METHODS
-
         with_one = [name for name, m in METHODS.items() if getattr(m, "uses_residual", False)]
         raise ValueError(f"--residual-weight {residual_weight}: method {method} has no residual "
                          f"(methods with one: {', '.join(with_one)})")
