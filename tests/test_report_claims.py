@@ -101,17 +101,34 @@ def test_held_out_variants_and_the_exploration_order_are_decided_by_their_interv
     exploration = {"strategies": {
         "skill_prior": {"share": 0.40, "share_ci": [0.35, 0.45], "paper_share": 0.454},
         "skill_space": {"share": 0.12, "share_ci": [0.09, 0.15], "paper_share": 0.0939},
-        "behaviour_prior": {"share": 0.10, "share_ci": [0.08, 0.13], "paper_share": 0.02},
+        "behaviour_prior": {"share": 0.10, "share_ci": [0.08, 0.13], "paper_share": 0.0800},
         "gaussian": {"share": 0.01, "share_ci": [0.0, 0.02], "paper_share": 0.0056}}}
     verdicts = claims.decide({"complex_hook": summary}, ["complex_hook"], exploration, 0.9, 0.1)
     (held_out,) = [v for v in verdicts if v.claim == "i"]
     assert (held_out.scope, held_out.verdict) == ("complex_hook: held_out", REPRODUCED)
     (order,) = [v for v in verdicts if v.claim == "h"]
-    # skill space and behaviour prior overlap: the order is not decided
+    # skill space and behaviour prior overlap, and their intervals allow the paper's 1.17x
     assert order.verdict == NOT_DECIDED and order.numbers.startswith("skill_prior 40.0%")
+    assert "skill_space / behaviour_prior at most 1.88x (paper 1.17x)" in order.numbers
     exploration["strategies"]["behaviour_prior"].update(share=0.05, share_ci=[0.03, 0.07])
     (order,) = [v for v in claims.decide({}, [], exploration, 0.9, 0.1) if v.claim == "h"]
-    assert order.verdict == REPRODUCED
+    assert order.verdict == REPRODUCED and "at most" not in order.numbers
+
+
+@pytest.mark.parametrize("skill_space_ci, behaviour_prior_ci, verdict", [
+    ([0.29, 0.32], [0.30, 0.32], NOT_REPRODUCED),  # at most 1.07x: the paper's 1.99x ruled out
+    ([0.20, 0.45], [0.20, 0.40], NOT_DECIDED),     # at most 2.25x: the paper's 1.99x allowed
+])
+def test_overlapping_shares_that_rule_out_the_papers_ratio_do_not_reproduce_the_order(
+        skill_space_ci, behaviour_prior_ci, verdict):
+    exploration = {"strategies": {  # Table 1's shares; ours level but for the Gaussian
+        "skill_space": {"share": 0.30, "share_ci": skill_space_ci, "paper_share": 0.0939},
+        "behaviour_prior": {"share": 0.31, "share_ci": behaviour_prior_ci,
+                            "paper_share": 0.0472},
+        "gaussian": {"share": 0.015, "share_ci": [0.011, 0.020], "paper_share": 0.0056}}}
+    (order,) = [v for v in claims.decide({}, [], exploration, 0.9, 0.1) if v.claim == "h"]
+    assert order.verdict == verdict
+    assert "(paper 1.99x)" in order.numbers
 
 
 @pytest.mark.parametrize("level", [0.0, 1.0])

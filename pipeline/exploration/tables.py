@@ -123,8 +123,13 @@ def explore_task(method, params, task: str, skills_blob: dict, steps: int, seed:
     finally:
         env.close()
     return {"env": env_id, "objects": list(objects), "episodes": episode, **tally,
-            "share": tally["moving_steps"] / max(tally["steps"], 1),
+            "share": share(tally["moving_steps"], tally["steps"]),
             "episode_counts": per_episode, "traces": traces}
+
+
+def share(moving: float, steps: float) -> float:
+    """The share of moving steps among ``steps`` (0 where there are none)."""
+    return moving / max(steps, 1)
 
 
 def share_interval(episode_counts: list[list[list[list[int]]]], seed: int) -> tuple[float, float]:
@@ -144,7 +149,7 @@ def share_interval(episode_counts: list[list[list[list[int]]]], seed: int) -> tu
         drawn = [counts[rng.integers(len(counts), size=len(counts))].sum(axis=0)
                  for j in rng.integers(len(seeds), size=len(seeds)) for counts in seeds[j]]
         steps, moving = np.sum(drawn, axis=0)
-        shares[i] = moving / max(steps, 1.0)
+        shares[i] = share(moving, steps)
     tail = (1 - confidence) / 2
     return (float(np.quantile(shares, tail)), float(np.quantile(shares, 1 - tail)))
 
@@ -216,12 +221,12 @@ def measure_exploration(params, skills_blobs: dict[str, dict], progress: bool = 
         low, high = share_interval(
             [[per_task[task]["seeds"][i]["episode_counts"] for task in tasks]
              for i in range(len(ex.seeds))], ex.seeds[0])
-        per_seed = [sum(per_task[t]["seeds"][i]["moving_steps"] for t in tasks)
-                    / max(sum(per_task[t]["seeds"][i]["steps"] for t in tasks), 1)
+        per_seed = [share(sum(per_task[t]["seeds"][i]["moving_steps"] for t in tasks),
+                          sum(per_task[t]["seeds"][i]["steps"] for t in tasks))
                     for i in range(len(ex.seeds))]
         results[strategy] = {"method": ex.strategies[strategy], "tasks": per_task,
                              "steps": steps, "moving_steps": moving,
-                             "share": moving / max(steps, 1), "share_ci": [low, high],
+                             "share": share(moving, steps), "share_ci": [low, high],
                              "share_per_seed": per_seed, "paper_share": PAPER_SHARES.get(strategy)}
     return results
 
@@ -236,7 +241,7 @@ def _over_seeds(runs: dict[int, dict]) -> dict[str, Any]:
     first = next(iter(runs.values()))
     return {"env": first["env"], "objects": first["objects"],
             "episodes": sum(r["episodes"] for r in runs.values()),
-            "steps": steps, "moving_steps": moving, "share": moving / max(steps, 1),
+            "steps": steps, "moving_steps": moving, "share": share(moving, steps),
             "seeds": [{"seed": seed, **{k: r[k] for k in ("episodes", "steps", "moving_steps",
                                                           "share", "episode_counts")}}
                       for seed, r in runs.items()],

@@ -22,7 +22,8 @@ on each task (the paper's Fig. 5); (b) the scripted controllers are sub-optimal 
 for high final success (``reskill`` above ``reskill_no_residual``, Fig. 6); (f) the prior is needed
 (``reskill`` above ``reskill_no_prior``; PyramidStack above all); (g) ReSkill without residual
 converges faster than SPiRL (normalised AUC); (h) Table 1's ordering of the four exploration
-strategies; (i) ``reskill`` above the scripted controller on each held-out variant
+strategies (also *not reproduced* where two shares' intervals overlap but rule out the paper's
+ratio between them); (i) ``reskill`` above the scripted controller on each held-out variant
 (``rl.tasks.<task>.evaluate_on``); (j) ``reskill_sac`` against ``reskill`` in task steps and wall
 time to matched success (``pipeline.report.efficiency``; one curve per method, so no interval:
 reported, not decided).
@@ -238,7 +239,9 @@ def _efficiency(task: str, entry: dict) -> list[Verdict]:
 
 
 def _exploration_order(exploration: dict | None) -> Verdict:
-    test = "the strategies' shares in Table 1's order, each interval above the next"
+    test = ("the strategies' shares in Table 1's order, each interval above the next; not "
+            "reproduced where the next is above, or where the largest ratio the two intervals "
+            "allow is below the paper's")
     strategies = (exploration or {}).get("strategies", {})
     ranked = sorted((s for s, e in strategies.items() if e.get("paper_share") is not None),
                     key=lambda s: -strategies[s]["paper_share"])
@@ -250,10 +253,32 @@ def _exploration_order(exploration: dict | None) -> Verdict:
     if len(ranked) < 2:
         return Verdict("h", "", test, "-", NOT_RUN)
     pairs = list(zip(ranked, ranked[1:]))
-    numbers = " > ".join(f"{s} {rates[s].value:.1%} [{rates[s].low:.1%}, {rates[s].high:.1%}]"
-                         for s in ranked)
-    return Verdict("h", "", test, numbers,
-                   combined([above(rates[a], rates[b]) for a, b in pairs]))
+    paper = {(a, b): strategies[a]["paper_share"] / strategies[b]["paper_share"]
+             if strategies[b]["paper_share"] > 0 else float("inf") for a, b in pairs}
+    verdicts = [_above_by_paper_ratio(rates[a], rates[b], paper[a, b]) for a, b in pairs]
+    shares = " > ".join(f"{s} {rates[s].value:.1%} [{rates[s].low:.1%}, {rates[s].high:.1%}]"
+                        for s in ranked)
+    ratios = "; ".join(
+        f"{a} / {b} at most {_largest_ratio(rates[a], rates[b]):.2f}x "
+        f"(paper {paper[a, b]:.2f}x)"
+        for a, b in pairs if above(rates[a], rates[b]) == NOT_DECIDED)
+    return Verdict("h", "", test, shares + (f"; {ratios}" if ratios else ""), combined(verdicts))
+
+
+def _largest_ratio(a: Rate, b: Rate) -> float:
+    """The largest a / b the two intervals allow: a's upper end over b's lower end."""
+    return a.high / b.low if b.low > 0 else float("inf")
+
+
+def _above_by_paper_ratio(a: Rate, b: Rate, paper_ratio: float) -> str:
+    """``above``, and where the intervals overlap, *not reproduced* when they rule out the
+    paper's ratio: Table 1 claims margins (45.4 % against 9.39 %), and two level shares with
+    tight intervals exclude such a margin, which "the intervals overlap" alone would call
+    undecided."""
+    verdict = above(a, b)
+    if verdict == NOT_DECIDED and _largest_ratio(a, b) < paper_ratio:
+        return NOT_REPRODUCED
+    return verdict
 
 
 def table_lines(verdicts: list[Verdict]) -> list[str]:

@@ -36,7 +36,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from pipeline.config import params_model
+from pipeline.config import ParamsFile, params_model
 from pipeline.data.shards import sha256_file
 from pipeline.paths import REPO_ROOT
 from pipeline.rl.methods import get_method
@@ -114,7 +114,7 @@ class LoadedPolicy:
         return self.method.env_config(Trial(self.params, self.task, episode_seed, self.skills))
 
 
-def recorded_params(recorded: dict[str, Any], source: Path):
+def recorded_params(recorded: dict[str, Any], source: Path) -> ParamsFile:
     """The params a policy recorded, as this version reads them: ``POLICY_SECTIONS`` as recorded
     (refused when they do not validate), every other section as recorded where it validates,
     else at its default (see the module's docstring)."""
