@@ -256,8 +256,8 @@ def _exploration_order(exploration: dict | None) -> Verdict:
     paper = {(a, b): strategies[a]["paper_share"] / strategies[b]["paper_share"]
              if strategies[b]["paper_share"] > 0 else float("inf") for a, b in pairs}
     verdicts = [_above_by_paper_ratio(rates[a], rates[b], paper[a, b]) for a, b in pairs]
-    shares = " > ".join(f"{s} {rates[s].value:.1%} [{rates[s].low:.1%}, {rates[s].high:.1%}]"
-                        for s in ranked)
+    shares = ", ".join(f"{s} {rates[s].value:.1%} [{rates[s].low:.1%}, {rates[s].high:.1%}]"
+                       for s in ranked) + " (Table 1's order)"
     ratios = "; ".join(
         f"{a} / {b} at most {_largest_ratio(rates[a], rates[b]):.2f}x "
         f"(paper {paper[a, b]:.2f}x)"
