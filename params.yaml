@@ -151,6 +151,8 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
       env: ReSkill/BlockCollect-v0
       skills: block
       methods: [reskill, reskill_no_residual]  # the ladder's two rungs (reskill_no_prior: +4.5 min of make run)
+      method_budgets:   # the no-residual rung: 0.79 at 60k, 0.89 at 180k (docs/decisions.md#method-budgets)
+        reskill_no_residual: {env_steps_factor: 3, checkpoint_every: 15}
     slippery_push:
       env: ReSkill/SlipperyPush-v0
       skills: block
