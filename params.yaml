@@ -170,6 +170,7 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
       evaluate_on: {held_out: {object_set: held_out}}
       method_budgets:
         reskill: {env_steps_factor: 5, checkpoint_every: 50}  # 300k: above the hook controller on both object sets from 300k
+        parrot: {env_steps_factor: 5, checkpoint_every: 50}   # claim (a) at reskill's budget: the one baseline level with it at 60k
   methods: [reskill, reskill_no_prior, reskill_no_residual, reskill_sac, spirl, parrot, hac, ppo, sac, bc_finetune]  # pipeline/rl/methods/
   seeds: [0, 1, 2]      # paper: 5 seeds (params/paper.yaml)
   method_seeds:         # a method's own seeds instead of `seeds`: the baselines, the no-prior

@@ -20,6 +20,9 @@ skills:
     steps: 20000        # the paper counts the first 20k steps
 rl:
   tasks:                    # every method on every task at the same budget (the paper's grid)
+    block_collect:
+      method_budgets:
+        reskill_no_residual: {env_steps_factor: 1, checkpoint_every: null}
     slippery_push:
       method_budgets:
         reskill: {env_steps_factor: 1, checkpoint_every: null}
@@ -29,6 +32,7 @@ rl:
     complex_hook:
       method_budgets:
         reskill: {env_steps_factor: 1, checkpoint_every: null}
+        parrot: {env_steps_factor: 1, checkpoint_every: null}
   seeds: [0, 1, 2, 3, 4]    # the paper's 5 seeds
   method_seeds:             # every method at the paper's 5 seeds (the default scale: 1 for these)
     ppo: [0, 1, 2, 3, 4]

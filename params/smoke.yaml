@@ -23,6 +23,9 @@ bc:
   epochs: 2
 rl:
   tasks:               # the default's longer method budgets at 2x the task's, not 10x
+    block_collect:
+      method_budgets:
+        reskill_no_residual: {env_steps_factor: 2}
     slippery_push:
       method_budgets:
         reskill: {env_steps_factor: 2}
@@ -30,6 +33,7 @@ rl:
     complex_hook:
       method_budgets:
         reskill: {env_steps_factor: 2}
+        parrot: {env_steps_factor: 2}
   seeds: [0]
   env_steps: 600
   task_steps_per_iteration: 300
