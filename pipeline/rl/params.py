@@ -87,8 +87,11 @@ class RLEvaluationParams(Section):
 
 class RLParams(Section):
     tasks: dict[str, RLTaskParams] = {
-        "block_collect": RLTaskParams(env="ReSkill/BlockCollect-v0", skills="block",
-                                      methods=["reskill", "reskill_no_residual"]),
+        "block_collect": RLTaskParams(
+            env="ReSkill/BlockCollect-v0", skills="block",
+            methods=["reskill", "reskill_no_residual"],
+            method_budgets={"reskill_no_residual": MethodBudget(env_steps_factor=3,
+                                                                checkpoint_every=15)}),
         "slippery_push": RLTaskParams(
             env="ReSkill/SlipperyPush-v0", skills="block",
             method_budgets={m: MethodBudget(env_steps_factor=10, checkpoint_every=50)
@@ -99,7 +102,8 @@ class RLParams(Section):
         "complex_hook": RLTaskParams(
             env="ReSkill/ComplexHook-v0", skills="hook",
             evaluate_on={"held_out": {"object_set": "held_out"}},
-            method_budgets={"reskill": MethodBudget(env_steps_factor=5, checkpoint_every=50)}),
+            method_budgets={m: MethodBudget(env_steps_factor=5, checkpoint_every=50)
+                            for m in ("reskill", "parrot")}),
     }
     """The RL tasks; ``rl@<name>`` in dvc.yaml runs one sweep per task. ``block_collect`` is the
     sanity check: the skills' own collection env, where the agent must match the controllers.
