@@ -621,6 +621,31 @@ def test_sweep_runs_only_new_or_changed_trials(skills_file, tmp_path, mlflow_sto
     assert json.loads((tmp_path / "results.json").read_text()) == records_again
 
 
+def test_a_trial_cleared_by_hand_trains_again_into_a_fresh_mlflow_run(skills_file, tmp_path,
+                                                                     mlflow_store):
+    """The same fingerprint, its folder deleted (after a change to training code): it trains
+    again from scratch, and its MLflow run holds that training's whole history, not the old
+    run's with the new steps skipped."""
+    import shutil
+
+    import mlflow
+
+    params = tiny(load_params(), ["reskill_no_residual"], [0])
+    run_tiny_sweep(params, skills_file, tmp_path)
+    (first,) = mlflow_runs(mlflow_store)
+    shutil.rmtree(tmp_path / "run" / "trials" / "reskill_no_residual" / "seed-0")
+    run_tiny_sweep(params, skills_file, tmp_path)
+    (second,) = mlflow_runs(mlflow_store)  # the replaced run is among the deleted ones
+    assert second.info.run_id != first.info.run_id
+    assert second.data.tags["trial_key"] == first.data.tags["trial_key"]
+    client = mlflow.MlflowClient(tracking_uri=mlflow_store)
+    history = [m.step for m in client.get_metric_history(second.info.run_id, "env_steps")]
+    result = json.loads((tmp_path / "run" / "trials" / "reskill_no_residual" / "seed-0" /
+                         "result.json").read_text())
+    assert len(history) == result["iteration"] and history == sorted(set(history))
+    assert client.get_run(first.info.run_id).info.lifecycle_stage == "deleted"
+
+
 # -- a killed sweep resumes ---------------------------------------------------------------------
 
 SWEEP_SCRIPT = """

@@ -107,6 +107,12 @@ class TrialStore:
         with fs.open_input_stream(f"{root}/{name}") as stream:
             return json.loads(stream.read().decode())
 
+    def has_checkpoint(self) -> bool:
+        """Whether the trial's folder holds a checkpoint its next run resumes from."""
+        if self.remote is None:
+            return (Path(self.local) / CHECKPOINT_DIR).is_dir()
+        return self.read_json(CHECKPOINT_POINTER) is not None
+
     def exists(self) -> bool:
         if self.remote is None:
             return Path(self.local).exists()

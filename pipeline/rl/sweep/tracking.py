@@ -4,10 +4,14 @@ A Tune callback rather than logging inside the trials: the driver is the only wr
 store (sqlite does not like concurrent writers), it sees every trial wherever it runs, and
 metrics are logged with ``step`` = task env steps, so runs of different batch sizes or methods
 line up in the MLflow UI. Each run is keyed by its trial's ``trial_key`` tag (method, seed
-and fingerprint, ``pipeline.rl.sweep.run``): a trial resumed by a later run of the stage continues
-its run, and a trial re-run with other parameters gets a new one. A resumed trial repeats the
-iterations after its last checkpoint; their results are not logged again (steps up to the
-run's last logged step are skipped), so a metric's history has neither gaps nor repeats.
+and fingerprint, ``pipeline.rl.sweep.run``): a trial resumed from its checkpoint by a later run
+of the stage continues its run, and a trial re-run with other parameters gets a new one. A
+resumed trial repeats the iterations after its last checkpoint; their results are not logged
+again (steps up to the run's last logged step are skipped), so a metric's history has neither
+gaps nor repeats. A trial trained again from scratch with the same fingerprint (its folder
+cleared by hand after a code change, or killed before its first checkpoint) gets a new run, and
+the run it replaces is deleted (MLflow keeps it among the deleted runs): each trial has one run
+in the UI, holding what its last training logged.
 
 A finished trial's run gets its artifacts (``log_trial_artifacts``): the final evaluation's
 video, the evaluation curve (``curve.json``, ``curve.png``) and the exported policy
@@ -60,8 +64,13 @@ class MLflowTrialLogger(tune.Callback):
         spec = self.trials[trial.config["trial"]]
         key = f"{spec['method']}/seed-{spec['seed']}/{spec['fingerprint'][:16]}"
         found = self.client.search_runs(
-            [self.experiment_id], filter_string=f"tags.trial_key = '{key}'", max_results=1,
+            [self.experiment_id], filter_string=f"tags.trial_key = '{key}'",
+            order_by=["attributes.start_time DESC"],
         )
+        if found and not spec.get("resumes"):
+            for replaced in found:  # trained again from scratch: its metrics start over
+                self.client.delete_run(replaced.info.run_id)
+            found = []
         if found:
             run_id = found[0].info.run_id
             logged = self.client.get_metric_history(run_id, "env_steps")
