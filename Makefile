@@ -54,9 +54,14 @@ ui: setup
 	$(VENV)/bin/mlflow ui --host 127.0.0.1 --port 5000 \
 		--backend-store-uri sqlite:///$(CURDIR)/mlflow.db --default-artifact-root $(CURDIR)/mlartifacts
 
+# The throughput scripts, each a ratio against a baseline in the same run. The rest of
+# benchmarks/ (probes, curves, profiles, plots) take arguments and run on their own.
+THROUGHPUT := env_throughput collect_throughput skills_throughput replay_sampling eval_throughput \
+	rl_throughput mujoco_versions
+
 bench: setup
 	$(PIP) install -q -e '.[bench]'
-	@for b in benchmarks/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@for b in $(THROUGHPUT); do echo "== benchmarks/$$b.py"; $(PY) benchmarks/$$b.py || exit 1; done
 
 lock: setup
 	@{ echo "# Full pinned dependency tree for \`make setup\` (pip freeze of a fresh .venv, torch excluded:"; \
