@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 from pipeline.controllers.evaluate import wilson_interval
-from pipeline.rl.evaluation.evaluate import run_episode
+from pipeline.rl.evaluation.evaluate import run_batched, torch_threads
 from pipeline.rl.evaluation.export import PolicyFileError, load_policy
 from pipeline.rl.evaluation.rollout import policy_folder
 
@@ -40,22 +40,22 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 class StepTrace(gym.Wrapper):
     """Records, after every task step, whether the task counts as solved and the task object's
-    xy distance to the goal (the base task's own checks)."""
+    xy distance to the goal (the base task's own checks), per episode seed."""
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
-        self.solved: list[bool] = []
-        self.distance: list[float] = []
+        self.records: dict[int, tuple[list[bool], list[float]]] = {}
+        self._current: tuple[list[bool], list[float]] = ([], [])
 
-    def reset(self, **kwargs):
-        self.solved, self.distance = [], []
-        return self.env.reset(**kwargs)
+    def reset(self, *, seed=None, **kwargs):
+        self._current = self.records[seed] = ([], [])
+        return self.env.reset(seed=seed, **kwargs)
 
     def step(self, action):
         result = self.env.step(action)
         task = self.env.unwrapped
-        self.solved.append(bool(task._is_success_now()))
-        self.distance.append(task._object_xy_distance())
+        self._current[0].append(bool(task._is_success_now()))
+        self._current[1].append(task._object_xy_distance())
         return result
 
 
@@ -70,27 +70,35 @@ def traced_env(policy, config: dict):
     return trace, trace
 
 
-def trace_episode(policy, env, trace: StepTrace, seed: int) -> dict:
-    success, _ = run_episode(policy.method, env, policy.modules, seed)
-    first = trace.solved.index(True) + 1 if any(trace.solved) else None
-    return {"success": bool(success), "ever": first is not None, "first": first,
-            "final_distance": trace.distance[-1], "closest_distance": min(trace.distance)}
-
-
 def probe(task: str, method: str, seeds: list[int], episodes: int | None) -> dict:
+    """Per trial seed, one record per evaluation episode: run as the trial's final evaluation
+    (``rl.evaluation.batch_envs`` side by side), so the outcomes are that evaluation's."""
     per_seed = {}
     for seed in seeds:
         policy = load_policy(policy_folder(task, method, seed))
         evaluation = policy.params.rl.evaluation
         config = dict(policy.env_config(evaluation.seed), residual_weight=policy.residual_weight)
-        env, trace = traced_env(policy, config)
         count = evaluation.episodes if episodes is None else episodes
+        episode_seeds = list(range(evaluation.seed, evaluation.seed + count))
+        envs, traces = zip(*(traced_env(policy, config)
+                             for _ in range(min(evaluation.batch_envs, count))))
         try:
-            per_seed[seed] = [trace_episode(policy, env, trace, evaluation.seed + k)
-                              for k in range(count)]
+            with torch_threads(policy.params.rl.torch_threads):  # as the trial evaluated
+                outcomes, _ = run_batched(policy.method, list(envs), policy.modules,
+                                          episode_seeds, stochastic=False)
         finally:
-            env.close()
+            for env in envs:
+                env.close()
+        records = {s: r for trace in traces for s, r in trace.records.items()}
+        per_seed[seed] = [episode_record(outcome, *records[s])
+                          for outcome, s in zip(outcomes, episode_seeds)]
     return per_seed
+
+
+def episode_record(outcome: int, solved: list[bool], distance: list[float]) -> dict:
+    first = solved.index(True) + 1 if any(solved) else None
+    return {"success": bool(outcome), "ever": first is not None, "first": first,
+            "final_distance": distance[-1], "closest_distance": min(distance)}
 
 
 def summary(episodes: list[dict]) -> dict:

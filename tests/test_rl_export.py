@@ -79,6 +79,31 @@ def test_a_replayed_policy_repeats_its_final_evaluation(sweep, skills_file, meth
     assert stochastic["successes"] == final["stochastic_successes"]
 
 
+def test_a_replay_runs_with_the_trials_torch_threads(sweep, skills_file):
+    """The sweep's trials run with rl.torch_threads; so does their replay, whatever this
+    process uses (another count changes the sums of a layer, and a borderline episode)."""
+    from pipeline.rl.evaluation.rollout import rollout
+
+    folder = sweep["out"] / "policies" / "reskill" / "seed-0"
+    trial_threads = sweep["params"].rl.torch_threads
+    assert trial_threads == 1
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        seen = []
+        original = torch.nn.Linear.forward
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(torch.nn.Linear, "forward", lambda self, x: (
+                seen.append(torch.get_num_threads()), original(self, x))[1])
+            replay = rollout(TASK, "reskill", 0, episodes=1, folder=folder,
+                             skills_file=skills_file)
+        assert replay["torch_threads"] == trial_threads
+        assert seen and set(seen) == {trial_threads}
+        assert torch.get_num_threads() == 2  # as it was, after the replay
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_the_rollout_command_prints_json_and_writes_a_video(sweep, skills_file, tmp_path, capsys):
     from stages.rollout import main
 

@@ -20,6 +20,7 @@ so an episode's noise is its own whatever is batched beside it.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 from collections import defaultdict
 from pathlib import Path
@@ -39,6 +40,23 @@ def training_rng_untouched(function):
         with torch.random.fork_rng():
             return function(*args, **kwargs)
     return wrapper
+
+
+@contextlib.contextmanager
+def torch_threads(count: int | None):
+    """torch's intra-op threads at ``count`` inside the block (None: as they are), as before
+    after it. A replay outside the trial's process runs with the trial's ``rl.torch_threads``:
+    how many threads sum a layer's products decides the last bits of an action, and with them
+    whether a borderline episode ends at the goal."""
+    if count is None:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(count)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def run_episode(method, env, modules: dict, seed: int, stochastic: bool = False,

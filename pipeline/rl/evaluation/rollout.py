@@ -1,10 +1,10 @@
 """Replay an exported policy (``models/rl/<task>/<method>/seed-<n>/``): seeded episodes, a video.
 
-The episodes run exactly as the sweep's evaluation does (``pipeline.rl.evaluation.evaluate``: the trial's
-own env config, the residual gate at the end of training, episode seeds ``episode_seed`` ..
-``episode_seed + episodes - 1``, ``rl.evaluation.batch_envs`` side by side), so with the
-evaluation's seed and episodes (the defaults) the success rate repeats the trial's final
-evaluation, episode for episode. ``residual_weight`` runs them with the residual's gate at
+The episodes run exactly as the sweep's evaluation does (``pipeline.rl.evaluation.evaluate``: the
+trial's own env config, the residual gate at the end of training, episode seeds ``episode_seed``
+.. ``episode_seed + episodes - 1``, ``rl.evaluation.batch_envs`` side by side, the trial's
+``rl.torch_threads``), so with the evaluation's seed and episodes (the defaults) the success rate
+repeats the trial's final evaluation, episode for episode. ``residual_weight`` runs them with the residual's gate at
 another weight instead (0: the skills as decoded, the high level's own choices alone), to measure
 what the trained residual adds.
 """
@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from pipeline.paths import REPO_ROOT
-from pipeline.rl.evaluation.evaluate import run_episodes
+from pipeline.rl.evaluation.evaluate import run_episodes, torch_threads
 from pipeline.rl.evaluation.export import PolicyFileError, load_policy
 from pipeline.rl.methods.base import METHODS
 from pipeline.rl.stage import policies_dir
@@ -65,14 +65,16 @@ def rollout(task: str, method: str, seed: int, episodes: int | None = None,
         raise ValueError(f"--episodes {episodes}: must be at least 1")
     seeds = list(range(episode_seed, episode_seed + episodes))
     # the env config of the sweep's evaluation (its seed is rl.evaluation.seed whatever the episodes')
-    outcomes = run_episodes(policy.method, policy.env_config(evaluation.seed), policy.modules, seeds,
-                            gate=gate, stochastic=stochastic,
-                            video_path=video_path, batch_envs=evaluation.batch_envs)
+    threads = policy.params.rl.torch_threads
+    with torch_threads(threads):  # the trial's: the same sums, the same episodes
+        outcomes = run_episodes(policy.method, policy.env_config(evaluation.seed), policy.modules,
+                                seeds, gate=gate, stochastic=stochastic,
+                                video_path=video_path, batch_envs=evaluation.batch_envs)
     return {
         "task": task, "method": method, "seed": seed, "policy": str(folder),
         "trained_env_steps": policy.env_steps, "residual_weight": gate,
         "trained_residual_weight": policy.residual_weight,
-        "mode": "stochastic" if stochastic else "deterministic",
+        "mode": "stochastic" if stochastic else "deterministic", "torch_threads": threads,
         "episodes": episodes, "episode_seeds": [seeds[0], seeds[-1]],
         "success_rate": sum(outcomes) / episodes, "successes": outcomes,
         "video": str(video_path) if video_path else None,
