@@ -6,7 +6,9 @@ the residual gate as trained: the same outcomes as the trial's last evaluation) 
 every task step whether the task counts as solved and the task object's xy distance to the goal.
 Per method and seed, and pooled:
 
-- ``success``: solved at the last step (the evaluation's criterion), with its 95 % Wilson interval;
+- ``success``: solved at the last step (the evaluation's criterion), with its 95 % interval (per
+  seed Wilson's; pooled the RL results' two-level bootstrap over seeds and episodes,
+  ``pipeline.rl.evaluation.results.bootstrap_ci``);
 - ``ever``: solved at some step; ``lost``: solved at some step but not at the end (a block that
   slid or was pushed off the goal again);
 - ``first``: the median task step (1 = the first) at which it is first solved;
@@ -33,6 +35,7 @@ import numpy as np
 from pipeline.controllers.evaluate import wilson_interval
 from pipeline.rl.evaluation.evaluate import run_batched, torch_threads
 from pipeline.rl.evaluation.export import PolicyFileError, load_policy
+from pipeline.rl.evaluation.results import bootstrap_ci
 from pipeline.rl.evaluation.rollout import policy_folder
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -101,14 +104,16 @@ def episode_record(outcome: int, solved: list[bool], distance: list[float]) -> d
             "final_distance": distance[-1], "closest_distance": min(distance)}
 
 
-def summary(episodes: list[dict]) -> dict:
+def summary(episodes: list[dict], interval: tuple[float, float] | None = None) -> dict:
+    """The counts of ``episodes``; ``interval``: the success rate's 95 % interval (default
+    Wilson's, for the episodes of one seed)."""
     failed = [e for e in episodes if not e["success"]]
     successes = sum(e["success"] for e in episodes)
     firsts = [e["first"] for e in episodes if e["first"] is not None]
     return {
         "episodes": len(episodes),
         "success": successes / len(episodes),
-        "success_95": list(wilson_interval(successes, len(episodes))),
+        "success_95": list(interval or wilson_interval(successes, len(episodes))),
         "ever": sum(e["ever"] for e in episodes) / len(episodes),
         "lost": sum(e["ever"] and not e["success"] for e in episodes) / len(episodes),
         "first_step_median": float(np.median(firsts)) if firsts else None,
@@ -144,7 +149,9 @@ def main() -> None:
         except PolicyFileError as err:
             raise SystemExit(f"error: {err}") from None
         rows = {str(seed): summary(episodes) for seed, episodes in per_seed.items()}
-        rows["pooled"] = summary([e for episodes in per_seed.values() for e in episodes])
+        outcomes = [[int(e["success"]) for e in episodes] for episodes in per_seed.values()]
+        rows["pooled"] = summary([e for episodes in per_seed.values() for e in episodes],
+                                 interval=bootstrap_ci(outcomes))
         report[method] = {"summary": rows, "episodes": {str(s): e for s, e in per_seed.items()}}
         for name, row in rows.items():
             low, high = row["success_95"]
