@@ -157,13 +157,18 @@ rl:                     # hierarchical ReSkill agent on RLlib (pipeline/rl; dvc 
       env: ReSkill/SlipperyPush-v0
       skills: block
       method_budgets:   # a method's own budget: x rl.env_steps, evaluations every checkpoint_every iterations past the task's (docs/decisions.md#method-budgets)
-        reskill: {env_steps_factor: 10, checkpoint_every: 50}              # 600k: both rungs at 0.8, above the push controller from 400k
-        reskill_no_residual: {env_steps_factor: 10, checkpoint_every: 50}  # claim (e) compares the two at 600k
-    table_cleanup: {env: ReSkill/TableCleanup-v0, skills: block}
+        reskill: {env_steps_factor: 8.333333, checkpoint_every: 50}              # 500k: both rungs at 0.8, above the push controller from 400k
+        reskill_no_residual: {env_steps_factor: 8.333333, checkpoint_every: 50}  # claim (e) compares the two at 500k
+    table_cleanup:
+      env: ReSkill/TableCleanup-v0
+      skills: block
+      methods: [reskill, reskill_no_prior, reskill_no_residual, reskill_sac, spirl, parrot, bc_finetune]  # the flat methods fail on slippery_push and complex_hook: -3.5 min
+      method_budgets:
+        reskill: {env_steps_factor: 11.666667, checkpoint_every: 50}  # 700k: 2 of 3 seeds above the pick-and-place controller from 700k
     pyramid_stack:      # every method scores 0 at these budgets (docs/results.md#pyramidstack-why-nothing-succeeds-at-this-projects-budgets)
       env: ReSkill/PyramidStack-v0
       skills: block
-      methods: [reskill, reskill_no_prior, hac, ppo, sac]  # claims (c) and (f); the skill baselines: -12.5 min of make run
+      methods: [reskill, reskill_no_prior]  # claim (f); the skill baselines -12.5 min of make run, the flat ones -6 min
     complex_hook:       # trained on the train objects (envs.complex_hook.object_set), also evaluated on the held-out ones
       env: ReSkill/ComplexHook-v0
       skills: hook

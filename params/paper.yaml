@@ -27,6 +27,10 @@ rl:
       method_budgets:
         reskill: {env_steps_factor: 1, checkpoint_every: null}
         reskill_no_residual: {env_steps_factor: 1, checkpoint_every: null}
+    table_cleanup:
+      methods: null
+      method_budgets:
+        reskill: {env_steps_factor: 1, checkpoint_every: null}
     pyramid_stack:
       methods: null
     complex_hook:

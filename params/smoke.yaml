@@ -30,6 +30,9 @@ rl:
       method_budgets:
         reskill: {env_steps_factor: 2}
         reskill_no_residual: {env_steps_factor: 2}
+    table_cleanup:
+      method_budgets:
+        reskill: {env_steps_factor: 2}
     complex_hook:
       method_budgets:
         reskill: {env_steps_factor: 2}

@@ -29,11 +29,13 @@ def test_the_plan_gives_each_method_its_own_budget_and_each_task_its_physics():
     params = load_params()
     planned = {(p.task, p.method): p for p in plan(params)}
     long, short = planned["slippery_push", "reskill"], planned["slippery_push", "reskill_no_prior"]
-    assert long.task_steps == 10 * short.task_steps == 10 * params.rl.env_steps
+    factor = params.rl.tasks["slippery_push"].method_budgets["reskill"].env_steps_factor
+    assert short.task_steps == params.rl.env_steps
+    assert long.task_steps == round(factor * params.rl.env_steps) > 5 * short.task_steps
     assert long.trial_seconds > 5 * short.trial_seconds
     # the same trials, 50 MuJoCo substeps per task step against 20
-    ratio = (planned["pyramid_stack", "ppo"].trial_seconds
-             / planned["table_cleanup", "ppo"].trial_seconds)
+    ratio = (planned["pyramid_stack", "reskill_no_prior"].trial_seconds
+             / planned["table_cleanup", "reskill_no_prior"].trial_seconds)
     assert 1.3 < ratio < 2.0
 
 

@@ -94,11 +94,16 @@ class RLParams(Section):
                                                                 checkpoint_every=15)}),
         "slippery_push": RLTaskParams(
             env="ReSkill/SlipperyPush-v0", skills="block",
-            method_budgets={m: MethodBudget(env_steps_factor=10, checkpoint_every=50)
+            method_budgets={m: MethodBudget(env_steps_factor=8.333333, checkpoint_every=50)
                             for m in ("reskill", "reskill_no_residual")}),
-        "table_cleanup": RLTaskParams(env="ReSkill/TableCleanup-v0", skills="block"),
+        "table_cleanup": RLTaskParams(
+            env="ReSkill/TableCleanup-v0", skills="block",
+            methods=["reskill", "reskill_no_prior", "reskill_no_residual", "reskill_sac", "spirl",
+                     "parrot", "bc_finetune"],
+            method_budgets={"reskill": MethodBudget(env_steps_factor=11.666667,
+                                                    checkpoint_every=50)}),
         "pyramid_stack": RLTaskParams(env="ReSkill/PyramidStack-v0", skills="block",
-                                      methods=["reskill", "reskill_no_prior", "hac", "ppo", "sac"]),
+                                      methods=["reskill", "reskill_no_prior"]),
         "complex_hook": RLTaskParams(
             env="ReSkill/ComplexHook-v0", skills="hook",
             evaluate_on={"held_out": {"object_set": "held_out"}},
