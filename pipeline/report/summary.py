@@ -12,7 +12,8 @@ controller"), and writes to ``reports/``:
   (pooled over seeds x episodes, 95% bootstrap intervals), the IQM and normalised AUC (95%
   intervals over seeds), the task steps and wall time to 0.5 success, the scripted baseline
   (95% Wilson interval), the sample efficiency of ``report.efficiency_pairs`` at matched success
-  (``pipeline.report.efficiency``), the paper's claims each with a verdict
+  (``pipeline.report.efficiency``), each seed against the scripted controller
+  (``pipeline.report.per_seed``), the paper's claims each with a verdict
   (``pipeline.report.claims``), the exploration table of the skill models, Table 1 from the agents' own untrained policies (``results/exploration.json``, dvc stage
   ``exploration``) with the paper's numbers, and links to the figures and videos;
 - ``exploration.png``: Figure 6, the strategies' exploratory paths from the same start states;
@@ -37,7 +38,7 @@ from pipeline.controllers import BASELINE_FOR
 from pipeline.controllers.evaluate import evaluate
 from pipeline.data.shards import write_json_atomic
 from pipeline.paths import REPO_ROOT
-from pipeline.report import claims, efficiency
+from pipeline.report import claims, efficiency, per_seed
 from pipeline.report import exploration as exploration_report
 from pipeline.rl.stage import summarize
 
@@ -227,6 +228,25 @@ def efficiency_lines(params: Params, summary: dict, records_by_task: dict[str, l
     return ["", *efficiency.table_lines(comparisons, params.report.efficiency_min_success)]
 
 
+def seeds_lines(params: Params, summary: dict, records_by_task: dict[str, list[dict]]
+                ) -> list[str]:
+    """``pipeline.report.per_seed`` for every method run on more than one seed, on the claims'
+    tasks; stored in ``summary[task]["seeds_against_scripted"]``."""
+    rows: dict[str, list[dict]] = {}
+    for task in claim_tasks(params):
+        for method in params.rl.methods_of(task):
+            if len(params.rl.seeds_of(method)) < 2:
+                continue
+            entry = per_seed.against_scripted(records_by_task.get(task, []), method,
+                                           summary[task]["scripted"])
+            if entry is not None:
+                rows.setdefault(task, []).append(entry)
+                summary[task].setdefault("seeds_against_scripted", []).append(entry)
+    if not rows:
+        return []
+    return ["", *per_seed.table_lines(rows, {task: summary[task]["scripted"] for task in rows})]
+
+
 def claim_tasks(params: Params) -> list[str]:
     """The tasks the paper's claims are about: the downstream ones, not a task on a collection
     data set's own env (the ladder's ``block_collect``, where the skills were collected)."""
@@ -340,6 +360,7 @@ def write_report(params: Params, out_dir: Path = REPO_ROOT / "reports",
     write_curves_csv(records_by_task, methods, out_dir / CURVES_CSV)
     lines += generalisation_lines(params, summary, baselines)
     lines += efficiency_lines(params, summary, records_by_task)
+    lines += seeds_lines(params, summary, records_by_task)
     exploration_file = REPO_ROOT / "results" / "exploration.json"
     exploration = (json.loads(exploration_file.read_text()) if exploration_file.exists()
                    else None)

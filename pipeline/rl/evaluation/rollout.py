@@ -4,9 +4,9 @@ The episodes run exactly as the sweep's evaluation does (``pipeline.rl.evaluatio
 trial's own env config, the residual gate at the end of training, episode seeds ``episode_seed``
 .. ``episode_seed + episodes - 1``, ``rl.evaluation.batch_envs`` side by side, the trial's
 ``rl.torch_threads``), so with the evaluation's seed and episodes (the defaults) the success rate
-repeats the trial's final evaluation, episode for episode. ``residual_weight`` runs them with the residual's gate at
-another weight instead (0: the skills as decoded, the high level's own choices alone), to measure
-what the trained residual adds.
+repeats the trial's final evaluation, episode for episode. ``residual_weight`` runs them with the
+residual's gate at another weight instead (0: the skills as decoded, the high level's own
+choices alone), to measure what the trained residual adds.
 """
 
 from __future__ import annotations
@@ -64,7 +64,8 @@ def rollout(task: str, method: str, seed: int, episodes: int | None = None,
     if episodes < 1:
         raise ValueError(f"--episodes {episodes}: must be at least 1")
     seeds = list(range(episode_seed, episode_seed + episodes))
-    # the env config of the sweep's evaluation (its seed is rl.evaluation.seed whatever the episodes')
+    # the env config of the sweep's evaluation: its seed is rl.evaluation.seed, whatever the
+    # episodes' seeds
     threads = policy.params.rl.torch_threads
     with torch_threads(threads):  # the trial's: the same sums, the same episodes
         outcomes = run_episodes(policy.method, policy.env_config(evaluation.seed), policy.modules,

@@ -152,7 +152,8 @@ def plan_trials(params: Params, task: str, run_dir: Path, skills_sha256: str,
             trials.append({"task": task, "method": method, "seed": seed,
                            "task_steps": params.rl.env_steps_of(task, method), "dir": store.local,
                            "storage": store.remote, "fingerprint": fingerprint,
-                           "finished": finished, "resumes": store.has_checkpoint()})
+                           "finished": finished,
+                           "resumes": not finished and store.has_checkpoint()})
     return trials
 
 
