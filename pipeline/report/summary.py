@@ -238,7 +238,7 @@ def seeds_lines(params: Params, summary: dict, records_by_task: dict[str, list[d
             if len(params.rl.seeds_of(method)) < 2:
                 continue
             entry = per_seed.against_scripted(records_by_task.get(task, []), method,
-                                           summary[task]["scripted"])
+                                              summary[task]["scripted"])
             if entry is not None:
                 rows.setdefault(task, []).append(entry)
                 summary[task].setdefault("seeds_against_scripted", []).append(entry)
