@@ -14,8 +14,9 @@ controller"), and writes to ``reports/``:
   (95% Wilson interval), the sample efficiency of ``report.efficiency_pairs`` at matched success
   (``pipeline.report.efficiency``), each seed against the scripted controller
   (``pipeline.report.per_seed``), the paper's claims each with a verdict
-  (``pipeline.report.claims``), the exploration table of the skill models, Table 1 from the agents' own untrained policies (``results/exploration.json``, dvc stage
-  ``exploration``) with the paper's numbers, and links to the figures and videos;
+  (``pipeline.report.claims``), the exploration table of the skill models, Table 1 from the
+  agents' own untrained policies (``results/exploration.json``, dvc stage ``exploration``) with
+  the paper's numbers, and links to the figures and videos;
 - ``exploration.png``: Figure 6, the strategies' exploratory paths from the same start states;
 - ``curves.csv``: the mean curve over seeds of every task and method, for ``dvc plots``;
 and ``metrics/report.json``: the same numbers for ``dvc metrics``.
