@@ -56,6 +56,15 @@ networks with a separate value net), all on the same env (``pipeline.rl.envs.tas
   Adam, on random data of the level's sizes): no sampling machinery, no batch building, no
   metrics. ``ppo method`` and ``SB3 PPO`` are also given as a share of the first, the hierarchy
   of the second.
+- ``reskill_sac floor``: the same for ``reskill_sac``: the hierarchy floor's env steps and skill
+  model calls, the residual's PPO updates, and the high level's SAC updates
+  (``rl.reskill_sac.updates_per_decision`` per decision) as plain torch does them (the twin
+  critics' targets, both critics, the actor and the temperature one Adam step each, the Polyak
+  update in place; batch and hidden sizes from ``rl.reskill_sac``).
+- ``headroom``: each floor against the runs it bounds: ``PPO floor / SB3 PPO`` and ``hierarchy
+  floor / SB3 PPO`` are the most a trainer doing nothing but that work on this env could run at
+  against SB3, and ``reskill_sac floor`` over the hierarchy's (floor and measured) the least
+  ``reskill_sac``'s time per task step can be over the hierarchy's.
 
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
 alike. The skill model is freshly initialised: its cost does not depend on training. Before the
@@ -92,6 +101,7 @@ from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
 import pipeline.envs
 from pipeline.config import load_params
+from pipeline.rl.agents import HIGH, RESIDUAL
 from pipeline.rl.algorithms.ppo import ReSkillPPO
 from pipeline.rl.envs.callbacks import TASK_STEPS, make_callbacks
 from pipeline.rl.envs.hierarchy import ReSkillEnv
@@ -118,6 +128,7 @@ HAC_METHOD = "hac"
 HAC_MULTI_STREAM = "hac, RLlib's Q"
 SB3_PPO = "SB3 PPO"
 PPO_FLOOR, HIERARCHY_FLOOR = "PPO floor", "hierarchy floor"
+RESKILL_SAC_FLOOR = "reskill_sac floor"
 RUNS = (RLLIB_PPO, PPO_METHOD, HIERARCHY, SAC_METHOD, SAC_FRAGMENT_1, SAC_RLLIB_UPDATES,
         SAC_MULTI_STREAM, RESKILL_SAC, RESKILL_SAC_RLLIB_UPDATES, RESKILL_SAC_MULTI_STREAM,
         HAC_METHOD, HAC_MULTI_STREAM, SB3_PPO)
@@ -269,21 +280,112 @@ def ppo_update_seconds(obs_dim: int, act_dim: int, level, rows: int, repeats: in
     return statistics.median(times)
 
 
+def sac_update_seconds(obs_dim: int, act_dim: int, section, updates: int = 20,
+                       seed: int = 0) -> float:
+    """Seconds of one SAC update in plain torch (the median of ``updates`` after a warm-up):
+    ``section.batch_size`` random transitions; the twin critics' targets from the actor's
+    tanh-squashed sample at s' and the target critics; both critics, the actor (reparameterised,
+    through the critics) and the temperature each one Adam step; the targets' Polyak update in
+    place. ``section.hidden`` layers, ReLU, each critic one MLP on [s, a] (``q_network:
+    concat``)."""
+    generator = torch.Generator().manual_seed(seed)
+
+    def mlp(width: int, out: int) -> torch.nn.Sequential:
+        layers = []
+        for hidden in section.hidden:
+            layers += [torch.nn.Linear(width, hidden), torch.nn.ReLU()]
+            width = hidden
+        return torch.nn.Sequential(*layers, torch.nn.Linear(width, out))
+
+    actor = mlp(obs_dim, 2 * act_dim)
+    critics = [mlp(obs_dim + act_dim, 1) for _ in range(2)]
+    targets = [mlp(obs_dim + act_dim, 1) for _ in range(2)]
+    for target, critic in zip(targets, critics):
+        target.load_state_dict(critic.state_dict())
+    log_alpha = torch.nn.Parameter(torch.zeros(()))
+    critic_opt = torch.optim.Adam([p for c in critics for p in c.parameters()],
+                                  lr=section.critic_lr, foreach=True)
+    actor_opt = torch.optim.Adam(actor.parameters(), lr=section.actor_lr, foreach=True)
+    alpha_opt = torch.optim.Adam([log_alpha], lr=section.alpha_lr)
+    n = section.batch_size
+    obs, next_obs = (torch.randn(n, obs_dim, generator=generator) for _ in range(2))
+    actions = torch.rand(n, act_dim, generator=generator) * 2 - 1
+    rewards, dones = torch.rand(n, generator=generator), torch.zeros(n)
+
+    def act(states: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, log_std = actor(states).chunk(2, dim=-1)
+        std = log_std.clamp(-20, 2).exp()
+        raw = mean + std * torch.randn(mean.shape, generator=generator)
+        action = torch.tanh(raw)
+        logp = (-0.5 * ((raw - mean) / std) ** 2 - std.log() - 0.5 * np.log(2 * np.pi)
+                - torch.log(1 - action ** 2 + 1e-6)).sum(-1)
+        return action, logp
+
+    def q(nets, states, acts) -> torch.Tensor:
+        pair = torch.cat([states, acts], dim=-1)
+        return torch.min(*(net(pair).squeeze(-1) for net in nets))
+
+    def update() -> None:
+        alpha = log_alpha.exp().detach()
+        with torch.no_grad():
+            next_action, next_logp = act(next_obs)
+            target = rewards + section.gamma * (1 - dones) * (
+                q(targets, next_obs, next_action) - alpha * next_logp)
+        pair = torch.cat([obs, actions], dim=-1)
+        critic_loss = sum(((c(pair).squeeze(-1) - target) ** 2).mean() for c in critics)
+        critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        critic_opt.step()
+        action, logp = act(obs)
+        actor_loss = (alpha * logp - q(critics, obs, action)).mean()
+        actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        actor_opt.step()
+        alpha_loss = -(log_alpha * (logp.detach() - act_dim)).mean()
+        alpha_opt.zero_grad(set_to_none=True)
+        alpha_loss.backward()
+        alpha_opt.step()
+        with torch.no_grad():
+            for target_net, critic in zip(targets, critics):
+                for t, c in zip(target_net.parameters(), critic.parameters()):
+                    t.mul_(1 - section.tau).add_(c, alpha=section.tau)
+
+    update()  # warm-up: the first call allocates
+    times = []
+    for _ in range(updates):
+        start = time.perf_counter()
+        update()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
 def floors(params, flat_config: dict, hierarchy_env, costs: dict, seed: int) -> dict[str, float]:
-    """Task env steps/s of the ``PPO floor`` and the ``hierarchy floor`` (module docstring)."""
+    """Task env steps/s of the ``PPO floor``, the ``hierarchy floor`` and the ``reskill_sac
+    floor`` (module docstring)."""
     rl = params.rl
     steps = rl.task_steps_per_iteration
     env_s = 1.0 / env_steps_per_s(flat_config, seed=seed)  # per task step
     flat_space = FlatTaskEnv({**flat_config, "seed": seed}).observation_space.shape[0]
     ppo_s = ppo_update_seconds(flat_space, 4, rl.ppo, steps, seed=seed) / steps
     horizon = hierarchy_env.skills.horizon
-    levels = {"high": (rl.high, -(-steps // horizon)), "residual": (rl.residual, steps)}
+    levels = {HIGH: (rl.high, -(-steps // horizon)), RESIDUAL: (rl.residual, steps)}
     update_s = sum(
         ppo_update_seconds(hierarchy_env.observation_spaces[agent].shape[0],
                            hierarchy_env.action_spaces[agent].shape[0], level, rows, seed=seed)
         for agent, (level, rows) in levels.items()) / steps
     skills_s = (costs["decode_us"] + costs["prior_inverse_us"] / horizon) * 1e-6
-    return {PPO_FLOOR: 1.0 / (env_s + ppo_s), HIERARCHY_FLOOR: 1.0 / (env_s + skills_s + update_s)}
+    # reskill_sac: the residual's PPO updates as the hierarchy's, the high level's SAC updates
+    # at rl.reskill_sac.updates_per_decision per decision (one decision per H task steps)
+    sac = rl.reskill_sac
+    residual_s = ppo_update_seconds(hierarchy_env.observation_spaces[RESIDUAL].shape[0],
+                                    hierarchy_env.action_spaces[RESIDUAL].shape[0],
+                                    rl.residual, steps, seed=seed) / steps
+    sac_s = sac_update_seconds(hierarchy_env.observation_spaces[HIGH].shape[0],
+                               hierarchy_env.action_spaces[HIGH].shape[0], sac,
+                               seed=seed) * sac.updates_per_decision / horizon
+    return {PPO_FLOOR: 1.0 / (env_s + ppo_s),
+            HIERARCHY_FLOOR: 1.0 / (env_s + skills_s + update_s),
+            RESKILL_SAC_FLOOR: 1.0 / (env_s + skills_s + residual_s + sac_s)}
 
 
 def skill_model_costs(skills: FrozenSkills, obs_dim: int, calls: int = 2000) -> dict[str, float]:
@@ -416,7 +518,7 @@ def main() -> None:
             ratios[key] = medians[numerator] / medians[denominator]
             print(f"{label}: {ratios[key]:.2f}x")
     floor_of = {PPO_METHOD: PPO_FLOOR, SB3_PPO: PPO_FLOOR, RLLIB_PPO: PPO_FLOOR,
-                HIERARCHY: HIERARCHY_FLOOR}
+                HIERARCHY: HIERARCHY_FLOOR, RESKILL_SAC: RESKILL_SAC_FLOOR}
     if HIERARCHY in medians:  # the sweep's cost model (Method.relative_cost): time per step
         relative = {name: medians[HIERARCHY] / rate for name, rate in medians.items()
                     if name in methods or name in (PPO_METHOD, RESKILL_SAC, HAC_METHOD, SAC_METHOD)}
@@ -425,6 +527,17 @@ def main() -> None:
     of_floor = {name: medians[name] / floor[floor_of[name]] for name in medians if name in floor_of}
     for name, share in of_floor.items():
         print(f"{name} / {floor_of[name]}: {share:.2f}")
+    headroom = {}  # what a trainer that did nothing but its floor's work would reach
+    for floor_name, run in ((PPO_FLOOR, SB3_PPO), (HIERARCHY_FLOOR, SB3_PPO)):
+        if run in medians:
+            headroom[f"{floor_name} / {run}"] = floor[floor_name] / medians[run]
+    headroom[f"{RESKILL_SAC_FLOOR} time per step / {HIERARCHY_FLOOR}'s"] = (
+        floor[HIERARCHY_FLOOR] / floor[RESKILL_SAC_FLOOR])
+    if HIERARCHY in medians:
+        headroom[f"{RESKILL_SAC_FLOOR} time per step / {HIERARCHY}'s"] = (
+            medians[HIERARCHY] / floor[RESKILL_SAC_FLOOR])
+    for label, value in headroom.items():
+        print(f"headroom: {label}: {value:.2f}x")
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
@@ -433,7 +546,7 @@ def main() -> None:
         "envs_per_runner": envs, "steps_per_s": medians, "all": rates,
         "physics_ceiling_steps_per_s": ceiling,
         "share_of_physics": {name: rate / ceiling for name, rate in medians.items()},
-        "floors_steps_per_s": floor, "share_of_floor": of_floor,
+        "floors_steps_per_s": floor, "share_of_floor": of_floor, "headroom": headroom,
         "time_per_step_over_hierarchy": relative if HIERARCHY in medians else {},
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "sac_q_network": params.rl.sac.q_network,
