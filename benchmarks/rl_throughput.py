@@ -359,33 +359,40 @@ def sac_update_seconds(obs_dim: int, act_dim: int, section, updates: int = 20,
     return statistics.median(times)
 
 
-def floors(params, flat_config: dict, hierarchy_env, costs: dict, seed: int) -> dict[str, float]:
+def floors(params, flat_config: dict, hierarchy_env, costs: dict,
+           seed: int) -> tuple[dict[str, float], dict[str, float]]:
     """Task env steps/s of the ``PPO floor``, the ``hierarchy floor`` and the ``reskill_sac
-    floor`` (module docstring)."""
+    floor`` (module docstring), and the parts they are summed from, in us per task step."""
     rl = params.rl
     steps = rl.task_steps_per_iteration
-    env_s = 1.0 / env_steps_per_s(flat_config, seed=seed)  # per task step
-    flat_space = FlatTaskEnv({**flat_config, "seed": seed}).observation_space.shape[0]
-    ppo_s = ppo_update_seconds(flat_space, 4, rl.ppo, steps, seed=seed) / steps
     horizon = hierarchy_env.skills.horizon
-    levels = {HIGH: (rl.high, -(-steps // horizon)), RESIDUAL: (rl.residual, steps)}
-    update_s = sum(
-        ppo_update_seconds(hierarchy_env.observation_spaces[agent].shape[0],
-                           hierarchy_env.action_spaces[agent].shape[0], level, rows, seed=seed)
-        for agent, (level, rows) in levels.items()) / steps
-    skills_s = (costs["decode_us"] + costs["prior_inverse_us"] / horizon) * 1e-6
-    # reskill_sac: the residual's PPO updates as the hierarchy's, the high level's SAC updates
-    # at rl.reskill_sac.updates_per_decision per decision (one decision per H task steps)
+    flat_space = FlatTaskEnv({**flat_config, "seed": seed}).observation_space.shape[0]
+
+    def level_s(agent: str, level, rows: int) -> float:  # one level's updates, per task step
+        return ppo_update_seconds(hierarchy_env.observation_spaces[agent].shape[0],
+                                  hierarchy_env.action_spaces[agent].shape[0], level, rows,
+                                  seed=seed) / steps
+
     sac = rl.reskill_sac
-    residual_s = ppo_update_seconds(hierarchy_env.observation_spaces[RESIDUAL].shape[0],
-                                    hierarchy_env.action_spaces[RESIDUAL].shape[0],
-                                    rl.residual, steps, seed=seed) / steps
-    sac_s = sac_update_seconds(hierarchy_env.observation_spaces[HIGH].shape[0],
-                               hierarchy_env.action_spaces[HIGH].shape[0], sac,
-                               seed=seed) * sac.updates_per_decision / horizon
-    return {PPO_FLOOR: 1.0 / (env_s + ppo_s),
-            HIERARCHY_FLOOR: 1.0 / (env_s + skills_s + update_s),
-            RESKILL_SAC_FLOOR: 1.0 / (env_s + skills_s + residual_s + sac_s)}
+    seconds = {  # per task step
+        "env": 1.0 / env_steps_per_s(flat_config, seed=seed),
+        "ppo updates": ppo_update_seconds(flat_space, 4, rl.ppo, steps, seed=seed) / steps,
+        "skill model": (costs["decode_us"] + costs["prior_inverse_us"] / horizon) * 1e-6,
+        "high updates": level_s(HIGH, rl.high, -(-steps // horizon)),
+        "residual updates": level_s(RESIDUAL, rl.residual, steps),
+        # rl.reskill_sac.updates_per_decision SAC updates per decision, one per H task steps
+        "reskill_sac high updates": sac_update_seconds(
+            hierarchy_env.observation_spaces[HIGH].shape[0],
+            hierarchy_env.action_spaces[HIGH].shape[0], sac, seed=seed)
+        * sac.updates_per_decision / horizon,
+    }
+    sums = {
+        PPO_FLOOR: ("env", "ppo updates"),
+        HIERARCHY_FLOOR: ("env", "skill model", "high updates", "residual updates"),
+        RESKILL_SAC_FLOOR: ("env", "skill model", "residual updates", "reskill_sac high updates"),
+    }
+    rates = {name: 1.0 / sum(seconds[part] for part in parts) for name, parts in sums.items()}
+    return rates, {part: s * 1e6 for part, s in seconds.items()}
 
 
 def skill_model_costs(skills: FrozenSkills, obs_dim: int, calls: int = 2000) -> dict[str, float]:
@@ -502,7 +509,7 @@ def main() -> None:
         algo.stop()
     hierarchy_env = ReSkillEnv(get_method("reskill").env_config(Trial(params, args.task,
                                                                        args.seed, blob)))
-    floor = floors(params, flat_config, hierarchy_env, costs, args.seed)
+    floor, floor_parts = floors(params, flat_config, hierarchy_env, costs, args.seed)
 
     medians = {name: statistics.median(r) for name, r in rates.items()}
     print(f"{'run':>28} | task env steps/s (median, sample + learn) | of the physics | per iteration")
@@ -538,6 +545,8 @@ def main() -> None:
             medians[HIERARCHY] / floor[RESKILL_SAC_FLOOR])
     for label, value in headroom.items():
         print(f"headroom: {label}: {value:.2f}x")
+    print("the floors' parts, us per task step: "
+          + ", ".join(f"{part} {us:.0f}" for part, us in floor_parts.items()))
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
@@ -547,6 +556,7 @@ def main() -> None:
         "physics_ceiling_steps_per_s": ceiling,
         "share_of_physics": {name: rate / ceiling for name, rate in medians.items()},
         "floors_steps_per_s": floor, "share_of_floor": of_floor, "headroom": headroom,
+        "floor_parts_us_per_task_step": floor_parts,
         "time_per_step_over_hierarchy": relative if HIERARCHY in medians else {},
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "sac_q_network": params.rl.sac.q_network,
