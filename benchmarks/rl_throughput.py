@@ -67,7 +67,8 @@ networks with a separate value net), all on the same env (``pipeline.rl.envs.tas
   ``reskill_sac``'s time per task step can be over the hierarchy's.
 
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
-alike. The skill model is freshly initialised: its cost does not depend on training. Before the
+alike; the physics ceiling and the floors' parts are measured once in every round beside them
+(medians over the rounds), so the shares and the headroom compare numbers of the same moments. The skill model is freshly initialised: its cost does not depend on training. Before the
 runs, the skill model's two calls are timed on their own: the decoder (every task step) and the
 flow's inverse (every skill).
 
@@ -359,10 +360,11 @@ def sac_update_seconds(obs_dim: int, act_dim: int, section, updates: int = 20,
     return statistics.median(times)
 
 
-def floors(params, flat_config: dict, hierarchy_env, costs: dict,
-           seed: int) -> tuple[dict[str, float], dict[str, float]]:
-    """Task env steps/s of the ``PPO floor``, the ``hierarchy floor`` and the ``reskill_sac
-    floor`` (module docstring), and the parts they are summed from, in us per task step."""
+def floor_parts(params, flat_config: dict, hierarchy_env, costs: dict,
+                seed: int) -> dict[str, float]:
+    """One measurement of the parts the floors are summed from, in seconds per task step: the
+    flat env's own steps, flat PPO's updates, the skill model's calls, each level's PPO updates,
+    and ``reskill_sac``'s SAC updates of its high level."""
     rl = params.rl
     steps = rl.task_steps_per_iteration
     horizon = hierarchy_env.skills.horizon
@@ -371,12 +373,13 @@ def floors(params, flat_config: dict, hierarchy_env, costs: dict,
     def level_s(agent: str, level, rows: int) -> float:  # one level's updates, per task step
         return ppo_update_seconds(hierarchy_env.observation_spaces[agent].shape[0],
                                   hierarchy_env.action_spaces[agent].shape[0], level, rows,
-                                  seed=seed) / steps
+                                  repeats=1, seed=seed) / steps
 
     sac = rl.reskill_sac
-    seconds = {  # per task step
+    return {
         "env": 1.0 / env_steps_per_s(flat_config, seed=seed),
-        "ppo updates": ppo_update_seconds(flat_space, 4, rl.ppo, steps, seed=seed) / steps,
+        "ppo updates": ppo_update_seconds(flat_space, 4, rl.ppo, steps, repeats=1,
+                                          seed=seed) / steps,
         "skill model": (costs["decode_us"] + costs["prior_inverse_us"] / horizon) * 1e-6,
         "high updates": level_s(HIGH, rl.high, -(-steps // horizon)),
         "residual updates": level_s(RESIDUAL, rl.residual, steps),
@@ -386,13 +389,20 @@ def floors(params, flat_config: dict, hierarchy_env, costs: dict,
             hierarchy_env.action_spaces[HIGH].shape[0], sac, seed=seed)
         * sac.updates_per_decision / horizon,
     }
-    sums = {
-        PPO_FLOOR: ("env", "ppo updates"),
-        HIERARCHY_FLOOR: ("env", "skill model", "high updates", "residual updates"),
-        RESKILL_SAC_FLOOR: ("env", "skill model", "residual updates", "reskill_sac high updates"),
-    }
-    rates = {name: 1.0 / sum(seconds[part] for part in parts) for name, parts in sums.items()}
-    return rates, {part: s * 1e6 for part, s in seconds.items()}
+
+
+FLOOR_PARTS = {
+    PPO_FLOOR: ("env", "ppo updates"),
+    HIERARCHY_FLOOR: ("env", "skill model", "high updates", "residual updates"),
+    RESKILL_SAC_FLOOR: ("env", "skill model", "residual updates", "reskill_sac high updates"),
+}
+
+
+def floors(seconds: dict[str, float]) -> dict[str, float]:
+    """Task env steps/s of the ``PPO floor``, the ``hierarchy floor`` and the ``reskill_sac
+    floor`` (module docstring) from their parts' seconds per task step (``floor_parts``)."""
+    return {name: 1.0 / sum(seconds[part] for part in parts)
+            for name, parts in FLOOR_PARTS.items()}
 
 
 def skill_model_costs(skills: FrozenSkills, obs_dim: int, calls: int = 2000) -> dict[str, float]:
@@ -493,10 +503,12 @@ def main() -> None:
     if SB3_PPO in runs and importlib.util.find_spec("stable_baselines3") is None:
         print(f"{SB3_PPO}: skipped, Stable-Baselines3 is not installed (pip install -e '.[bench]')")
         runs.remove(SB3_PPO)
-    ceiling = physics_ceiling(env_id, seed=args.seed)
+    hierarchy_env = ReSkillEnv(get_method("reskill").env_config(Trial(params, args.task,
+                                                                       args.seed, blob)))
     algos = {name: builders[name]() for name in RUNS + methods if name in runs}
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
+    ceilings, rounds = [], []  # the ceiling and the floors' parts, one measurement per round
     for iteration in range(args.iterations + 1):  # the first iteration is a warm-up
         for name, algo in algos.items():
             start = time.perf_counter()
@@ -505,11 +517,15 @@ def main() -> None:
             if iteration > 0:
                 rates[name].append((steps - last_steps[name]) / seconds)
             last_steps[name] = steps
+        if iteration > 0:  # in the same rounds as the runs, so the same noise hits them
+            ceilings.append(physics_ceiling(env_id, seed=args.seed))
+            rounds.append(floor_parts(params, flat_config, hierarchy_env, costs, args.seed))
     for algo in algos.values():
         algo.stop()
-    hierarchy_env = ReSkillEnv(get_method("reskill").env_config(Trial(params, args.task,
-                                                                       args.seed, blob)))
-    floor, floor_parts = floors(params, flat_config, hierarchy_env, costs, args.seed)
+    ceiling = statistics.median(ceilings)
+    floor_seconds = {part: statistics.median(r[part] for r in rounds) for part in rounds[0]}
+    floor = floors(floor_seconds)
+    floor_parts_us = {part: s * 1e6 for part, s in floor_seconds.items()}
 
     medians = {name: statistics.median(r) for name, r in rates.items()}
     print(f"{'run':>28} | task env steps/s (median, sample + learn) | of the physics | per iteration")
@@ -545,8 +561,8 @@ def main() -> None:
             medians[HIERARCHY] / floor[RESKILL_SAC_FLOOR])
     for label, value in headroom.items():
         print(f"headroom: {label}: {value:.2f}x")
-    print("the floors' parts, us per task step: "
-          + ", ".join(f"{part} {us:.0f}" for part, us in floor_parts.items()))
+    print("the floors' parts, us per task step (medians of the rounds): "
+          + ", ".join(f"{part} {us:.0f}" for part, us in floor_parts_us.items()))
     print(f"skill model per call: decoder {costs['decode_us']:.0f} us, "
           f"flow inverse {costs['prior_inverse_us']:.0f} us")
     RESULTS.parent.mkdir(exist_ok=True)
@@ -556,7 +572,7 @@ def main() -> None:
         "physics_ceiling_steps_per_s": ceiling,
         "share_of_physics": {name: rate / ceiling for name, rate in medians.items()},
         "floors_steps_per_s": floor, "share_of_floor": of_floor, "headroom": headroom,
-        "floor_parts_us_per_task_step": floor_parts,
+        "floor_parts_us_per_task_step": floor_parts_us,
         "time_per_step_over_hierarchy": relative if HIERARCHY in medians else {},
         "sac_rollout_fragment_length": params.rl.sac.rollout_fragment_length,
         "sac_q_network": params.rl.sac.q_network,
