@@ -23,8 +23,13 @@ part is entered, so no second is counted twice):
     .venv/bin/python benchmarks/profile_trial.py [--task slippery_push] [--methods reskill ppo
         reskill_sac] [--iterations 3] [--out benchmarks/results/profile_trial.json]
 
-Prints per method a table of seconds and microseconds per task step, and the functions that take
-the most time of their own; writes the numbers to ``--out``.
+Before the profile, the same number of iterations runs without the profiler, timed by part
+(the env runner's ``sample``, the learner group's ``update``, the rest), and after it the
+trial's own vector env is stepped alone with random actions: the unprofiled split, and what
+sampling costs without RLlib's modules, connectors and episodes (sample minus the env alone).
+
+Prints per method a table of seconds and microseconds per task step, the unprofiled split, and
+the functions that take the most time of their own; writes the numbers to ``--out``.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 import pipeline.envs
@@ -44,6 +50,7 @@ from pipeline.config import load_params
 from pipeline.rl.envs.callbacks import TASK_STEPS
 from pipeline.rl.envs.skill_policy import FrozenSkills
 from pipeline.rl.evaluation.evaluate import evaluate
+from pipeline.rl.envs.task_env import task_step_counters
 from pipeline.rl.methods import get_method
 from pipeline.rl.trial import Trial
 from pipeline.runtime import init_ray
@@ -106,12 +113,68 @@ def parts(stats: dict, train_s: float) -> dict[str, float]:
     }
 
 
+def unprofiled_split(algo, iterations: int) -> dict[str, float]:
+    """Seconds of ``iterations`` training iterations without the profiler, split into the env
+    runner's ``sample`` calls, the learner group's ``update`` calls and the rest, with the task
+    steps they made: the profile's parts without its overhead on Python."""
+    seconds = {"sample": 0.0, "learn": 0.0}
+
+    def timed(part, call):
+        def wrapper(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return call(*args, **kwargs)
+            finally:
+                seconds[part] += time.perf_counter() - start
+        return wrapper
+
+    runner, learners = algo.env_runner, algo.learner_group
+    runner.sample = timed("sample", runner.sample)
+    learners.update = timed("learn", learners.update)
+    steps_before = _task_steps(algo)
+    start = time.perf_counter()
+    try:
+        for _ in range(iterations):
+            result = algo.train()
+    finally:
+        del runner.sample, learners.update  # back to the classes' methods
+    total = time.perf_counter() - start
+    return {"task_steps": float(result["env_runners"][TASK_STEPS]) - steps_before,
+            "train_s": total, **seconds, "other": total - seconds["sample"] - seconds["learn"]}
+
+
+def env_alone_us(algo, task_steps: int, seed: int) -> float:
+    """Microseconds per task step of the trial's own vector env (its sub-envs, wrappers, skill
+    model and hierarchy) stepped with uniform random actions: sampling without RLlib's modules,
+    connectors and episodes."""
+    env = algo.env_runner.env
+    counters = list(task_step_counters(env.unwrapped))
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    for counter in counters:
+        counter.take_task_steps()
+    subs = getattr(env.unwrapped, "envs", None)
+    multi_agent = isinstance(obs, list)  # the multi-agent vector env: one dict per sub-env
+    done, start = 0, time.perf_counter()
+    while done < task_steps:
+        if multi_agent:
+            actions = [{agent: rng.uniform(-1, 1, subs[i].unwrapped.action_spaces[agent].shape)
+                        .astype(np.float32) for agent in agents} for i, agents in enumerate(obs)]
+        else:
+            space = env.action_space
+            actions = rng.uniform(-1, 1, space.shape).astype(space.dtype)
+        obs, *_ = env.step(actions)
+        done += sum(counter.take_task_steps() for counter in counters)
+    return (time.perf_counter() - start) / done * 1e6
+
+
 def profile_method(name: str, params, task: str, blob: dict, iterations: int, seed: int) -> dict:
     method = get_method(name)
     trial = Trial(params, task, seed, blob)
     algo = method.build_config(trial).build_algo()
     try:
         algo.train()  # warm-up: first builds, RLlib's first-iteration costs, SAC's warm-up steps
+        plain = unprofiled_split(algo, iterations)
         profiler = cProfile.Profile()
         steps_before = _task_steps(algo)
         start = time.perf_counter()
@@ -137,6 +200,7 @@ def profile_method(name: str, params, task: str, blob: dict, iterations: int, se
         with tempfile.TemporaryDirectory() as folder:
             algo.save_to_path(folder)
         checkpoint_s = time.perf_counter() - start
+        env_us = env_alone_us(algo, params.rl.task_steps_per_iteration, seed)
     finally:
         algo.stop()
     split = parts(stats, train_s)
@@ -147,6 +211,11 @@ def profile_method(name: str, params, task: str, blob: dict, iterations: int, se
         "seconds": split, "us_per_task_step": per_step,
         "evaluation_s": eval_s, "evaluation_episodes": params.rl.evaluation.episodes,
         "checkpoint_s": checkpoint_s,
+        "unprofiled_us_per_task_step": {
+            **{part: plain[part] / plain["task_steps"] * 1e6
+               for part in ("sample", "learn", "other")},
+            "env alone": env_us},
+        "unprofiled_steps_per_s": plain["task_steps"] / plain["train_s"],
         "evaluation_physics_s": own_time(pstats.Stats(eval_profiler).stats, PHYSICS),
         "top_own_time": [{"function": f"{Path(k[0]).name}:{k[1]} {k[2]}", "own_s": v[2],
                           "calls": v[1]} for k, v in top],
@@ -195,6 +264,10 @@ def main() -> None:
         for part, seconds in r["seconds"].items():
             print(f"  {part:<32} {seconds:7.2f} {r['us_per_task_step'][part]:9.0f} "
                   f"{seconds / r['train_s']:6.1%}")
+        plain = r["unprofiled_us_per_task_step"]
+        print(f"  unprofiled ({r['unprofiled_steps_per_s']:.0f} task steps/s), us per task step: "
+              f"sample {plain['sample']:.0f} (the env alone, random actions: "
+              f"{plain['env alone']:.0f}), learn {plain['learn']:.0f}, rest {plain['other']:.0f}")
         print("  most own time: " + "; ".join(f"{t['function']} {t['own_s']:.2f} s"
                                               for t in r["top_own_time"][:6]))
     args.out.parent.mkdir(parents=True, exist_ok=True)
