@@ -68,7 +68,8 @@ networks with a separate value net), all on the same env (``pipeline.rl.envs.tas
 
 The runs are interleaved, iteration by iteration after a warm-up, so machine noise hits them
 alike; the physics ceiling and the floors' parts are measured once in every round beside them
-(medians over the rounds), so the shares and the headroom compare numbers of the same moments. The skill model is freshly initialised: its cost does not depend on training. Before the
+(medians over the rounds), so the shares and the headroom compare numbers of the same moments.
+The skill model is freshly initialised: its cost does not depend on training. Before the
 runs, the skill model's two calls are timed on their own: the decoder (every task step) and the
 flow's inverse (every skill).
 
@@ -360,7 +361,7 @@ def sac_update_seconds(obs_dim: int, act_dim: int, section, updates: int = 20,
     return statistics.median(times)
 
 
-def floor_parts(params, flat_config: dict, hierarchy_env, costs: dict,
+def floor_parts(params, flat_config: dict, flat_obs_dim: int, hierarchy_env, costs: dict,
                 seed: int) -> dict[str, float]:
     """One measurement of the parts the floors are summed from, in seconds per task step: the
     flat env's own steps, flat PPO's updates, the skill model's calls, each level's PPO updates,
@@ -368,7 +369,6 @@ def floor_parts(params, flat_config: dict, hierarchy_env, costs: dict,
     rl = params.rl
     steps = rl.task_steps_per_iteration
     horizon = hierarchy_env.skills.horizon
-    flat_space = FlatTaskEnv({**flat_config, "seed": seed}).observation_space.shape[0]
 
     def level_s(agent: str, level, rows: int) -> float:  # one level's updates, per task step
         return ppo_update_seconds(hierarchy_env.observation_spaces[agent].shape[0],
@@ -378,7 +378,7 @@ def floor_parts(params, flat_config: dict, hierarchy_env, costs: dict,
     sac = rl.reskill_sac
     return {
         "env": 1.0 / env_steps_per_s(flat_config, seed=seed),
-        "ppo updates": ppo_update_seconds(flat_space, 4, rl.ppo, steps, repeats=1,
+        "ppo updates": ppo_update_seconds(flat_obs_dim, 4, rl.ppo, steps, repeats=1,
                                           seed=seed) / steps,
         "skill model": (costs["decode_us"] + costs["prior_inverse_us"] / horizon) * 1e-6,
         "high updates": level_s(HIGH, rl.high, -(-steps // horizon)),
@@ -505,6 +505,9 @@ def main() -> None:
         runs.remove(SB3_PPO)
     hierarchy_env = ReSkillEnv(get_method("reskill").env_config(Trial(params, args.task,
                                                                        args.seed, blob)))
+    flat_env = FlatTaskEnv({**flat_config, "seed": args.seed})
+    flat_obs_dim = flat_env.observation_space.shape[0]
+    flat_env.close()
     algos = {name: builders[name]() for name in RUNS + methods if name in runs}
     rates: dict[str, list[float]] = {name: [] for name in algos}
     last_steps = {name: 0.0 for name in algos}
@@ -519,7 +522,8 @@ def main() -> None:
             last_steps[name] = steps
         if iteration > 0:  # in the same rounds as the runs, so the same noise hits them
             ceilings.append(physics_ceiling(env_id, seed=args.seed))
-            rounds.append(floor_parts(params, flat_config, hierarchy_env, costs, args.seed))
+            rounds.append(floor_parts(params, flat_config, flat_obs_dim, hierarchy_env, costs,
+                                      args.seed))
     for algo in algos.values():
         algo.stop()
     ceiling = statistics.median(ceilings)
