@@ -6,10 +6,11 @@ policies' exploration noise; the report's rates come from separate seeded evalua
 iteration (experiment ``rl-<task>``, step = task env steps): the share of successes among the
 last 100 finished training episodes. This script reads those histories for the trials in the
 sweep's folder (``runs/rl/<task>/trials``: each trial's MLflow run is the one tagged with its
-fingerprint) and prints, per method and seed, the logged rate averaged over the iterations of each ``--window`` of task steps and over
-the trial's last ``--last`` task steps, then each method's mean over its seeds with the seeds'
-lowest and highest. Seeds are the unit that varies here: the per-seed means are over thousands of
-episodes, so compare methods by their seeds, not by one pooled number.
+fingerprint) and prints, per method and seed, the logged rate averaged over the iterations of
+each ``--window`` of task steps and over the trial's last ``--last`` task steps, then each
+method's mean over its seeds with the seeds' lowest and highest. Seeds are the unit that varies
+here: each per-seed mean spans hundreds of episodes or more (SlipperyPush: ~1,000 per 100k task
+steps), so compare methods seed by seed, not by one pooled number.
 
     .venv/bin/python benchmarks/training_success.py --task slippery_push \\
         --methods reskill reskill_no_residual [--window 100000] [--last 100000]
